@@ -1,0 +1,61 @@
+#include "shim.h"
+#include <string.h>
+#if defined(PETSC_HAVE_HYPRE) && defined(__has_include)
+#if __has_include(<HYPRE_config.h>)
+#include <HYPRE_config.h>
+#endif
+#endif
+
+MPI_Comm softbed_comm_world(void) { return PETSC_COMM_WORLD; }
+MPI_Comm softbed_comm_self(void) { return PETSC_COMM_SELF; }
+
+const char *softbed_hypre_version(void)
+{
+#if defined(PETSC_HAVE_HYPRE) && defined(HYPRE_RELEASE_VERSION)
+  return HYPRE_RELEASE_VERSION;
+#else
+  return "none";
+#endif
+}
+
+int softbed_mpi_library_version(char *buf, int len)
+{
+  char version[MPI_MAX_LIBRARY_VERSION_STRING];
+  int  n = 0;
+  int  err = MPI_Get_library_version(version, &n);
+  if (err != MPI_SUCCESS) return err;
+  if (len > 0) {
+    strncpy(buf, version, (size_t)len - 1);
+    buf[len - 1] = '\0';
+  }
+  return 0;
+}
+
+PetscInt softbed_petsc_decide(void) { return PETSC_DECIDE; }
+PetscReal softbed_petsc_default_real(void) { return (PetscReal)PETSC_DEFAULT; }
+
+PetscErrorCode softbed_free(void *p) { return PetscFree(p); }
+
+const char *softbed_external_packages(void)
+{
+  return ""
+#if defined(PETSC_HAVE_HYPRE)
+         "hypre "
+#endif
+#if defined(PETSC_HAVE_MUMPS)
+         "mumps "
+#endif
+#if defined(PETSC_HAVE_SUPERLU)
+         "superlu "
+#endif
+#if defined(PETSC_HAVE_SUPERLU_DIST)
+         "superlu_dist "
+#endif
+#if defined(PETSC_HAVE_SUITESPARSE)
+         "suitesparse "
+#endif
+#if defined(PETSC_HAVE_HDF5)
+         "hdf5 "
+#endif
+    ;
+}

@@ -1,0 +1,24 @@
+/* What bindgen cannot express: macros that expand to expressions (communicators), and build facts. */
+#ifndef SOFTBED_PETSC_SHIM_H
+#define SOFTBED_PETSC_SHIM_H
+#include <petscsys.h>
+
+/* PETSC_COMM_WORLD and PETSC_COMM_SELF (the latter is the macro MPI_COMM_SELF). */
+MPI_Comm softbed_comm_world(void);
+MPI_Comm softbed_comm_self(void);
+
+/* Version of the hypre library PETSc was configured with, or "none". */
+const char *softbed_hypre_version(void);
+
+/* The MPI library's own version string (MPI_Get_library_version), written into buf. */
+int softbed_mpi_library_version(char *buf, int len);
+
+/* PETSC_DECIDE / PETSC_DEFAULT / PETSC_DETERMINE are macros of enum-like integers. */
+PetscInt softbed_petsc_decide(void);
+PetscReal softbed_petsc_default_real(void);
+/* External packages PETSc was configured with, space-separated (from petscconf.h). */
+const char *softbed_external_packages(void);
+
+/* PetscFree is a macro. */
+PetscErrorCode softbed_free(void *p);
+#endif

@@ -1,0 +1,68 @@
+//! Scalars measured on a flow: Darcy flux, permeability, porosity, and checks of the solve.
+
+use crate::grid::MacGrid;
+use crate::physics::stokes::Flow;
+use ndarray::Array2;
+
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct FlowMeasures {
+    /// Superficial mean velocity q = Q / Ly (Q: the section flux, averaged over columns).
+    pub darcy_flux: f64,
+    /// (max Q_i - min Q_i) / |mean Q_i| over the x-face columns i: zero for an exactly
+    /// divergence-free flow between walls.
+    pub flux_spread: f64,
+    /// max |div u| Lx / max |u|.
+    pub max_divergence: f64,
+    /// Mean fluid fraction.
+    pub porosity: f64,
+}
+
+/// Section fluxes Q_i = sum_j u[i, j] dy of every x-face column.
+pub fn section_fluxes(grid: &MacGrid, u: &Array2<f64>) -> Vec<f64> {
+    (0..grid.nx)
+        .map(|i| u.index_axis(ndarray::Axis(0), i).sum() * grid.dy)
+        .collect()
+}
+
+pub fn measure(grid: &MacGrid, flow: &Flow, phi: &Array2<f64>) -> FlowMeasures {
+    let q = section_fluxes(grid, &flow.u);
+    let mean = q.iter().sum::<f64>() / q.len() as f64;
+    let (lo, hi) = q
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+            (a.min(x), b.max(x))
+        });
+    let umax = flow
+        .u
+        .iter()
+        .chain(flow.v.iter())
+        .fold(0.0f64, |m, x| m.max(x.abs()));
+    let mut div = 0.0f64;
+    for j in 0..grid.ny {
+        let vn = |i: usize| grid.north(j).map_or(0.0, |jn| flow.v[[i, jn]]);
+        for i in 0..grid.nx {
+            let d = (flow.u[[grid.east(i), j]] - flow.u[[i, j]]) / grid.dx
+                + (vn(i) - flow.v[[i, j]]) / grid.dy;
+            div = div.max(d.abs());
+        }
+    }
+    FlowMeasures {
+        darcy_flux: mean / grid.ly,
+        flux_spread: if mean != 0.0 {
+            (hi - lo) / mean.abs()
+        } else {
+            0.0
+        },
+        max_divergence: if umax > 0.0 {
+            div * grid.lx / umax
+        } else {
+            0.0
+        },
+        porosity: phi.mean().unwrap_or(1.0),
+    }
+}
+
+/// Darcy permeability k = mu q Lx / Delta P.
+pub fn permeability(darcy_flux: f64, viscosity: f64, length: f64, pressure_drop: f64) -> f64 {
+    viscosity * darcy_flux * length / pressure_drop
+}

@@ -1,0 +1,90 @@
+//! Bodies placed in the domain and their exact area fractions on the grid.
+
+mod area;
+
+pub use area::circle_rect_area;
+
+use crate::grid::{MacGrid, YBoundary};
+use ndarray::Array2;
+
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Cylinder {
+    pub x: f64,
+    pub y: f64,
+    pub radius: f64,
+}
+
+/// Where on the staggered grid a fraction is wanted: the control volume of a cell, of an x-face
+/// (centred on u) or of a y-face (centred on v). All have the cell's size.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stagger {
+    Cell,
+    XFace,
+    YFace,
+}
+
+/// Solid area fraction of every control volume of kind `at`: the exact area of the union of the
+/// cylinders (and their periodic images) inside it, over its area, clipped to 1 where bodies overlap.
+pub fn solid_fraction(grid: &MacGrid, cylinders: &[Cylinder], at: Stagger) -> Array2<f64> {
+    let mut s = grid.zeros();
+    let (ox, oy) = match at {
+        Stagger::Cell => (0.5, 0.5),
+        Stagger::XFace => (0.0, 0.5),
+        Stagger::YFace => (0.5, 0.0),
+    };
+    let (nx, ny) = (grid.nx as i64, grid.ny as i64);
+    let cell_area = grid.dx * grid.dy;
+    let y_images: &[f64] = match grid.y_boundary {
+        YBoundary::Periodic => &[-1.0, 0.0, 1.0],
+        YBoundary::Walls => &[0.0],
+    };
+    for c in cylinders {
+        for &kx in &[-1.0, 0.0, 1.0] {
+            for &ky in y_images {
+                let (cx, cy) = (c.x + kx * grid.lx, c.y + ky * grid.ly);
+                // Control volume (i, j) spans x in [(i + ox - 1/2) dx, (i + ox + 1/2) dx].
+                let i0 = ((cx - c.radius) / grid.dx - ox - 0.5).floor() as i64;
+                let i1 = ((cx + c.radius) / grid.dx - ox + 0.5).ceil() as i64;
+                let j0 = ((cy - c.radius) / grid.dy - oy - 0.5).floor() as i64;
+                let j1 = ((cy + c.radius) / grid.dy - oy + 0.5).ceil() as i64;
+                for j in j0.max(0)..=j1.min(ny - 1) {
+                    for i in i0.max(0)..=i1.min(nx - 1) {
+                        let x0 = (i as f64 + ox - 0.5) * grid.dx;
+                        let y0 = (j as f64 + oy - 0.5) * grid.dy;
+                        let a =
+                            circle_rect_area(cx, cy, c.radius, x0, x0 + grid.dx, y0, y0 + grid.dy);
+                        if a > 0.0 {
+                            s[[i as usize, j as usize]] += a / cell_area;
+                        }
+                    }
+                }
+            }
+        }
+    }
+    s.mapv_inplace(|v| v.min(1.0));
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    #[test]
+    fn fractions_sum_to_the_circle_area_across_the_periodic_seam() {
+        let g = MacGrid::new(40, 30, 2.0, 1.5, YBoundary::Periodic);
+        // Centred near a corner: the circle wraps in x and in y.
+        let cyl = [Cylinder {
+            x: 0.05,
+            y: 1.48,
+            radius: 0.3,
+        }];
+        for at in [Stagger::Cell, Stagger::XFace, Stagger::YFace] {
+            let s = solid_fraction(&g, &cyl, at);
+            let area: f64 = s.sum() * g.dx * g.dy;
+            assert_relative_eq!(area, std::f64::consts::PI * 0.09, max_relative = 1e-12);
+            assert!(s.iter().all(|&v| (0.0..=1.0).contains(&v)));
+        }
+    }
+}

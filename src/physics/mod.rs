@@ -1,0 +1,5 @@
+//! The discrete physics: the Stokes-type operator on the MAC grid, and what builds its
+//! coefficients for a scene (rigid bodies by penalisation).
+
+pub mod rigid;
+pub mod stokes;

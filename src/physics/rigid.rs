@@ -1,0 +1,139 @@
+//! Rigid bodies as a sharp immersed boundary on the MAC grid.
+//!
+//! A face whose centre lies inside a body is held at zero velocity and eliminated from the system.
+//! A free face next to one sees, in its viscous stencil, the ghost value u (1 - 1/theta) that is
+//! linear through zero at the body surface, theta being where the surface cuts the grid line (exact
+//! for circles). Only the diagonal changes, so the matrix stays symmetric; the no-slip wall ghost
+//! u_ghost = -u is the case theta = 1/2. The approach is second order in the flux for smooth
+//! bodies (measured in `softbed verify rigid-cylinder`).
+
+use crate::geometry::Cylinder;
+use crate::grid::{MacGrid, YBoundary};
+use crate::physics::stokes::{BoundaryDistance, Component};
+use ndarray::Array2;
+
+/// theta is kept above this so that a surface passing through a face centre does not make the
+/// diagonal unbounded; the error it allows is a shift of 1e-3 cells.
+const THETA_MIN: f64 = 1e-3;
+
+pub struct RigidBodies<'a> {
+    grid: &'a MacGrid,
+    /// The cylinders and their periodic images.
+    images: Vec<Cylinder>,
+    pub fixed_u: Array2<bool>,
+    pub fixed_v: Array2<bool>,
+}
+
+impl<'a> RigidBodies<'a> {
+    pub fn new(grid: &'a MacGrid, cylinders: &[Cylinder]) -> Self {
+        let mut images = Vec::with_capacity(9 * cylinders.len());
+        let ky: &[f64] = match grid.y_boundary {
+            YBoundary::Periodic => &[-1.0, 0.0, 1.0],
+            YBoundary::Walls => &[0.0],
+        };
+        for c in cylinders {
+            for kx in [-1.0, 0.0, 1.0] {
+                for &k in ky {
+                    images.push(Cylinder {
+                        x: c.x + kx * grid.lx,
+                        y: c.y + k * grid.ly,
+                        radius: c.radius,
+                    });
+                }
+            }
+        }
+        let mut bodies = RigidBodies {
+            grid,
+            images,
+            fixed_u: grid.zeros().mapv(|_| false),
+            fixed_v: grid.zeros().mapv(|_| false),
+        };
+        for j in 0..grid.ny {
+            for i in 0..grid.nx {
+                bodies.fixed_u[[i, j]] = bodies.inside(bodies.face_centre(Component::U, (i, j)));
+                bodies.fixed_v[[i, j]] = bodies.inside(bodies.face_centre(Component::V, (i, j)));
+            }
+        }
+        bodies
+    }
+
+    fn face_centre(&self, c: Component, (i, j): (usize, usize)) -> (f64, f64) {
+        let g = self.grid;
+        match c {
+            Component::U => (i as f64 * g.dx, (j as f64 + 0.5) * g.dy),
+            Component::V => ((i as f64 + 0.5) * g.dx, j as f64 * g.dy),
+        }
+    }
+
+    fn inside(&self, (x, y): (f64, f64)) -> bool {
+        self.images
+            .iter()
+            .any(|c| (x - c.x).powi(2) + (y - c.y).powi(2) < c.radius * c.radius)
+    }
+
+    /// The neighbour's position unwrapped to lie next to `from` across a periodic seam.
+    fn unwrap(&self, from: (f64, f64), to: (f64, f64)) -> (f64, f64) {
+        let g = self.grid;
+        let near = |a: f64, b: f64, l: f64| {
+            if b - a > 0.5 * l {
+                b - l
+            } else if a - b > 0.5 * l {
+                b + l
+            } else {
+                b
+            }
+        };
+        (near(from.0, to.0, g.lx), near(from.1, to.1, g.ly))
+    }
+}
+
+impl BoundaryDistance for RigidBodies<'_> {
+    fn theta(&self, component: Component, from: (usize, usize), to: (usize, usize)) -> f64 {
+        let a = self.face_centre(component, from);
+        let b = self.unwrap(a, self.face_centre(component, to));
+        let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+        // First entry of the segment a + t (b - a), t in [0, 1], into any body.
+        let mut t_hit = 1.0f64;
+        for c in &self.images {
+            let (fx, fy) = (a.0 - c.x, a.1 - c.y);
+            let qa = dx * dx + dy * dy;
+            let qb = 2.0 * (fx * dx + fy * dy);
+            let qc = fx * fx + fy * fy - c.radius * c.radius;
+            let disc = qb * qb - 4.0 * qa * qc;
+            if disc >= 0.0 {
+                let t = (-qb - disc.sqrt()) / (2.0 * qa);
+                if (0.0..=1.0).contains(&t) {
+                    t_hit = t_hit.min(t);
+                }
+            }
+        }
+        t_hit.max(THETA_MIN)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn theta_is_the_exact_crossing_across_the_seam() {
+        // A cylinder at the left edge: its right part is in column 0, its image wraps to the end.
+        let g = MacGrid::new(10, 10, 1.0, 1.0, YBoundary::Walls);
+        let b = RigidBodies::new(
+            &g,
+            &[Cylinder {
+                x: 0.0,
+                y: 0.55,
+                radius: 0.23,
+            }],
+        );
+        // u-face (2, 5) is at (0.2, 0.55): inside. u-face (3, 5) at (0.3, 0.55): free, 0.07 from the
+        // surface along x, i.e. theta = 0.7.
+        assert!(b.fixed_u[[2, 5]] && !b.fixed_u[[3, 5]]);
+        assert!((b.theta(Component::U, (3, 5), (2, 5)) - 0.7).abs() < 1e-12);
+        // The image on the right: u-face (8, 5) at x = 0.8 is inside the image centred at x = 1.0,
+        // whose surface is 0.07 from u-face (7, 5).
+        assert!(b.fixed_u[[8, 5]] && !b.fixed_u[[7, 5]]);
+        assert!((b.theta(Component::U, (7, 5), (8, 5)) - 0.7).abs() < 1e-12);
+    }
+}

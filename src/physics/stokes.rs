@@ -1,0 +1,469 @@
+//! Assembly of the implicit velocity-pressure system on the MAC grid.
+//!
+//! Momentum and continuity, with mu(x) the effective viscosity at cell centres:
+//!
+//!   m u + c(x) u - div(2 mu D(u)) + grad p = f,        -div u = 0,
+//!
+//! where m = rho/dt is an optional mass term, c(x) >= 0 a penalisation (drag) coefficient that drives
+//! u to zero inside rigid bodies, and f the driving body force plus any explicit force field.
+//! The viscous term is the full `div(2 mu D(u))` (not mu Lap u), discretised as the gradient of the
+//! discrete dissipation sum_cells 2mu (du/dx^2 + dv/dy^2) + sum_nodes mu (du/dy + dv/dx)^2, so the
+//! matrix is symmetric for any mu; node viscosities are the mean of the surrounding cells.
+//! Walls are no-slip through ghost values (u_ghost = -u) and v = 0 on the wall face.
+//! Faces wholly inside a rigid body are fixed at zero like wall faces: their rows are K_b u = 0 and
+//! their columns are dropped, which keeps the matrix symmetric. A cell whose four faces are all fixed
+//! has no velocity coupling; its pressure is meaningless and is pinned (row -K_b p = 0), which keeps
+//! the Schur complement a viscous mass-like operator instead of a Laplacian over the body interior.
+//!
+//! Scaling as in PETSc's DMStag ex4: the pressure unknown is p / K_c and continuity rows are
+//! multiplied by K_c = mu_ref * 2 / (dx + dy), wall rows carry K_b = K_c * 2 / (dx + dy); the
+//! scaling is symmetric, so the matrix stays symmetric.
+//!
+//! Unknowns are numbered per cell, (u, v, p) of cell (i, j) at 3 (j nx + i) + {0, 1, 2}.
+
+use crate::grid::MacGrid;
+use crate::petsc::{SaddlePointSystem, SparseRows};
+use ndarray::Array2;
+
+/// Coefficients of one Stokes-type solve.
+pub struct StokesProblem<'a> {
+    pub grid: &'a MacGrid,
+    /// Effective viscosity at cell centres.
+    pub viscosity: &'a Array2<f64>,
+    /// rho / dt, or 0 for a steady (or inertia-free) solve.
+    pub mass: f64,
+    /// Penalisation coefficient at x-faces and y-faces (added to the velocity diagonal).
+    pub penalty_u: Option<&'a Array2<f64>>,
+    pub penalty_v: Option<&'a Array2<f64>>,
+    /// Faces held at zero velocity (inside a rigid body).
+    pub fixed_u: Option<&'a Array2<bool>>,
+    pub fixed_v: Option<&'a Array2<bool>>,
+    /// Where the body surface cuts the grid line between a free face and a fixed neighbour of the
+    /// same component: the fraction theta in (0, 1] of the spacing from the free face. The
+    /// neighbour's value in the viscous stencil becomes the ghost u (1 - 1/theta), linear through
+    /// zero at the surface (the walls' ghost value -u is theta = 1/2). `None`: theta = 1/2.
+    pub boundary: Option<&'a dyn BoundaryDistance>,
+    /// Uniform body force (the drive Delta P / Lx in x).
+    pub body_force: [f64; 2],
+    /// Explicit force density at x-faces and y-faces (elastic stress, old-time mass term, ...).
+    pub force_u: Option<&'a Array2<f64>>,
+    pub force_v: Option<&'a Array2<f64>>,
+    /// Reference viscosity of the row scaling.
+    pub viscosity_scale: f64,
+}
+
+/// Velocity component of a face.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Component {
+    U,
+    V,
+}
+
+/// Distance from a free face to a body surface along a grid line, as a fraction of the spacing.
+pub trait BoundaryDistance {
+    /// `from` is the free face (i, j), `to` the fixed neighbour of the same component (wrapped
+    /// indices); returns theta in (0, 1].
+    fn theta(&self, component: Component, from: (usize, usize), to: (usize, usize)) -> f64;
+}
+
+/// Unknown numbering of the monolithic system.
+#[derive(Debug, Clone, Copy)]
+pub struct Layout {
+    nx: usize,
+}
+
+impl Layout {
+    pub fn new(grid: &MacGrid) -> Self {
+        Layout { nx: grid.nx }
+    }
+    #[inline]
+    pub fn u(&self, i: usize, j: usize) -> usize {
+        3 * (j * self.nx + i)
+    }
+    #[inline]
+    pub fn v(&self, i: usize, j: usize) -> usize {
+        3 * (j * self.nx + i) + 1
+    }
+    #[inline]
+    pub fn p(&self, i: usize, j: usize) -> usize {
+        3 * (j * self.nx + i) + 2
+    }
+}
+
+/// The assembled system and the scale that turns its pressure unknowns back into pressure.
+pub struct AssembledStokes {
+    pub system: SaddlePointSystem,
+    pub pressure_scale: f64,
+    /// Cells (in unknown order) whose pressure is pinned: enclosed by fixed faces.
+    pub pinned_pressure: Vec<bool>,
+}
+
+/// Velocity and pressure on the grid.
+#[derive(Debug, Clone)]
+pub struct Flow {
+    pub u: Array2<f64>,
+    pub v: Array2<f64>,
+    pub p: Array2<f64>,
+}
+
+/// Viscosity at node (i, j), the corner at (i dx, j dy), j in 0..=ny: the mean of the cells around
+/// it that exist (two at a wall).
+fn node_viscosity(g: &MacGrid, mu: &Array2<f64>, i: usize, j: usize) -> f64 {
+    let iw = g.west(i);
+    let above = if j < g.ny { Some(j) } else { g.north(j - 1) };
+    let below = if j > 0 { Some(j - 1) } else { g.south(0) };
+    let (mut sum, mut n) = (0.0, 0.0);
+    for jj in [above, below].into_iter().flatten() {
+        sum += mu[[i, jj]] + mu[[iw, jj]];
+        n += 2.0;
+    }
+    sum / n
+}
+
+/// Which unknowns are fixed: wall faces, faces inside rigid bodies, and pressures of cells whose
+/// faces are all fixed.
+fn fixed_unknowns(pb: &StokesProblem, lay: &Layout) -> Vec<bool> {
+    let g = pb.grid;
+    let flag = |a: Option<&Array2<bool>>, i: usize, j: usize| a.is_some_and(|a| a[[i, j]]);
+    let mut fixed = vec![false; 3 * g.cells()];
+    for j in 0..g.ny {
+        for i in 0..g.nx {
+            fixed[lay.u(i, j)] = flag(pb.fixed_u, i, j);
+            fixed[lay.v(i, j)] = g.v_on_wall(j) || flag(pb.fixed_v, i, j);
+        }
+    }
+    for j in 0..g.ny {
+        for i in 0..g.nx {
+            let top = g.north(j).is_none_or(|jn| fixed[lay.v(i, jn)]);
+            fixed[lay.p(i, j)] =
+                fixed[lay.u(i, j)] && fixed[lay.u(g.east(i), j)] && fixed[lay.v(i, j)] && top;
+        }
+    }
+    fixed
+}
+
+pub fn assemble(pb: &StokesProblem) -> AssembledStokes {
+    let g = pb.grid;
+    let (nx, ny, dx, dy) = (g.nx, g.ny, g.dx, g.dy);
+    let lay = Layout::new(g);
+    let mu = pb.viscosity;
+    let n = 3 * nx * ny;
+    let kc = pb.viscosity_scale * 2.0 / (dx + dy);
+    let kb = kc * 2.0 / (dx + dy);
+    let at = |a: Option<&Array2<f64>>, i: usize, j: usize| a.map_or(0.0, |a| a[[i, j]]);
+    let fixed = fixed_unknowns(pb, &lay);
+
+    let mut rows = SparseRows::with_capacity(n, 17 * n);
+    let mut rhs = vec![0.0; n];
+    let mut velocity_rows = Vec::with_capacity(2 * nx * ny);
+    let mut pressure_rows = Vec::with_capacity(nx * ny);
+    let mut schur_diagonal = Vec::with_capacity(nx * ny);
+    let mut null_space = vec![0.0; n];
+    let mut e: Vec<(usize, f64)> = Vec::with_capacity(16);
+    let (cxx, cyy, cxy) = (2.0 / (dx * dx), 2.0 / (dy * dy), 1.0 / (dx * dy));
+    // Entries in columns of fixed unknowns are dropped (those unknowns are zero), except the
+    // diagonal of a fixed unknown's own row. A fixed neighbour of the same component inside a body
+    // enters through its ghost value u_row (1 - 1/theta): its coefficient moves to the diagonal.
+    let cell_of = |dof: usize| ((dof / 3) % nx, dof / 3 / nx);
+    // Diagonal of each velocity row, for the Schur estimate.
+    let mut diagonal = vec![0.0; n];
+    let mut finish = |rows: &mut SparseRows, e: &mut Vec<(usize, f64)>, row: usize| {
+        if !fixed[row] && row % 3 != 2 {
+            let comp = if row.is_multiple_of(3) {
+                Component::U
+            } else {
+                Component::V
+            };
+            let mut to_diagonal = 0.0;
+            for &(c, a) in e.iter() {
+                let wall = comp == Component::V && g.v_on_wall(cell_of(c).1);
+                if c != row && c % 3 == row % 3 && fixed[c] && !wall {
+                    let theta = pb
+                        .boundary
+                        .map_or(0.5, |b| b.theta(comp, cell_of(row), cell_of(c)));
+                    to_diagonal += a * (1.0 - 1.0 / theta);
+                }
+            }
+            if to_diagonal != 0.0 {
+                e.push((row, to_diagonal));
+            }
+        }
+        e.retain(|&(c, _)| c == row || !fixed[c]);
+        diagonal[row] = e.iter().filter(|&&(c, _)| c == row).map(|&(_, a)| a).sum();
+        rows.push_row(e);
+    };
+
+    for j in 0..ny {
+        for i in 0..nx {
+            let (ie, iw) = (g.east(i), g.west(i));
+            let (jn, js) = (g.north(j), g.south(j));
+
+            // x-momentum at the x-face (i, j).
+            e.clear();
+            if fixed[lay.u(i, j)] {
+                e.push((lay.u(i, j), kb));
+            } else {
+                let (m_e, m_w) = (mu[[i, j]], mu[[iw, j]]);
+                e.push((lay.u(ie, j), -cxx * m_e));
+                e.push((lay.u(iw, j), -cxx * m_w));
+                e.push((
+                    lay.u(i, j),
+                    cxx * (m_e + m_w) + pb.mass + at(pb.penalty_u, i, j),
+                ));
+                let mt = node_viscosity(g, mu, i, j + 1);
+                match jn {
+                    Some(jn) => {
+                        e.push((lay.u(i, jn), -mt / (dy * dy)));
+                        e.push((lay.u(i, j), mt / (dy * dy)));
+                        e.push((lay.v(i, jn), -mt * cxy));
+                        e.push((lay.v(iw, jn), mt * cxy));
+                    }
+                    None => e.push((lay.u(i, j), 2.0 * mt / (dy * dy))),
+                }
+                let mb = node_viscosity(g, mu, i, j);
+                match js {
+                    Some(js) => {
+                        e.push((lay.u(i, j), mb / (dy * dy)));
+                        e.push((lay.u(i, js), -mb / (dy * dy)));
+                        e.push((lay.v(i, j), mb * cxy));
+                        e.push((lay.v(iw, j), -mb * cxy));
+                    }
+                    None => e.push((lay.u(i, j), 2.0 * mb / (dy * dy))),
+                }
+                e.push((lay.p(i, j), kc / dx));
+                e.push((lay.p(iw, j), -kc / dx));
+                rhs[lay.u(i, j)] = pb.body_force[0] + at(pb.force_u, i, j);
+            }
+            finish(&mut rows, &mut e, lay.u(i, j));
+            velocity_rows.push(lay.u(i, j) as i32);
+
+            // y-momentum at the y-face (i, j), or the row of a wall or fixed face.
+            e.clear();
+            if fixed[lay.v(i, j)] {
+                e.push((lay.v(i, j), kb));
+            } else {
+                let js = js.expect("an interior y-face has a cell below");
+                let (m_n, m_s) = (mu[[i, j]], mu[[i, js]]);
+                e.push((
+                    lay.v(i, j),
+                    cyy * (m_n + m_s) + pb.mass + at(pb.penalty_v, i, j),
+                ));
+                if let Some(jn) = jn {
+                    e.push((lay.v(i, jn), -cyy * m_n));
+                }
+                e.push((lay.v(i, js), -cyy * m_s));
+                let me = node_viscosity(g, mu, ie, j);
+                e.push((lay.u(ie, j), -me * cxy));
+                e.push((lay.u(ie, js), me * cxy));
+                e.push((lay.v(ie, j), -me / (dx * dx)));
+                e.push((lay.v(i, j), me / (dx * dx)));
+                let mw = node_viscosity(g, mu, i, j);
+                e.push((lay.u(i, j), mw * cxy));
+                e.push((lay.u(i, js), -mw * cxy));
+                e.push((lay.v(i, j), mw / (dx * dx)));
+                e.push((lay.v(iw, j), -mw / (dx * dx)));
+                e.push((lay.p(i, j), kc / dy));
+                e.push((lay.p(i, js), -kc / dy));
+                rhs[lay.v(i, j)] = pb.body_force[1] + at(pb.force_v, i, j);
+            }
+            finish(&mut rows, &mut e, lay.v(i, j));
+            velocity_rows.push(lay.v(i, j) as i32);
+
+            // Continuity of cell (i, j), scaled by K_c: -K_c div u = 0; or a pinned pressure.
+            e.clear();
+            if fixed[lay.p(i, j)] {
+                e.push((lay.p(i, j), -kb));
+            } else {
+                e.push((lay.u(ie, j), -kc / dx));
+                e.push((lay.u(i, j), kc / dx));
+                if let Some(jn) = jn {
+                    e.push((lay.v(i, jn), -kc / dy));
+                }
+                e.push((lay.v(i, j), kc / dy));
+                null_space[lay.p(i, j)] = 1.0;
+            }
+            finish(&mut rows, &mut e, lay.p(i, j));
+            pressure_rows.push(lay.p(i, j) as i32);
+        }
+    }
+    // Schur complement S = -B A^-1 B^T. In the fluid it is spectrally close to the viscous pressure
+    // mass matrix -K_c^2 / mu. Near bodies, walls and wherever drag or mass stiffens the velocity
+    // rows it is smaller: there the diagonal of B diag(A)^-1 B^T says by how much. The estimate is
+    // -K_c^2 / mu times the ratio of that diagonal to its value for the cell's unobstructed viscous
+    // stencil, so it is exactly the mass matrix in the open fluid.
+    for j in 0..ny {
+        for i in 0..nx {
+            if fixed[lay.p(i, j)] {
+                schur_diagonal.push(-kb);
+                continue;
+            }
+            let m = mu[[i, j]];
+            let (ref_u, ref_v) = (
+                2.0 * m * cxx + 2.0 * m / (dy * dy),
+                2.0 * m / (dx * dx) + 2.0 * m * cyy,
+            );
+            let faces = [
+                (Some(lay.u(i, j)), kc / dx, ref_u),
+                (Some(lay.u(g.east(i), j)), kc / dx, ref_u),
+                (Some(lay.v(i, j)), kc / dy, ref_v),
+                (g.north(j).map(|jn| lay.v(i, jn)), kc / dy, ref_v),
+            ];
+            let (mut actual, mut reference) = (0.0, 0.0);
+            for (f, b, a_ref) in faces {
+                reference += b * b / a_ref;
+                if let Some(f) = f.filter(|&f| !fixed[f]) {
+                    actual += b * b / diagonal[f];
+                }
+            }
+            schur_diagonal.push(-kc * kc / m * (actual / reference).max(1e-12));
+        }
+    }
+    AssembledStokes {
+        system: SaddlePointSystem {
+            matrix: rows,
+            rhs,
+            velocity_rows,
+            pressure_rows,
+            schur_diagonal,
+            null_space: Some(null_space),
+        },
+        pressure_scale: kc,
+        pinned_pressure: (0..g.cells()).map(|c| fixed[3 * c + 2]).collect(),
+    }
+}
+
+/// Reads u, v and p back from a solution vector.
+pub fn unpack(grid: &MacGrid, x: &[f64], assembled: &AssembledStokes) -> Flow {
+    let pressure_scale = assembled.pressure_scale;
+    let lay = Layout::new(grid);
+    let (mut u, mut v, mut p) = (grid.zeros(), grid.zeros(), grid.zeros());
+    for j in 0..grid.ny {
+        for i in 0..grid.nx {
+            u[[i, j]] = x[lay.u(i, j)];
+            v[[i, j]] = if grid.v_on_wall(j) {
+                0.0
+            } else {
+                x[lay.v(i, j)]
+            };
+            p[[i, j]] = pressure_scale * x[lay.p(i, j)];
+        }
+    }
+    // The pressure is defined up to a constant: report it with zero mean over the cells where it is
+    // defined, and zero where it is pinned (inside bodies).
+    let pinned = &assembled.pinned_pressure;
+    let free: Vec<f64> = p
+        .t()
+        .iter()
+        .zip(pinned)
+        .filter(|(_, &k)| !k)
+        .map(|(&q, _)| q)
+        .collect();
+    let mean = if free.is_empty() {
+        0.0
+    } else {
+        free.iter().sum::<f64>() / free.len() as f64
+    };
+    for j in 0..grid.ny {
+        for i in 0..grid.nx {
+            p[[i, j]] = if pinned[j * grid.nx + i] {
+                0.0
+            } else {
+                p[[i, j]] - mean
+            };
+        }
+    }
+    Flow { u, v, p }
+}
+
+/// Packs a flow into a solution vector (the initial guess of the next solve).
+pub fn pack(grid: &MacGrid, flow: &Flow, pressure_scale: f64) -> Vec<f64> {
+    let lay = Layout::new(grid);
+    let mut x = vec![0.0; 3 * grid.cells()];
+    for j in 0..grid.ny {
+        for i in 0..grid.nx {
+            x[lay.u(i, j)] = flow.u[[i, j]];
+            x[lay.v(i, j)] = flow.v[[i, j]];
+            x[lay.p(i, j)] = flow.p[[i, j]] / pressure_scale;
+        }
+    }
+    x
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::grid::YBoundary;
+
+    fn problem_matrix(g: &MacGrid, mu: &Array2<f64>, pen: &Array2<f64>) -> AssembledStokes {
+        assemble(&StokesProblem {
+            grid: g,
+            viscosity: mu,
+            mass: 3.0,
+            penalty_u: Some(pen),
+            penalty_v: Some(pen),
+            fixed_u: None,
+            fixed_v: None,
+            boundary: None,
+            body_force: [1.0, 0.0],
+            force_u: None,
+            force_v: None,
+            viscosity_scale: 1.0,
+        })
+    }
+
+    #[test]
+    fn assembly_is_symmetric_for_variable_viscosity() {
+        for yb in [YBoundary::Walls, YBoundary::Periodic] {
+            let g = MacGrid::new(7, 5, 1.3, 0.9, yb);
+            let mut mu = g.zeros();
+            let mut pen = g.zeros();
+            for ((i, j), m) in mu.indexed_iter_mut() {
+                *m = 1.0 + (i * 3 + j * 7) as f64 % 5.0;
+                pen[[i, j]] = if (i + j) % 3 == 0 { 50.0 } else { 0.0 };
+            }
+            let a = problem_matrix(&g, &mu, &pen);
+            assert!(
+                a.system.matrix.asymmetry() < 1e-14,
+                "{yb:?}: {}",
+                a.system.matrix.asymmetry()
+            );
+        }
+    }
+
+    #[test]
+    fn constant_pressure_and_rigid_translation_in_the_kernel() {
+        // Constant pressure is in the null space; with periodic y, no mass and no penalty, so is a
+        // uniform velocity (the full-form viscous term has no effect on rigid translations).
+        let g = MacGrid::new(6, 4, 1.0, 1.0, YBoundary::Periodic);
+        let mu = g.filled(2.0);
+        let a = assemble(&StokesProblem {
+            grid: &g,
+            viscosity: &mu,
+            mass: 0.0,
+            penalty_u: None,
+            penalty_v: None,
+            fixed_u: None,
+            fixed_v: None,
+            boundary: None,
+            body_force: [0.0, 0.0],
+            force_u: None,
+            force_v: None,
+            viscosity_scale: 2.0,
+        });
+        let lay = Layout::new(&g);
+        let mut x = vec![0.0; 3 * g.cells()];
+        for j in 0..g.ny {
+            for i in 0..g.nx {
+                x[lay.u(i, j)] = 0.7;
+                x[lay.v(i, j)] = -0.4;
+                x[lay.p(i, j)] = 1.0;
+            }
+        }
+        let r = a.system.matrix.mul(&x);
+        assert!(
+            r.iter().all(|v| v.abs() < 1e-9),
+            "{:?}",
+            r.iter().cloned().fold(0.0f64, |m, v| m.max(v.abs()))
+        );
+    }
+}

@@ -1,0 +1,436 @@
+//! Scenes: TOML files (unknown keys rejected) with `--set KEY=VALUE` overrides, validated before any
+//! compute starts. Every key has a documented default, so a scene says only what differs.
+
+mod overrides;
+
+pub use overrides::apply_override;
+
+use crate::geometry::Cylinder;
+use crate::grid::{MacGrid, YBoundary};
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+/// The built-in default scene, run by `softbed run` without a scene file.
+pub const DEFAULT_SCENE: &str = include_str!("../../configs/default.toml");
+
+/// The options files shipped in `configs/`, compiled in so a scene can name them from anywhere.
+pub const SHIPPED_OPTIONS: &[(&str, &str)] = &[
+    (
+        "schur_hypre.opts",
+        include_str!("../../configs/schur_hypre.opts"),
+    ),
+    ("lu.opts", include_str!("../../configs/lu.opts")),
+    ("simple.opts", include_str!("../../configs/simple.opts")),
+    (
+        "minres_blockdiag.opts",
+        include_str!("../../configs/minres_blockdiag.opts"),
+    ),
+];
+
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Scene {
+    pub domain: Domain,
+    pub fluid: Fluid,
+    pub drive: Drive,
+    pub solid: Solid,
+    pub cylinders: Vec<Cylinder>,
+    pub solver: Solver,
+    pub output: Output,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Domain {
+    /// Lx, the periodic length along the flow.
+    pub length: f64,
+    /// Ly, the distance between the walls (or the y period).
+    pub height: f64,
+    pub cells_x: usize,
+    pub cells_y: usize,
+    pub y_boundary: YBoundary,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Fluid {
+    pub viscosity: f64,
+    pub density: f64,
+    /// Keep rho (du/dt + div(u u)); false is the Stokes limit.
+    pub inertia: bool,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Drive {
+    /// Delta P across Lx, applied as the uniform body force Delta P / Lx.
+    pub pressure_drop: f64,
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum SolidModel {
+    Rigid,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Solid {
+    pub model: SolidModel,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Solver {
+    /// PETSc options file with the solver recipe; see `configs/*.opts`.
+    pub options_file: String,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Output {
+    /// Write the fields as VTK (ParaView).
+    pub vtk: bool,
+}
+
+impl Default for Domain {
+    fn default() -> Self {
+        Domain {
+            length: 1.0,
+            height: 1.0,
+            cells_x: 64,
+            cells_y: 64,
+            y_boundary: YBoundary::Walls,
+        }
+    }
+}
+impl Default for Fluid {
+    fn default() -> Self {
+        Fluid {
+            viscosity: 1.0,
+            density: 1.0,
+            inertia: false,
+        }
+    }
+}
+impl Default for Drive {
+    fn default() -> Self {
+        Drive { pressure_drop: 1.0 }
+    }
+}
+impl Default for Solid {
+    fn default() -> Self {
+        Solid {
+            model: SolidModel::Rigid,
+        }
+    }
+}
+impl Default for Solver {
+    fn default() -> Self {
+        Solver {
+            options_file: "configs/schur_hypre.opts".into(),
+        }
+    }
+}
+impl Default for Output {
+    fn default() -> Self {
+        Output { vtk: true }
+    }
+}
+
+/// A scene that cannot be used, with where and why.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SceneError {
+    /// The scene file, or `<built-in default scene>`.
+    pub file: String,
+    /// The offending key (dotted path), if one is to blame.
+    pub key: Option<String>,
+    pub message: String,
+}
+
+impl fmt::Display for SceneError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match &self.key {
+            Some(k) => write!(f, "{}: {k}: {}", self.file, self.message),
+            None => write!(f, "{}: {}", self.file, self.message),
+        }
+    }
+}
+
+impl std::error::Error for SceneError {}
+
+/// A scene with where it came from, so relative paths resolve against its folder.
+#[derive(Debug, Clone)]
+pub struct LoadedScene {
+    pub scene: Scene,
+    /// The file it was read from; `None` for the built-in default.
+    pub source: Option<PathBuf>,
+}
+
+impl LoadedScene {
+    pub fn name(&self) -> String {
+        self.source
+            .as_ref()
+            .map_or("<built-in default scene>".into(), |p| {
+                p.display().to_string()
+            })
+    }
+}
+
+/// Reads a scene file (or the built-in default when `path` is `None`), applies `--set` overrides
+/// in order and validates the result.
+pub fn load(path: Option<&Path>, overrides: &[String]) -> Result<LoadedScene, SceneError> {
+    let file = path.map_or("<built-in default scene>".to_string(), |p| {
+        p.display().to_string()
+    });
+    let err = |key: Option<String>, message: String| SceneError {
+        file: file.clone(),
+        key,
+        message,
+    };
+    let text = match path {
+        Some(p) => std::fs::read_to_string(p)
+            .map_err(|e| err(None, format!("cannot read the scene file: {e}")))?,
+        None => DEFAULT_SCENE.to_string(),
+    };
+    let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
+        err(None, format!("not valid TOML: {}", e.message().trim()))
+    })?;
+    for o in overrides {
+        apply_override(&mut table, o).map_err(|m| err(None, format!("--set {o}: {m}")))?;
+    }
+    let scene: Scene = toml::Value::Table(table)
+        .try_into()
+        .map_err(|e: toml::de::Error| err(None, e.message().trim().to_string()))?;
+    validate(&scene).map_err(|(key, message)| err(Some(key), message))?;
+    Ok(LoadedScene {
+        scene,
+        source: path.map(Path::to_path_buf),
+    })
+}
+
+/// Checks every value against its allowed range; returns the key and the reason of the first failure.
+pub fn validate(s: &Scene) -> Result<(), (String, String)> {
+    fn positive(key: &str, v: f64) -> Result<(), (String, String)> {
+        if v.is_finite() && v > 0.0 {
+            Ok(())
+        } else {
+            Err((key.into(), format!("= {v}: must be a finite number > 0")))
+        }
+    }
+    positive("domain.length", s.domain.length)?;
+    positive("domain.height", s.domain.height)?;
+    for (key, n) in [
+        ("domain.cells_x", s.domain.cells_x),
+        ("domain.cells_y", s.domain.cells_y),
+    ] {
+        if !(2..=16384).contains(&n) {
+            return Err((
+                key.into(),
+                format!("= {n}: must be an integer from 2 to 16384"),
+            ));
+        }
+    }
+    let cells = s.domain.cells_x * s.domain.cells_y;
+    if cells > 50_000_000 {
+        return Err((
+            "domain.cells_x".into(),
+            format!("cells_x * cells_y = {cells}: at most 50000000 cells on one process"),
+        ));
+    }
+    positive("fluid.viscosity", s.fluid.viscosity)?;
+    positive("fluid.density", s.fluid.density)?;
+    if !s.drive.pressure_drop.is_finite() {
+        return Err((
+            "drive.pressure_drop".into(),
+            format!("= {}: must be a finite number", s.drive.pressure_drop),
+        ));
+    }
+    if s.fluid.inertia {
+        return Err(("fluid.inertia".into(), "= true: steady rigid scenes are inertia-free Stokes solves; inertia comes with time stepping".into()));
+    }
+    let (lx, ly) = (s.domain.length, s.domain.height);
+    for (k, c) in s.cylinders.iter().enumerate() {
+        let key = |f: &str| format!("cylinders[{k}].{f}");
+        positive(&key("radius"), c.radius)?;
+        if !(c.x.is_finite() && (0.0..lx).contains(&c.x)) {
+            return Err((
+                key("x"),
+                format!(
+                    "= {}: the centre must lie in [0, {lx}) (domain.length)",
+                    c.x
+                ),
+            ));
+        }
+        if !(c.y.is_finite() && (0.0..=ly).contains(&c.y)) {
+            return Err((
+                key("y"),
+                format!(
+                    "= {}: the centre must lie in [0, {ly}] (domain.height)",
+                    c.y
+                ),
+            ));
+        }
+        if s.domain.y_boundary == YBoundary::Walls && (c.y - c.radius < 0.0 || c.y + c.radius > ly)
+        {
+            return Err((
+                key("y"),
+                format!(
+                    "= {} with radius {}: the cylinder crosses a wall (y in [0, {ly}])",
+                    c.y, c.radius
+                ),
+            ));
+        }
+        if 2.0 * c.radius
+            >= lx.min(if s.domain.y_boundary == YBoundary::Periodic {
+                ly
+            } else {
+                f64::INFINITY
+            })
+        {
+            return Err((
+                key("radius"),
+                format!(
+                    "= {}: the cylinder would overlap its own periodic image",
+                    c.radius
+                ),
+            ));
+        }
+    }
+    if s.domain.y_boundary == YBoundary::Periodic && s.cylinders.is_empty() {
+        return Err(("domain.y_boundary".into(), "= \"periodic\" with no cylinders: nothing resists the drive, the flow has no steady state".into()));
+    }
+    if s.solver.options_file.trim().is_empty() {
+        return Err((
+            "solver.options_file".into(),
+            "is empty: name a PETSc options file, e.g. configs/schur_hypre.opts".into(),
+        ));
+    }
+    Ok(())
+}
+
+impl Scene {
+    pub fn grid(&self) -> MacGrid {
+        MacGrid::new(
+            self.domain.cells_x,
+            self.domain.cells_y,
+            self.domain.length,
+            self.domain.height,
+            self.domain.y_boundary,
+        )
+    }
+}
+
+/// Where a scene's options file is: the path as given (relative to the working directory), else
+/// relative to the scene's folder, else a shipped file of that name (compiled in).
+#[derive(Debug, Clone, PartialEq)]
+pub enum OptionsSource {
+    File(PathBuf),
+    Shipped {
+        name: &'static str,
+        text: &'static str,
+    },
+}
+
+pub fn resolve_options_file(scene: &LoadedScene) -> Result<OptionsSource, SceneError> {
+    let given = Path::new(&scene.scene.solver.options_file);
+    let mut tried = vec![given.to_path_buf()];
+    if given.is_file() {
+        return Ok(OptionsSource::File(given.to_path_buf()));
+    }
+    if let Some(dir) = scene.source.as_ref().and_then(|p| p.parent()) {
+        let p = dir.join(given);
+        if p.is_file() {
+            return Ok(OptionsSource::File(p));
+        }
+        tried.push(p);
+    }
+    let file_name = given.file_name().and_then(|f| f.to_str()).unwrap_or("");
+    let in_configs = given
+        .parent()
+        .is_none_or(|p| p.as_os_str().is_empty() || p.ends_with("configs"));
+    if in_configs {
+        if let Some((name, text)) = SHIPPED_OPTIONS.iter().find(|(n, _)| *n == file_name) {
+            return Ok(OptionsSource::Shipped { name, text });
+        }
+    }
+    let tried: Vec<String> = tried.iter().map(|p| p.display().to_string()).collect();
+    let shipped: Vec<&str> = SHIPPED_OPTIONS.iter().map(|(n, _)| *n).collect();
+    Err(SceneError {
+        file: scene.name(),
+        key: Some("solver.options_file".into()),
+        message: format!(
+            "= {:?}: no such file (looked at {}); shipped files are configs/{}",
+            scene.scene.solver.options_file,
+            tried.join(", "),
+            shipped.join(", configs/")
+        ),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn load_str(text: &str, sets: &[&str]) -> Result<Scene, SceneError> {
+        let dir = std::env::temp_dir().join(format!("softbed-scene-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let f = dir.join(format!("s{}.toml", text.len() + sets.len()));
+        std::fs::write(&f, text).unwrap();
+        let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+        load(Some(&f), &sets).map(|l| l.scene)
+    }
+
+    #[test]
+    fn default_scene_is_valid() {
+        let s = load(None, &[]).unwrap();
+        assert!(!s.scene.cylinders.is_empty());
+    }
+
+    #[test]
+    fn unknown_key_is_named() {
+        let e = load_str("[domain]\ncels_x = 4\n", &[]).unwrap_err();
+        assert!(e.to_string().contains("cels_x"), "{e}");
+    }
+
+    #[test]
+    fn bad_values_name_key_and_range() {
+        let e = load_str("[fluid]\nviscosity = -1.0\n", &[]).unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("fluid.viscosity"));
+        assert!(e.message.contains("> 0"), "{e}");
+        let e = load_str("[domain]\ncells_x = 0\n", &[]).unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("domain.cells_x"));
+        let e = load_str("[[cylinders]]\nx = 2.0\ny = 0.5\nradius = 0.1\n", &[]).unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("cylinders[0].x"));
+        let e = load_str("[[cylinders]]\nx = 0.5\ny = 0.95\nradius = 0.1\n", &[]).unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("cylinders[0].y"));
+    }
+
+    #[test]
+    fn malformed_toml_names_the_file() {
+        let e = load_str("[domain\nlength = 1\n", &[]).unwrap_err();
+        assert!(e.to_string().contains(".toml: not valid TOML"), "{e}");
+    }
+
+    #[test]
+    fn overrides_apply_in_order() {
+        let s = load_str(
+            "[drive]\npressure_drop = 2.0\n",
+            &[
+                "drive.pressure_drop=5",
+                "domain.y_boundary=periodic",
+                "cylinders.0.radius=0.3",
+            ],
+        );
+        // cylinders.0 does not exist in this scene.
+        assert!(s.is_err());
+        let s = load_str(
+            "[[cylinders]]\nx = 0.5\ny = 0.5\nradius = 0.1\n",
+            &["drive.pressure_drop=5", "cylinders.0.radius=0.3"],
+        )
+        .unwrap();
+        assert_eq!(s.drive.pressure_drop, 5.0);
+        assert_eq!(s.cylinders[0].radius, 0.3);
+    }
+}

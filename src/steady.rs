@@ -1,0 +1,101 @@
+//! One steady Stokes solve of a scene with rigid bodies: no time stepping.
+
+use crate::analysis::{self, FlowMeasures};
+use crate::geometry::{solid_fraction, Stagger};
+use crate::grid::MacGrid;
+use crate::petsc::{SaddlePointSolver, Session, SolveReport, SolverSetup};
+use crate::physics::{rigid, stokes};
+use crate::scene::Scene;
+use ndarray::Array2;
+use std::time::Instant;
+
+#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+pub struct Timings {
+    /// Geometry and matrix assembly in Rust.
+    pub assembly: f64,
+    /// PETSc matrix creation and preconditioner set-up (KSPSetUp).
+    pub setup: f64,
+    /// KSPSolve.
+    pub solve: f64,
+}
+
+pub struct SteadySolution {
+    pub grid: MacGrid,
+    pub flow: stokes::Flow,
+    /// Fluid fraction at cell centres (1 fluid, 0 solid), from exact area fractions.
+    pub phi: Array2<f64>,
+    pub measures: FlowMeasures,
+    pub permeability: f64,
+    pub report: SolveReport,
+    pub timings: Timings,
+    /// ||b - A x|| / ||b|| of the returned solution, recomputed with PETSc's MatMult.
+    pub true_relative_residual: f64,
+}
+
+/// Assembles and solves the scene's steady Stokes problem with the solver of `setup`.
+pub fn solve(
+    scene: &Scene,
+    session: &Session,
+    setup: &SolverSetup,
+) -> crate::error::Result<SteadySolution> {
+    let t0 = Instant::now();
+    let grid = scene.grid();
+    let mu = scene.fluid.viscosity;
+    let phi = solid_fraction(&grid, &scene.cylinders, Stagger::Cell).mapv(|s| 1.0 - s);
+    let viscosity = grid.filled(mu);
+    let bodies = rigid::RigidBodies::new(&grid, &scene.cylinders);
+    let assembled = stokes::assemble(&stokes::StokesProblem {
+        grid: &grid,
+        viscosity: &viscosity,
+        mass: 0.0,
+        penalty_u: None,
+        penalty_v: None,
+        fixed_u: Some(&bodies.fixed_u),
+        fixed_v: Some(&bodies.fixed_v),
+        boundary: Some(&bodies),
+        body_force: [scene.drive.pressure_drop / scene.domain.length, 0.0],
+        force_u: None,
+        force_v: None,
+        viscosity_scale: mu,
+    });
+    let assembly = t0.elapsed().as_secs_f64();
+
+    let t1 = Instant::now();
+    let mut solver = SaddlePointSolver::new(session, &assembled.system, setup)?;
+    let setup_time = t1.elapsed().as_secs_f64();
+    let t2 = Instant::now();
+    let (x, report) = solver.solve(&assembled.system.rhs, None)?;
+    let solve_time = t2.elapsed().as_secs_f64();
+
+    let bnorm = assembled
+        .system
+        .rhs
+        .iter()
+        .map(|b| b * b)
+        .sum::<f64>()
+        .sqrt();
+    let true_relative_residual =
+        solver.residual_norm(&x, &assembled.system.rhs)? / bnorm.max(f64::MIN_POSITIVE);
+    let flow = stokes::unpack(&grid, &x, &assembled);
+    let measures = analysis::measure(&grid, &flow, &phi);
+    let permeability = analysis::permeability(
+        measures.darcy_flux,
+        mu,
+        scene.domain.length,
+        scene.drive.pressure_drop,
+    );
+    Ok(SteadySolution {
+        grid,
+        flow,
+        phi,
+        measures,
+        permeability,
+        report,
+        timings: Timings {
+            assembly,
+            setup: setup_time,
+            solve: solve_time,
+        },
+        true_relative_residual,
+    })
+}

@@ -1,0 +1,107 @@
+//! Verification cases: each computes quantities with known references and says how far off they
+//! are, against a tolerance whose origin is stated.
+
+mod poiseuille;
+mod rigid_cylinder;
+
+use crate::error::{Error, Result};
+use crate::petsc::Session;
+
+/// One verified quantity.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Check {
+    pub case: String,
+    pub quantity: String,
+    pub value: f64,
+    pub reference: f64,
+    /// Where the reference comes from.
+    pub reference_source: String,
+    pub rel_error: f64,
+    pub tolerance: f64,
+    /// Why this tolerance.
+    pub tolerance_reason: String,
+    pub cells: String,
+    pub wall_seconds: f64,
+    pub pass: bool,
+}
+
+impl Check {
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        case: &str,
+        quantity: String,
+        value: f64,
+        reference: f64,
+        source: &str,
+        tolerance: f64,
+        why: &str,
+        cells: String,
+        wall: f64,
+    ) -> Self {
+        let rel_error = if reference != 0.0 {
+            (value - reference).abs() / reference.abs()
+        } else {
+            value.abs()
+        };
+        Check {
+            case: case.into(),
+            quantity,
+            value,
+            reference,
+            reference_source: source.into(),
+            rel_error,
+            tolerance,
+            tolerance_reason: why.into(),
+            cells,
+            wall_seconds: wall,
+            pass: rel_error <= tolerance,
+        }
+    }
+}
+
+/// How thorough a case is: `Fast` for `cargo test`, `Full` for `softbed verify`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Level {
+    Fast,
+    Full,
+}
+
+pub struct Case {
+    pub name: &'static str,
+    pub about: &'static str,
+    run: fn(&Session, Level) -> Result<Vec<Check>>,
+}
+
+pub const CASES: &[Case] = &[
+    Case {
+        name: "poiseuille",
+        about: "plane channel between walls: exact discrete flux Q(1 + 2/N^2) and second-order convergence to Q",
+        run: poiseuille::run,
+    },
+    Case {
+        name: "rigid-cylinder",
+        about: "rigid cylinder in a periodic cell: every shipped options file gives the direct solver's permeability",
+        run: rigid_cylinder::run,
+    },
+];
+
+/// Runs the named cases (all when `names` is empty).
+pub fn run(session: &Session, names: &[String], level: Level) -> Result<Vec<Check>> {
+    for n in names {
+        if !CASES.iter().any(|c| c.name == n) {
+            let known: Vec<&str> = CASES.iter().map(|c| c.name).collect();
+            return Err(Error::Usage(format!(
+                "unknown verification case `{n}`; cases are: {}",
+                known.join(", ")
+            )));
+        }
+    }
+    let mut out = Vec::new();
+    for case in CASES
+        .iter()
+        .filter(|c| names.is_empty() || names.iter().any(|n| n == c.name))
+    {
+        out.extend((case.run)(session, level)?);
+    }
+    Ok(out)
+}

@@ -1,0 +1,231 @@
+//! The command line as a user meets it: the default scene, outputs, and bad input.
+
+mod common;
+use common::{repo, scratch, softbed, stderr};
+use std::fs;
+
+fn summary(dir: &std::path::Path) -> serde_json::Value {
+    serde_json::from_str(&fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn default_scene_runs_and_writes_its_outputs() {
+    let d = scratch("default");
+    let o = softbed(&["run", "--out", "out"], &d);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s = summary(&d.join("out"));
+    for key in [
+        "darcy_flux",
+        "permeability",
+        "porosity",
+        "pressure_drop",
+        "cells_x",
+        "cells_y",
+        "ksp_iterations",
+        "ksp_reason",
+        "wall_seconds",
+        "max_divergence",
+        "flux_spread",
+    ] {
+        assert!(s.get(key).is_some(), "summary.json lacks {key}");
+    }
+    assert_eq!(s["cells_x"], 256);
+    assert!(s["ksp_reason"].as_str().unwrap().starts_with("CONVERGED"));
+    // A divergence-free flow between walls carries the same flux through every column: the spread
+    // is bounded by the solver's relative tolerance (1e-9), with a factor 100 for the flux sum.
+    assert!(
+        s["flux_spread"].as_f64().unwrap() < 1e-7,
+        "{}",
+        s["flux_spread"]
+    );
+    assert!(
+        s["max_divergence"].as_f64().unwrap() < 1e-6,
+        "{}",
+        s["max_divergence"]
+    );
+    let k = s["permeability"].as_f64().unwrap();
+    let q = s["darcy_flux"].as_f64().unwrap();
+    // k = mu q Lx / Delta P with mu = 1, Lx = 2, Delta P = 1.
+    assert!((k - 2.0 * q).abs() <= 1e-15 * k.abs(), "k {k} q {q}");
+    let vtr = fs::read(d.join("out/fields.vtr")).unwrap();
+    assert!(vtr.starts_with(b"<?xml") && vtr.ends_with(b"</VTKFile>\n"));
+    assert!(fs::read_to_string(d.join("out/petsc_options.txt"))
+        .unwrap()
+        .contains("-pc_fieldsplit_type schur"));
+}
+
+#[test]
+fn options_after_the_double_dash_win_and_unused_ones_are_reported() {
+    let d = scratch("override");
+    let o = softbed(
+        &[
+            "run",
+            "--set",
+            "domain.cells_x=64",
+            "--set",
+            "domain.cells_y=32",
+            "--out",
+            "o",
+            "--",
+            "-ksp_type",
+            "gmres",
+            "-no_such_option",
+            "1",
+        ],
+        &d,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s = summary(&d.join("o"));
+    assert_eq!(s["ksp_type"], "gmres");
+    assert!(stderr(&o).contains("-no_such_option"), "{}", stderr(&o));
+    assert!(s["unused_petsc_options"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|v| v.as_str().unwrap().contains("no_such_option")));
+}
+
+/// Writes `scene` into a scratch folder that already holds a good run in `out/`, runs it, and checks
+/// that it fails with `expect` in its message and leaves the good outputs untouched.
+fn fails_cleanly(name: &str, scene: &str, extra: &[&str], expect: &[&str]) {
+    let d = scratch(name);
+    let good = softbed(
+        &[
+            "run",
+            "--set",
+            "domain.cells_x=32",
+            "--set",
+            "domain.cells_y=16",
+            "--out",
+            "out",
+        ],
+        &d,
+    );
+    assert!(good.status.success(), "{}", stderr(&good));
+    let before = fs::read(d.join("out/summary.json")).unwrap();
+    fs::write(d.join("scene.toml"), scene).unwrap();
+    let mut args = vec!["run", "scene.toml", "--out", "out"];
+    args.extend_from_slice(extra);
+    let o = softbed(&args, &d);
+    assert!(!o.status.success(), "{name}: a bad run exited 0");
+    let err = stderr(&o);
+    for e in expect {
+        assert!(err.contains(e), "{name}: message lacks {e:?}: {err}");
+    }
+    assert_eq!(
+        fs::read(d.join("out/summary.json")).unwrap(),
+        before,
+        "{name}: the earlier summary changed"
+    );
+    let leftovers: Vec<_> = fs::read_dir(d.join("out"))
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
+        .collect();
+    assert!(leftovers.is_empty(), "{name}: temporary files left behind");
+}
+
+#[test]
+fn malformed_toml() {
+    fails_cleanly(
+        "malformed",
+        "[domain\ncells_x = 4\n",
+        &[],
+        &["scene.toml", "not valid TOML"],
+    );
+}
+
+#[test]
+fn unknown_key() {
+    fails_cleanly(
+        "unknown",
+        "[domain]\ncels_x = 4\n",
+        &[],
+        &["scene.toml", "cels_x"],
+    );
+}
+
+#[test]
+fn non_positive_viscosity_cells_and_length() {
+    fails_cleanly(
+        "viscosity",
+        "[fluid]\nviscosity = 0.0\n",
+        &[],
+        &["scene.toml", "fluid.viscosity", "> 0"],
+    );
+    fails_cleanly(
+        "cells",
+        "[domain]\ncells_y = 0\n",
+        &[],
+        &["domain.cells_y", "from 2 to 16384"],
+    );
+    fails_cleanly(
+        "length",
+        "[domain]\nlength = -1.0\n",
+        &[],
+        &["domain.length", "> 0"],
+    );
+}
+
+#[test]
+fn cylinder_outside_the_domain() {
+    fails_cleanly(
+        "outside",
+        "[[cylinders]]\nx = 1.5\ny = 0.5\nradius = 0.1\n",
+        &[],
+        &["cylinders[0].x", "[0, 1)"],
+    );
+    fails_cleanly(
+        "wall",
+        "[[cylinders]]\nx = 0.5\ny = 0.05\nradius = 0.1\n",
+        &[],
+        &["cylinders[0].y", "crosses a wall"],
+    );
+}
+
+#[test]
+fn missing_options_file() {
+    fails_cleanly(
+        "nofile",
+        "[solver]\noptions_file = \"configs/nope.opts\"\n",
+        &[],
+        &["solver.options_file", "nope.opts", "no such file"],
+    );
+}
+
+#[test]
+fn a_solve_that_does_not_converge() {
+    fails_cleanly(
+        "diverged",
+        "[domain]\ncells_x = 64\ncells_y = 32\n[[cylinders]]\nx = 0.5\ny = 0.5\nradius = 0.2\n",
+        &["--", "-ksp_max_it", "2"],
+        &["did not converge", "DIVERGED_ITS", "after 2 iterations"],
+    );
+}
+
+#[test]
+fn bad_override() {
+    fails_cleanly(
+        "override",
+        "",
+        &["--set", "drive.pressure_drop"],
+        &["--set drive.pressure_drop", "KEY=VALUE"],
+    );
+}
+
+#[test]
+fn info_names_the_libraries() {
+    let o = softbed(&["info"], &repo());
+    assert!(o.status.success());
+    let out = String::from_utf8_lossy(&o.stdout);
+    for word in ["PETSc", "hypre", "MPI", "schur_hypre.opts", "poiseuille"] {
+        assert!(out.contains(word), "info lacks {word}: {out}");
+    }
+}
+
+#[test]
+fn verify_fails_on_an_unknown_case() {
+    let o = softbed(&["verify", "no-such-case"], &repo());
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("poiseuille"));
+}

@@ -1,0 +1,35 @@
+//! The verification cases on coarse grids (`softbed verify` runs them at full resolution). Each
+//! check carries its own reference and tolerance; see src/verify/.
+
+use softbed::petsc::Session;
+use softbed::verify::{self, Level};
+
+fn assert_all_pass(case: &str) {
+    let session = Session::get().unwrap();
+    let checks = verify::run(&session, &[case.to_string()], Level::Fast).unwrap();
+    assert!(!checks.is_empty());
+    for c in &checks {
+        assert!(
+            c.pass,
+            "{}: {} = {:e}, reference {:e} ({}), error {:e} > {:e} ({})",
+            c.case,
+            c.quantity,
+            c.value,
+            c.reference,
+            c.reference_source,
+            c.rel_error,
+            c.tolerance,
+            c.tolerance_reason
+        );
+    }
+}
+
+#[test]
+fn poiseuille_exact_on_the_grid_and_second_order() {
+    assert_all_pass("poiseuille");
+}
+
+#[test]
+fn rigid_cylinder_same_permeability_with_every_recipe() {
+    assert_all_pass("rigid-cylinder");
+}
