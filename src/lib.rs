@@ -4,6 +4,7 @@
 //! -> PETSc solve -> analysis -> io. Only `petsc` touches the C library.
 
 pub mod analysis;
+pub mod bench;
 pub mod error;
 pub mod geometry;
 pub mod grid;

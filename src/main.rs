@@ -49,6 +49,27 @@ enum Command {
     },
     /// Print the softbed, PETSc, hypre and MPI versions and the available solver recipes.
     Info,
+    /// Benchmarks (release build): `softbed bench stokes`.
+    Bench {
+        #[command(subcommand)]
+        what: BenchKind,
+    },
+}
+
+#[derive(Subcommand)]
+enum BenchKind {
+    /// One steady solve at N x N cells per recipe, beside PETSc's DMStag ex4 and KSP ex2.
+    Stokes {
+        /// Grid sizes N (cells per side).
+        #[arg(long, value_delimiter = ',', default_value = "128,256,512")]
+        sizes: Vec<usize>,
+        /// Recipes (shipped options files); all by default.
+        #[arg(long, value_delimiter = ',')]
+        recipes: Vec<String>,
+        /// Folder for the runs, the reference builds and bench.md / bench.json.
+        #[arg(long, default_value = "out/bench")]
+        out: PathBuf,
+    },
 }
 
 fn main() -> ExitCode {
@@ -62,6 +83,14 @@ fn main() -> ExitCode {
         } => cmd_run(scene, set, out, petsc),
         Command::Verify { cases, json, fast } => cmd_verify(cases, json, fast),
         Command::Info => cmd_info(),
+        Command::Bench {
+            what:
+                BenchKind::Stokes {
+                    sizes,
+                    recipes,
+                    out,
+                },
+        } => cmd_bench(sizes, recipes, out),
     };
     let finalized = petsc::finalize();
     match (result, finalized) {
@@ -139,6 +168,46 @@ fn cmd_verify(cases: Vec<String>, json: bool, fast: bool) -> softbed::Result<Exi
     } else {
         ExitCode::FAILURE
     })
+}
+
+fn cmd_bench(sizes: Vec<usize>, recipes: Vec<String>, out: PathBuf) -> softbed::Result<ExitCode> {
+    use softbed::bench;
+    if sizes.iter().any(|&n| !(8..=4096).contains(&n)) {
+        return Err(softbed::Error::Usage(format!(
+            "--sizes {sizes:?}: each N must be from 8 to 4096"
+        )));
+    }
+    let recipes = if recipes.is_empty() {
+        bench::default_recipes()
+    } else {
+        recipes
+    };
+    for r in &recipes {
+        if !scene::SHIPPED_OPTIONS.iter().any(|(n, _)| n == r) {
+            return Err(softbed::Error::Usage(format!(
+                "--recipes: {r} is not a shipped options file (see softbed info)"
+            )));
+        }
+    }
+    if cfg!(debug_assertions) {
+        eprintln!(
+            "warning: this is a debug build; benchmark with `cargo run --release -- bench stokes`"
+        );
+    }
+    let rows = bench::stokes(&bench::BenchOptions {
+        sizes,
+        recipes,
+        out: out.clone(),
+    })?;
+    let v = petsc::versions();
+    let text = format!(
+        "# Stokes benchmark\n\nMachine: {}. softbed {}, {}, hypre {}. Scene: configs/bench.toml at N x N cells.\n\n{}",
+        bench::machine(), softbed::version(), v.petsc.trim(), v.hypre, bench::report(&rows)
+    );
+    println!("{text}");
+    softbed::io::write_atomic(&out.join("bench.md"), text.as_bytes())?;
+    softbed::io::write_json(&out.join("bench.json"), &rows)?;
+    Ok(ExitCode::SUCCESS)
 }
 
 fn cmd_info() -> softbed::Result<ExitCode> {

@@ -10,6 +10,9 @@ use std::time::Instant;
 #[derive(Debug, Clone, Default)]
 pub struct SaddlePointSystem {
     pub matrix: SparseRows,
+    /// A matrix of the same pattern class from which a fieldsplit preconditioner builds its blocks
+    /// (it must agree with `matrix` outside the velocity block). Other preconditioners ignore it.
+    pub preconditioner: Option<SparseRows>,
     pub rhs: Vec<f64>,
     /// Global rows of the velocity unknowns (split `u`) and of the pressure unknowns (split `p`).
     pub velocity_rows: Vec<i32>,
@@ -37,6 +40,7 @@ pub struct SaddlePointSolver<'s> {
     session: &'s Session,
     matrix: Matrix<'s>,
     _schur: Option<Matrix<'s>>,
+    pmat: Option<Matrix<'s>>,
     ksp: Ksp<'s>,
     rhs: Vector<'s>,
     solution: Vector<'s>,
@@ -69,7 +73,13 @@ impl<'s> SaddlePointSolver<'s> {
         ksp.set_operators(&matrix, &matrix)?;
         ksp.set_from_options()?;
         let mut schur = None;
+        let mut pmat = None;
         if ksp.pc_type()? == "fieldsplit" {
+            if let Some(p) = &system.preconditioner {
+                let p = Matrix::from_rows(session, p, 0)?;
+                ksp.set_operators(&matrix, &p)?;
+                pmat = Some(p);
+            }
             ksp.set_split("u", &system.velocity_rows)?;
             ksp.set_split("p", &system.pressure_rows)?;
             if ksp.is_schur_fieldsplit()? {
@@ -87,6 +97,7 @@ impl<'s> SaddlePointSolver<'s> {
             session,
             matrix,
             _schur: schur,
+            pmat,
             ksp,
             rhs,
             solution,
@@ -97,6 +108,9 @@ impl<'s> SaddlePointSolver<'s> {
     /// Replaces the matrix values (same pattern); the preconditioner is rebuilt at the next solve.
     pub fn update(&mut self, system: &SaddlePointSystem) -> Result<()> {
         self.matrix.set_values(&system.matrix)?;
+        if let (Some(m), Some(p)) = (&self.pmat, &system.preconditioner) {
+            m.set_values(p)?;
+        }
         if let Some(m) = &self._schur {
             m.set_values(&diagonal_rows(&system.schur_diagonal))?;
         }

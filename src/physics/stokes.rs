@@ -142,32 +142,124 @@ fn fixed_unknowns(pb: &StokesProblem, lay: &Layout) -> Vec<bool> {
     fixed
 }
 
-pub fn assemble(pb: &StokesProblem) -> AssembledStokes {
-    let g = pb.grid;
-    let (nx, ny, dx, dy) = (g.nx, g.ny, g.dx, g.dy);
-    let lay = Layout::new(g);
-    let mu = pb.viscosity;
-    let n = 3 * nx * ny;
-    let kc = pb.viscosity_scale * 2.0 / (dx + dy);
-    let kb = kc * 2.0 / (dx + dy);
-    let at = |a: Option<&Array2<f64>>, i: usize, j: usize| a.map_or(0.0, |a| a[[i, j]]);
-    let fixed = fixed_unknowns(pb, &lay);
+/// The viscous operator of the velocity rows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ViscousForm {
+    /// div(2 mu D(u)): the operator of the equations.
+    Full,
+    /// div(mu grad u) per component: equal to the full form on divergence-free fields for constant
+    /// mu, with no u-v coupling, so that algebraic multigrid sees two scalar problems. Used only to
+    /// build the velocity-block preconditioner.
+    Laplacian,
+}
 
-    let mut rows = SparseRows::with_capacity(n, 17 * n);
-    let mut rhs = vec![0.0; n];
-    let mut velocity_rows = Vec::with_capacity(2 * nx * ny);
-    let mut pressure_rows = Vec::with_capacity(nx * ny);
-    let mut schur_diagonal = Vec::with_capacity(nx * ny);
-    let mut null_space = vec![0.0; n];
-    let mut e: Vec<(usize, f64)> = Vec::with_capacity(16);
-    let (cxx, cyy, cxy) = (2.0 / (dx * dx), 2.0 / (dy * dy), 1.0 / (dx * dy));
-    // Entries in columns of fixed unknowns are dropped (those unknowns are zero), except the
-    // diagonal of a fixed unknown's own row. A fixed neighbour of the same component inside a body
-    // enters through its ghost value u_row (1 - 1/theta): its coefficient moves to the diagonal.
-    let cell_of = |dof: usize| ((dof / 3) % nx, dof / 3 / nx);
-    // Diagonal of each velocity row, for the Schur estimate.
-    let mut diagonal = vec![0.0; n];
-    let mut finish = |rows: &mut SparseRows, e: &mut Vec<(usize, f64)>, row: usize| {
+struct Assembler<'a> {
+    pb: &'a StokesProblem<'a>,
+    lay: Layout,
+    fixed: Vec<bool>,
+    kc: f64,
+    kb: f64,
+}
+
+impl Assembler<'_> {
+    fn drag(&self, a: Option<&Array2<f64>>, i: usize, j: usize) -> f64 {
+        a.map_or(0.0, |a| a[[i, j]])
+    }
+
+    /// x-momentum at the x-face (i, j), before fixed columns are dropped.
+    fn momentum_u(&self, i: usize, j: usize, form: ViscousForm, e: &mut Vec<(usize, f64)>) {
+        let (g, lay, mu) = (self.pb.grid, self.lay, self.pb.viscosity);
+        let (dx, dy) = (g.dx, g.dy);
+        let (ie, iw) = (g.east(i), g.west(i));
+        let full = form == ViscousForm::Full;
+        let cxx = if full { 2.0 } else { 1.0 } / (dx * dx);
+        let cxy = 1.0 / (dx * dy);
+        let (m_e, m_w) = (mu[[i, j]], mu[[iw, j]]);
+        e.push((lay.u(ie, j), -cxx * m_e));
+        e.push((lay.u(iw, j), -cxx * m_w));
+        e.push((
+            lay.u(i, j),
+            cxx * (m_e + m_w) + self.pb.mass + self.drag(self.pb.penalty_u, i, j),
+        ));
+        let mt = node_viscosity(g, mu, i, j + 1);
+        match g.north(j) {
+            Some(jn) => {
+                e.push((lay.u(i, jn), -mt / (dy * dy)));
+                e.push((lay.u(i, j), mt / (dy * dy)));
+                if full {
+                    e.push((lay.v(i, jn), -mt * cxy));
+                    e.push((lay.v(iw, jn), mt * cxy));
+                }
+            }
+            None => e.push((lay.u(i, j), 2.0 * mt / (dy * dy))),
+        }
+        let mb = node_viscosity(g, mu, i, j);
+        match g.south(j) {
+            Some(js) => {
+                e.push((lay.u(i, j), mb / (dy * dy)));
+                e.push((lay.u(i, js), -mb / (dy * dy)));
+                if full {
+                    e.push((lay.v(i, j), mb * cxy));
+                    e.push((lay.v(iw, j), -mb * cxy));
+                }
+            }
+            None => e.push((lay.u(i, j), 2.0 * mb / (dy * dy))),
+        }
+        e.push((lay.p(i, j), self.kc / dx));
+        e.push((lay.p(iw, j), -self.kc / dx));
+    }
+
+    /// y-momentum at the interior y-face (i, j), before fixed columns are dropped.
+    fn momentum_v(&self, i: usize, j: usize, form: ViscousForm, e: &mut Vec<(usize, f64)>) {
+        let (g, lay, mu) = (self.pb.grid, self.lay, self.pb.viscosity);
+        let (dx, dy) = (g.dx, g.dy);
+        let (ie, iw) = (g.east(i), g.west(i));
+        let js = g.south(j).expect("an interior y-face has a cell below");
+        let full = form == ViscousForm::Full;
+        let cyy = if full { 2.0 } else { 1.0 } / (dy * dy);
+        let cxy = 1.0 / (dx * dy);
+        let (m_n, m_s) = (mu[[i, j]], mu[[i, js]]);
+        e.push((
+            lay.v(i, j),
+            cyy * (m_n + m_s) + self.pb.mass + self.drag(self.pb.penalty_v, i, j),
+        ));
+        if let Some(jn) = g.north(j) {
+            e.push((lay.v(i, jn), -cyy * m_n));
+        }
+        e.push((lay.v(i, js), -cyy * m_s));
+        let me = node_viscosity(g, mu, ie, j);
+        let mw = node_viscosity(g, mu, i, j);
+        if full {
+            e.push((lay.u(ie, j), -me * cxy));
+            e.push((lay.u(ie, js), me * cxy));
+            e.push((lay.u(i, j), mw * cxy));
+            e.push((lay.u(i, js), -mw * cxy));
+        }
+        e.push((lay.v(ie, j), -me / (dx * dx)));
+        e.push((lay.v(i, j), me / (dx * dx)));
+        e.push((lay.v(i, j), mw / (dx * dx)));
+        e.push((lay.v(iw, j), -mw / (dx * dx)));
+        e.push((lay.p(i, j), self.kc / dy));
+        e.push((lay.p(i, js), -self.kc / dy));
+    }
+
+    /// Continuity of cell (i, j), scaled by K_c: -K_c div u = 0.
+    fn continuity(&self, i: usize, j: usize, e: &mut Vec<(usize, f64)>) {
+        let (g, lay) = (self.pb.grid, self.lay);
+        e.push((lay.u(g.east(i), j), -self.kc / g.dx));
+        e.push((lay.u(i, j), self.kc / g.dx));
+        if let Some(jn) = g.north(j) {
+            e.push((lay.v(i, jn), -self.kc / g.dy));
+        }
+        e.push((lay.v(i, j), self.kc / g.dy));
+    }
+
+    /// Drops the columns of fixed unknowns (they are zero), except the diagonal of a fixed row. A
+    /// fixed neighbour of the same component inside a body enters through its ghost value
+    /// u_row (1 - 1/theta): its coefficient moves to the diagonal.
+    fn close_row(&self, row: usize, e: &mut Vec<(usize, f64)>) {
+        let (g, fixed) = (self.pb.grid, &self.fixed);
+        let cell_of = |dof: usize| ((dof / 3) % g.nx, dof / 3 / g.nx);
         if !fixed[row] && row % 3 != 2 {
             let comp = if row.is_multiple_of(3) {
                 Component::U
@@ -178,7 +270,8 @@ pub fn assemble(pb: &StokesProblem) -> AssembledStokes {
             for &(c, a) in e.iter() {
                 let wall = comp == Component::V && g.v_on_wall(cell_of(c).1);
                 if c != row && c % 3 == row % 3 && fixed[c] && !wall {
-                    let theta = pb
+                    let theta = self
+                        .pb
                         .boundary
                         .map_or(0.5, |b| b.theta(comp, cell_of(row), cell_of(c)));
                     to_diagonal += a * (1.0 - 1.0 / theta);
@@ -189,138 +282,123 @@ pub fn assemble(pb: &StokesProblem) -> AssembledStokes {
             }
         }
         e.retain(|&(c, _)| c == row || !fixed[c]);
-        diagonal[row] = e.iter().filter(|&&(c, _)| c == row).map(|&(_, a)| a).sum();
-        rows.push_row(e);
+    }
+
+    /// The whole matrix with velocity rows of the given form, and the diagonal of every row.
+    fn matrix(&self, form: ViscousForm) -> (SparseRows, Vec<f64>) {
+        let g = self.pb.grid;
+        let lay = self.lay;
+        let n = 3 * g.cells();
+        let mut rows = SparseRows::with_capacity(n, 17 * n);
+        let mut diagonal = vec![0.0; n];
+        let mut e: Vec<(usize, f64)> = Vec::with_capacity(16);
+        for j in 0..g.ny {
+            for i in 0..g.nx {
+                for row in [lay.u(i, j), lay.v(i, j), lay.p(i, j)] {
+                    e.clear();
+                    if self.fixed[row] {
+                        // Held at zero; a pinned pressure gets the sign of the Schur complement.
+                        e.push((row, if row % 3 == 2 { -self.kb } else { self.kb }));
+                    } else {
+                        match row % 3 {
+                            0 => self.momentum_u(i, j, form, &mut e),
+                            1 => self.momentum_v(i, j, form, &mut e),
+                            _ => self.continuity(i, j, &mut e),
+                        }
+                    }
+                    self.close_row(row, &mut e);
+                    rows.push_row(&mut e);
+                    let (cols, vals) = rows.row(row);
+                    diagonal[row] = cols.binary_search(&(row as i32)).map_or(0.0, |k| vals[k]);
+                }
+            }
+        }
+        (rows, diagonal)
+    }
+
+    /// Schur complement S = -B A^-1 B^T. In the fluid it is spectrally close to the viscous pressure
+    /// mass matrix -K_c^2 / mu. Near bodies and walls, and wherever drag or mass stiffens the velocity
+    /// rows, it is smaller: there the diagonal of B diag(A)^-1 B^T says by how much. The estimate is
+    /// -K_c^2 / mu times the ratio of that diagonal to its value for the cell's unobstructed viscous
+    /// stencil, so it is exactly the mass matrix in the open fluid.
+    fn schur_diagonal(&self, diagonal: &[f64]) -> Vec<f64> {
+        let (g, lay, mu, kc) = (self.pb.grid, self.lay, self.pb.viscosity, self.kc);
+        let (dx, dy) = (g.dx, g.dy);
+        let mut out = Vec::with_capacity(g.cells());
+        for j in 0..g.ny {
+            for i in 0..g.nx {
+                if self.fixed[lay.p(i, j)] {
+                    out.push(-self.kb);
+                    continue;
+                }
+                let m = mu[[i, j]];
+                let (ref_u, ref_v) = (
+                    4.0 * m / (dx * dx) + 2.0 * m / (dy * dy),
+                    2.0 * m / (dx * dx) + 4.0 * m / (dy * dy),
+                );
+                let faces = [
+                    (Some(lay.u(i, j)), kc / dx, ref_u),
+                    (Some(lay.u(g.east(i), j)), kc / dx, ref_u),
+                    (Some(lay.v(i, j)), kc / dy, ref_v),
+                    (g.north(j).map(|jn| lay.v(i, jn)), kc / dy, ref_v),
+                ];
+                let (mut actual, mut reference) = (0.0, 0.0);
+                for (f, b, a_ref) in faces {
+                    reference += b * b / a_ref;
+                    if let Some(f) = f.filter(|&f| !self.fixed[f]) {
+                        actual += b * b / diagonal[f];
+                    }
+                }
+                out.push(-kc * kc / m * (actual / reference).max(1e-12));
+            }
+        }
+        out
+    }
+}
+
+/// Assembles the system; with `preconditioner`, also the Laplacian-form matrix from which the
+/// velocity-block preconditioner is built (used by fieldsplit recipes only).
+pub fn assemble(pb: &StokesProblem, preconditioner: bool) -> AssembledStokes {
+    let g = pb.grid;
+    let lay = Layout::new(g);
+    let kc = pb.viscosity_scale * 2.0 / (g.dx + g.dy);
+    let asm = Assembler {
+        pb,
+        lay,
+        fixed: fixed_unknowns(pb, &lay),
+        kc,
+        kb: kc * 2.0 / (g.dx + g.dy),
     };
-
-    for j in 0..ny {
-        for i in 0..nx {
-            let (ie, iw) = (g.east(i), g.west(i));
-            let (jn, js) = (g.north(j), g.south(j));
-
-            // x-momentum at the x-face (i, j).
-            e.clear();
-            if fixed[lay.u(i, j)] {
-                e.push((lay.u(i, j), kb));
-            } else {
-                let (m_e, m_w) = (mu[[i, j]], mu[[iw, j]]);
-                e.push((lay.u(ie, j), -cxx * m_e));
-                e.push((lay.u(iw, j), -cxx * m_w));
-                e.push((
-                    lay.u(i, j),
-                    cxx * (m_e + m_w) + pb.mass + at(pb.penalty_u, i, j),
-                ));
-                let mt = node_viscosity(g, mu, i, j + 1);
-                match jn {
-                    Some(jn) => {
-                        e.push((lay.u(i, jn), -mt / (dy * dy)));
-                        e.push((lay.u(i, j), mt / (dy * dy)));
-                        e.push((lay.v(i, jn), -mt * cxy));
-                        e.push((lay.v(iw, jn), mt * cxy));
-                    }
-                    None => e.push((lay.u(i, j), 2.0 * mt / (dy * dy))),
-                }
-                let mb = node_viscosity(g, mu, i, j);
-                match js {
-                    Some(js) => {
-                        e.push((lay.u(i, j), mb / (dy * dy)));
-                        e.push((lay.u(i, js), -mb / (dy * dy)));
-                        e.push((lay.v(i, j), mb * cxy));
-                        e.push((lay.v(iw, j), -mb * cxy));
-                    }
-                    None => e.push((lay.u(i, j), 2.0 * mb / (dy * dy))),
-                }
-                e.push((lay.p(i, j), kc / dx));
-                e.push((lay.p(iw, j), -kc / dx));
-                rhs[lay.u(i, j)] = pb.body_force[0] + at(pb.force_u, i, j);
+    let (matrix, diagonal) = asm.matrix(ViscousForm::Full);
+    let schur_diagonal = asm.schur_diagonal(&diagonal);
+    let n = 3 * g.cells();
+    let (mut rhs, mut null_space) = (vec![0.0; n], vec![0.0; n]);
+    let (mut velocity_rows, mut pressure_rows) = (
+        Vec::with_capacity(2 * g.cells()),
+        Vec::with_capacity(g.cells()),
+    );
+    let at = |a: Option<&Array2<f64>>, i: usize, j: usize| a.map_or(0.0, |a| a[[i, j]]);
+    for j in 0..g.ny {
+        for i in 0..g.nx {
+            let (u, v, p) = (lay.u(i, j), lay.v(i, j), lay.p(i, j));
+            if !asm.fixed[u] {
+                rhs[u] = pb.body_force[0] + at(pb.force_u, i, j);
             }
-            finish(&mut rows, &mut e, lay.u(i, j));
-            velocity_rows.push(lay.u(i, j) as i32);
-
-            // y-momentum at the y-face (i, j), or the row of a wall or fixed face.
-            e.clear();
-            if fixed[lay.v(i, j)] {
-                e.push((lay.v(i, j), kb));
-            } else {
-                let js = js.expect("an interior y-face has a cell below");
-                let (m_n, m_s) = (mu[[i, j]], mu[[i, js]]);
-                e.push((
-                    lay.v(i, j),
-                    cyy * (m_n + m_s) + pb.mass + at(pb.penalty_v, i, j),
-                ));
-                if let Some(jn) = jn {
-                    e.push((lay.v(i, jn), -cyy * m_n));
-                }
-                e.push((lay.v(i, js), -cyy * m_s));
-                let me = node_viscosity(g, mu, ie, j);
-                e.push((lay.u(ie, j), -me * cxy));
-                e.push((lay.u(ie, js), me * cxy));
-                e.push((lay.v(ie, j), -me / (dx * dx)));
-                e.push((lay.v(i, j), me / (dx * dx)));
-                let mw = node_viscosity(g, mu, i, j);
-                e.push((lay.u(i, j), mw * cxy));
-                e.push((lay.u(i, js), -mw * cxy));
-                e.push((lay.v(i, j), mw / (dx * dx)));
-                e.push((lay.v(iw, j), -mw / (dx * dx)));
-                e.push((lay.p(i, j), kc / dy));
-                e.push((lay.p(i, js), -kc / dy));
-                rhs[lay.v(i, j)] = pb.body_force[1] + at(pb.force_v, i, j);
+            if !asm.fixed[v] {
+                rhs[v] = pb.body_force[1] + at(pb.force_v, i, j);
             }
-            finish(&mut rows, &mut e, lay.v(i, j));
-            velocity_rows.push(lay.v(i, j) as i32);
-
-            // Continuity of cell (i, j), scaled by K_c: -K_c div u = 0; or a pinned pressure.
-            e.clear();
-            if fixed[lay.p(i, j)] {
-                e.push((lay.p(i, j), -kb));
-            } else {
-                e.push((lay.u(ie, j), -kc / dx));
-                e.push((lay.u(i, j), kc / dx));
-                if let Some(jn) = jn {
-                    e.push((lay.v(i, jn), -kc / dy));
-                }
-                e.push((lay.v(i, j), kc / dy));
-                null_space[lay.p(i, j)] = 1.0;
+            if !asm.fixed[p] {
+                null_space[p] = 1.0;
             }
-            finish(&mut rows, &mut e, lay.p(i, j));
-            pressure_rows.push(lay.p(i, j) as i32);
+            velocity_rows.extend([u as i32, v as i32]);
+            pressure_rows.push(p as i32);
         }
     }
-    // Schur complement S = -B A^-1 B^T. In the fluid it is spectrally close to the viscous pressure
-    // mass matrix -K_c^2 / mu. Near bodies, walls and wherever drag or mass stiffens the velocity
-    // rows it is smaller: there the diagonal of B diag(A)^-1 B^T says by how much. The estimate is
-    // -K_c^2 / mu times the ratio of that diagonal to its value for the cell's unobstructed viscous
-    // stencil, so it is exactly the mass matrix in the open fluid.
-    for j in 0..ny {
-        for i in 0..nx {
-            if fixed[lay.p(i, j)] {
-                schur_diagonal.push(-kb);
-                continue;
-            }
-            let m = mu[[i, j]];
-            let (ref_u, ref_v) = (
-                2.0 * m * cxx + 2.0 * m / (dy * dy),
-                2.0 * m / (dx * dx) + 2.0 * m * cyy,
-            );
-            let faces = [
-                (Some(lay.u(i, j)), kc / dx, ref_u),
-                (Some(lay.u(g.east(i), j)), kc / dx, ref_u),
-                (Some(lay.v(i, j)), kc / dy, ref_v),
-                (g.north(j).map(|jn| lay.v(i, jn)), kc / dy, ref_v),
-            ];
-            let (mut actual, mut reference) = (0.0, 0.0);
-            for (f, b, a_ref) in faces {
-                reference += b * b / a_ref;
-                if let Some(f) = f.filter(|&f| !fixed[f]) {
-                    actual += b * b / diagonal[f];
-                }
-            }
-            schur_diagonal.push(-kc * kc / m * (actual / reference).max(1e-12));
-        }
-    }
+    let preconditioner = preconditioner.then(|| asm.matrix(ViscousForm::Laplacian).0);
     AssembledStokes {
         system: SaddlePointSystem {
-            matrix: rows,
+            matrix,
+            preconditioner,
             rhs,
             velocity_rows,
             pressure_rows,
@@ -328,7 +406,7 @@ pub fn assemble(pb: &StokesProblem) -> AssembledStokes {
             null_space: Some(null_space),
         },
         pressure_scale: kc,
-        pinned_pressure: (0..g.cells()).map(|c| fixed[3 * c + 2]).collect(),
+        pinned_pressure: (0..g.cells()).map(|c| asm.fixed[3 * c + 2]).collect(),
     }
 }
 
@@ -395,20 +473,23 @@ mod tests {
     use crate::grid::YBoundary;
 
     fn problem_matrix(g: &MacGrid, mu: &Array2<f64>, pen: &Array2<f64>) -> AssembledStokes {
-        assemble(&StokesProblem {
-            grid: g,
-            viscosity: mu,
-            mass: 3.0,
-            penalty_u: Some(pen),
-            penalty_v: Some(pen),
-            fixed_u: None,
-            fixed_v: None,
-            boundary: None,
-            body_force: [1.0, 0.0],
-            force_u: None,
-            force_v: None,
-            viscosity_scale: 1.0,
-        })
+        assemble(
+            &StokesProblem {
+                grid: g,
+                viscosity: mu,
+                mass: 3.0,
+                penalty_u: Some(pen),
+                penalty_v: Some(pen),
+                fixed_u: None,
+                fixed_v: None,
+                boundary: None,
+                body_force: [1.0, 0.0],
+                force_u: None,
+                force_v: None,
+                viscosity_scale: 1.0,
+            },
+            true,
+        )
     }
 
     #[test]
@@ -427,6 +508,8 @@ mod tests {
                 "{yb:?}: {}",
                 a.system.matrix.asymmetry()
             );
+            let p = a.system.preconditioner.unwrap();
+            assert!(p.asymmetry() < 1e-14, "{yb:?}: {}", p.asymmetry());
         }
     }
 
@@ -436,20 +519,23 @@ mod tests {
         // uniform velocity (the full-form viscous term has no effect on rigid translations).
         let g = MacGrid::new(6, 4, 1.0, 1.0, YBoundary::Periodic);
         let mu = g.filled(2.0);
-        let a = assemble(&StokesProblem {
-            grid: &g,
-            viscosity: &mu,
-            mass: 0.0,
-            penalty_u: None,
-            penalty_v: None,
-            fixed_u: None,
-            fixed_v: None,
-            boundary: None,
-            body_force: [0.0, 0.0],
-            force_u: None,
-            force_v: None,
-            viscosity_scale: 2.0,
-        });
+        let a = assemble(
+            &StokesProblem {
+                grid: &g,
+                viscosity: &mu,
+                mass: 0.0,
+                penalty_u: None,
+                penalty_v: None,
+                fixed_u: None,
+                fixed_v: None,
+                boundary: None,
+                body_force: [0.0, 0.0],
+                force_u: None,
+                force_v: None,
+                viscosity_scale: 2.0,
+            },
+            false,
+        );
         let lay = Layout::new(&g);
         let mut x = vec![0.0; 3 * g.cells()];
         for j in 0..g.ny {
@@ -465,5 +551,104 @@ mod tests {
             "{:?}",
             r.iter().cloned().fold(0.0f64, |m, v| m.max(v.abs()))
         );
+    }
+
+    #[test]
+    fn rigid_bodies_keep_the_matrix_symmetric() {
+        use crate::geometry::Cylinder;
+        use crate::physics::rigid::RigidBodies;
+        let g = MacGrid::new(24, 16, 1.5, 1.0, YBoundary::Walls);
+        let bodies = RigidBodies::new(
+            &g,
+            &[
+                Cylinder {
+                    x: 0.1,
+                    y: 0.45,
+                    radius: 0.27,
+                },
+                Cylinder {
+                    x: 0.9,
+                    y: 0.6,
+                    radius: 0.2,
+                },
+            ],
+        );
+        let mu = g.filled(1.5);
+        let a = assemble(
+            &StokesProblem {
+                grid: &g,
+                viscosity: &mu,
+                mass: 0.0,
+                penalty_u: None,
+                penalty_v: None,
+                fixed_u: Some(&bodies.fixed_u),
+                fixed_v: Some(&bodies.fixed_v),
+                boundary: Some(&bodies),
+                body_force: [1.0, 0.0],
+                force_u: None,
+                force_v: None,
+                viscosity_scale: 1.5,
+            },
+            true,
+        );
+        assert!(a.pinned_pressure.iter().any(|&p| p));
+        assert!(
+            a.system.matrix.asymmetry() < 1e-14,
+            "{}",
+            a.system.matrix.asymmetry()
+        );
+        assert!(a.system.preconditioner.unwrap().asymmetry() < 1e-14);
+    }
+
+    #[test]
+    fn laplacian_form_equals_full_form_on_divergence_free_fields() {
+        // u = d psi/dy, v = -d psi/dx from a streamfunction at the nodes is discretely
+        // divergence-free; for constant mu the two forms then give the same velocity rows.
+        let g = MacGrid::new(12, 10, 1.0, 0.8, YBoundary::Periodic);
+        let mu = g.filled(0.7);
+        let a = assemble(
+            &StokesProblem {
+                grid: &g,
+                viscosity: &mu,
+                mass: 0.0,
+                penalty_u: None,
+                penalty_v: None,
+                fixed_u: None,
+                fixed_v: None,
+                boundary: None,
+                body_force: [0.0, 0.0],
+                force_u: None,
+                force_v: None,
+                viscosity_scale: 0.7,
+            },
+            true,
+        );
+        let psi = |i: usize, j: usize| {
+            let (x, y) = (i as f64 * g.dx, j as f64 * g.dy);
+            (2.0 * std::f64::consts::PI * x).sin() * (2.0 * std::f64::consts::PI * y / 0.8).cos()
+                + (x + 0.3 * y).cos().powi(0)
+        };
+        let lay = Layout::new(&g);
+        let mut x = vec![0.0; 3 * g.cells()];
+        for j in 0..g.ny {
+            for i in 0..g.nx {
+                let jn = g.north(j).unwrap();
+                x[lay.u(i, j)] = (psi(i, jn) - psi(i, j)) / g.dy;
+                x[lay.v(i, j)] = -(psi(g.east(i), j) - psi(i, j)) / g.dx;
+            }
+        }
+        let (full, lap) = (
+            a.system.matrix.mul(&x),
+            a.system.preconditioner.unwrap().mul(&x),
+        );
+        let scale = full.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        for r in a.system.velocity_rows.iter().map(|&r| r as usize) {
+            assert!(
+                (full[r] - lap[r]).abs() <= 1e-12 * scale,
+                "row {r}: {} vs {}",
+                full[r],
+                lap[r]
+            );
+        }
     }
 }

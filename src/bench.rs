@@ -1,0 +1,330 @@
+//! `softbed bench stokes`: one steady solve of the benchmark scene (`configs/bench.toml`) at N x N
+//! cells for each shipped recipe, timed as whole processes, side by side with PETSc's own DMStag
+//! ex4 (variable-viscosity Stokes on a staggered grid) and KSP ex2 (5-point Poisson, CG + BoomerAMG),
+//! both built from the examples that come with PETSc, on the same number of cells in the same run.
+
+use crate::error::{Error, Result};
+use crate::io;
+use crate::scene::SHIPPED_OPTIONS;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Instant;
+
+pub const BENCH_SCENE: &str = include_str!("../configs/bench.toml");
+
+/// ex4 option sets from its TEST block (isoviscous, nondimensional, multigrid on the faces), run
+/// with the tolerance of softbed's iterative recipes; the faster one is the reference.
+const EX4_OPTION_SETS: &[(&str, &str)] = &[
+    (
+        "isovisc_nondim_abf_mg",
+        "-dim 2 -coefficients layers -nondimensional 1 -isoviscous -pc_type fieldsplit -pc_fieldsplit_type schur \
+         -fieldsplit_element_ksp_type preonly -pc_fieldsplit_detect_saddle_point false -fieldsplit_face_pc_type mg \
+         -fieldsplit_face_pc_mg_levels 3 -fieldsplit_face_pc_mg_galerkin -ksp_type fgmres -fieldsplit_element_pc_type none \
+         -fieldsplit_face_mg_levels_ksp_max_it 6 -pc_fieldsplit_schur_fact_type upper",
+    ),
+    (
+        "isovisc_nondim_abf_mg_2",
+        "-dim 2 -coefficients layers -nondimensional -isoviscous -eta1 1.0 -ksp_type fgmres -pc_type fieldsplit \
+         -pc_fieldsplit_type schur -pc_fieldsplit_schur_fact_type upper -build_auxiliary_operator \
+         -fieldsplit_element_ksp_type preonly -fieldsplit_element_pc_type jacobi -fieldsplit_face_pc_type mg \
+         -fieldsplit_face_pc_mg_levels 3 -fieldsplit_face_pc_mg_galerkin -fieldsplit_face_mg_levels_pc_type jacobi \
+         -fieldsplit_face_mg_levels_ksp_type chebyshev",
+    ),
+];
+
+pub struct BenchOptions {
+    pub sizes: Vec<usize>,
+    pub recipes: Vec<String>,
+    pub out: PathBuf,
+}
+
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Row {
+    pub cells: usize,
+    pub unknowns: usize,
+    pub solver: String,
+    pub iterations: Option<usize>,
+    /// KSPSolve (softbed) or the whole process (references).
+    pub solve_seconds: Option<f64>,
+    pub process_seconds: f64,
+    pub status: String,
+}
+
+fn petsc_examples() -> Option<PathBuf> {
+    let mut roots: Vec<PathBuf> = Vec::new();
+    if let Ok(d) = std::env::var("PETSC_DIR") {
+        roots.push(PathBuf::from(d).join("share/petsc/examples/src"));
+    }
+    if let Ok(entries) = std::fs::read_dir("/usr/share/petsc") {
+        for e in entries.flatten() {
+            roots.push(e.path().join("share/petsc/examples/src"));
+        }
+    }
+    roots
+        .into_iter()
+        .find(|r| r.join("dm/impls/stag/tutorials/ex4.c").is_file())
+}
+
+/// Builds a PETSc example with mpicc and PETSc's pkg-config flags, into `dir`.
+fn build_example(src: &Path, dir: &Path, name: &str) -> Result<PathBuf> {
+    let exe = dir.join(name);
+    let flags = Command::new("pkg-config")
+        .args(["--cflags", "--libs", "PETSc"])
+        .output()
+        .map_err(|e| Error::io("pkg-config", e))?;
+    let flags = String::from_utf8_lossy(&flags.stdout).to_string();
+    let out = Command::new("mpicc")
+        .arg("-O2")
+        .arg(src)
+        .arg("-o")
+        .arg(&exe)
+        .args(flags.split_whitespace())
+        .arg("-lm")
+        .output()
+        .map_err(|e| Error::io("mpicc", e))?;
+    if !out.status.success() {
+        return Err(Error::Usage(format!(
+            "mpicc {}: {}",
+            src.display(),
+            String::from_utf8_lossy(&out.stderr)
+        )));
+    }
+    Ok(exe)
+}
+
+/// Runs a command and returns (seconds, stdout, success).
+fn timed(cmd: &mut Command) -> Result<(f64, String, bool)> {
+    let t = Instant::now();
+    let out = cmd.output().map_err(|e| Error::io(format!("{cmd:?}"), e))?;
+    let secs = t.elapsed().as_secs_f64();
+    let text =
+        String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
+    Ok((secs, text, out.status.success()))
+}
+
+fn iterations_in(text: &str) -> Option<usize> {
+    text.lines()
+        .rev()
+        .find_map(|l| l.split("iterations ").nth(1))
+        .and_then(|s| s.split_whitespace().next())
+        .and_then(|n| n.parse().ok())
+}
+
+pub fn stokes(opts: &BenchOptions) -> Result<Vec<Row>> {
+    std::fs::create_dir_all(&opts.out).map_err(|e| Error::io(&opts.out, e))?;
+    let scene = opts.out.join("bench.toml");
+    io::write_atomic(&scene, BENCH_SCENE.as_bytes())?;
+    let me = std::env::current_exe().map_err(|e| Error::io("softbed executable", e))?;
+    let examples = petsc_examples();
+    let (ex4, ex2) = match &examples {
+        Some(src) => {
+            eprintln!(
+                "building PETSc's DMStag ex4 and KSP ex2 from {}",
+                src.display()
+            );
+            (
+                Some(build_example(
+                    &src.join("dm/impls/stag/tutorials/ex4.c"),
+                    &opts.out,
+                    "ex4",
+                )?),
+                Some(build_example(
+                    &src.join("ksp/ksp/tutorials/ex2.c"),
+                    &opts.out,
+                    "ex2",
+                )?),
+            )
+        }
+        None => {
+            eprintln!("warning: PETSc's examples were not found (Debian: libpetsc3.18-dev-examples); no reference runs");
+            (None, None)
+        }
+    };
+    let mut rows = Vec::new();
+    for &n in &opts.sizes {
+        for recipe in &opts.recipes {
+            let run_dir = opts.out.join(format!("run-{n}-{recipe}"));
+            eprintln!("softbed {n}x{n} {recipe} ...");
+            let (secs, text, ok) = timed(
+                Command::new(&me)
+                    .arg("run")
+                    .arg(&scene)
+                    .args([
+                        "--set",
+                        &format!("domain.cells_x={n}"),
+                        "--set",
+                        &format!("domain.cells_y={n}"),
+                        "--set",
+                        &format!("solver.options_file=configs/{recipe}"),
+                        "--out",
+                    ])
+                    .arg(&run_dir),
+            )?;
+            let summary: Option<serde_json::Value> =
+                std::fs::read_to_string(run_dir.join("summary.json"))
+                    .ok()
+                    .and_then(|s| serde_json::from_str(&s).ok());
+            rows.push(Row {
+                cells: n * n,
+                unknowns: 3 * n * n,
+                solver: format!("softbed {recipe}"),
+                iterations: summary
+                    .as_ref()
+                    .and_then(|s| s["ksp_iterations"].as_u64())
+                    .map(|v| v as usize),
+                solve_seconds: summary
+                    .as_ref()
+                    .and_then(|s| s["timings"]["solve"].as_f64()),
+                process_seconds: secs,
+                status: if ok {
+                    "converged".into()
+                } else {
+                    text.lines().last().unwrap_or("failed").to_string()
+                },
+            });
+        }
+        if let Some(ex4) = &ex4 {
+            let mut best: Option<Row> = None;
+            for (name, args) in EX4_OPTION_SETS {
+                eprintln!("ex4 {n}x{n} {name} ...");
+                let (secs, text, ok) =
+                    timed(Command::new(ex4).args(args.split_whitespace()).args([
+                        "-stag_grid_x",
+                        &n.to_string(),
+                        "-stag_grid_y",
+                        &n.to_string(),
+                        "-ksp_rtol",
+                        "1e-9",
+                        "-ksp_converged_reason",
+                    ]))?;
+                let row = Row {
+                    cells: n * n,
+                    unknowns: 3 * n * n,
+                    solver: format!("PETSc DMStag ex4 ({name})"),
+                    iterations: iterations_in(&text),
+                    solve_seconds: None,
+                    process_seconds: secs,
+                    status: if ok && text.contains("CONVERGED") {
+                        "converged".into()
+                    } else {
+                        "failed".into()
+                    },
+                };
+                if row.status == "converged"
+                    && best
+                        .as_ref()
+                        .is_none_or(|b| row.process_seconds < b.process_seconds)
+                {
+                    best = Some(row);
+                }
+            }
+            rows.extend(best);
+        }
+        if let Some(ex2) = &ex2 {
+            eprintln!("ex2 {n}x{n} ...");
+            let (secs, text, ok) = timed(Command::new(ex2).args([
+                "-m",
+                &n.to_string(),
+                "-n",
+                &n.to_string(),
+                "-ksp_type",
+                "cg",
+                "-pc_type",
+                "hypre",
+                "-pc_hypre_type",
+                "boomeramg",
+                "-ksp_rtol",
+                "1e-8",
+                "-ksp_converged_reason",
+            ]))?;
+            rows.push(Row {
+                cells: n * n,
+                unknowns: n * n,
+                solver: "PETSc KSP ex2 (Poisson, CG + BoomerAMG)".into(),
+                iterations: iterations_in(&text),
+                solve_seconds: None,
+                process_seconds: secs,
+                status: if ok {
+                    "converged".into()
+                } else {
+                    "failed".into()
+                },
+            });
+        }
+    }
+    Ok(rows)
+}
+
+/// The table as Markdown, with the ratios to the references at the same size and the fitted
+/// exponent of cost against cells for each recipe.
+pub fn report(rows: &[Row]) -> String {
+    let mut s = String::from("| cells | unknowns | solver | iterations | KSPSolve s | process s | / ex4 | / ex2 | status |\n|---|---|---|---|---|---|---|---|---|\n");
+    let reference = |cells: usize, key: &str| {
+        rows.iter()
+            .find(|r| r.cells == cells && r.solver.contains(key) && r.status == "converged")
+            .map(|r| r.process_seconds)
+    };
+    for r in rows {
+        let ratio = |key: &str| match (r.solver.starts_with("softbed"), reference(r.cells, key)) {
+            (true, Some(t)) => format!("{:.2}", r.process_seconds / t),
+            _ => "".into(),
+        };
+        s.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {:.2} | {} | {} | {} |\n",
+            r.cells,
+            r.unknowns,
+            r.solver,
+            r.iterations.map_or("".into(), |i| i.to_string()),
+            r.solve_seconds.map_or("".into(), |t| format!("{t:.2}")),
+            r.process_seconds,
+            ratio("ex4"),
+            ratio("ex2"),
+            r.status
+        ));
+    }
+    let mut solvers: Vec<&str> = rows.iter().map(|r| r.solver.as_str()).collect();
+    solvers.dedup();
+    solvers.sort();
+    solvers.dedup();
+    s.push_str("\nCost against cells, fitted t ~ cells^a over the sizes run (process time):\n\n");
+    for name in solvers {
+        let pts: Vec<(f64, f64)> = rows
+            .iter()
+            .filter(|r| r.solver == name && r.status == "converged")
+            .map(|r| ((r.cells as f64).ln(), r.process_seconds.ln()))
+            .collect();
+        if pts.len() >= 2 {
+            let n = pts.len() as f64;
+            let (mx, my) = (
+                pts.iter().map(|p| p.0).sum::<f64>() / n,
+                pts.iter().map(|p| p.1).sum::<f64>() / n,
+            );
+            let a = pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum::<f64>()
+                / pts.iter().map(|p| (p.0 - mx).powi(2)).sum::<f64>();
+            s.push_str(&format!("- {name}: a = {a:.2}\n"));
+        }
+    }
+    s
+}
+
+pub fn default_recipes() -> Vec<String> {
+    SHIPPED_OPTIONS.iter().map(|(n, _)| n.to_string()).collect()
+}
+
+/// Cores and memory of this machine, for the report.
+pub fn machine() -> String {
+    let cores = std::thread::available_parallelism().map_or(0, |n| n.get());
+    let mem = std::fs::read_to_string("/proc/meminfo")
+        .ok()
+        .and_then(|m| {
+            m.lines().find(|l| l.starts_with("MemTotal")).map(|l| {
+                l.split_whitespace()
+                    .nth(1)
+                    .unwrap_or("0")
+                    .parse::<f64>()
+                    .unwrap_or(0.0)
+            })
+        })
+        .map_or("?".into(), |kb| format!("{:.1} GiB", kb / 1048576.0));
+    format!("{cores} cores, {mem}")
+}
