@@ -49,6 +49,18 @@ enum Command {
     },
     /// Print the softbed, PETSc, hypre and MPI versions and the available solver recipes.
     Info,
+    /// The paper's theory: Winkler channel f(beta), honeycomb networks, effective medium, harmonic mean.
+    Theory {
+        /// Print the whole report as JSON.
+        #[arg(long)]
+        json: bool,
+        /// Write the channel table (beta, f, K/K0 closed form, ODE, each-wall variant) as CSV.
+        #[arg(long, value_name = "FILE")]
+        csv: Option<PathBuf>,
+        /// Write a PNG of K/K0 = 12 f(beta) against beta (the theory curve of k / K_t).
+        #[arg(long, value_name = "FILE")]
+        png: Option<PathBuf>,
+    },
     /// Benchmarks (release build): `softbed bench stokes`.
     Bench {
         #[command(subcommand)]
@@ -83,6 +95,7 @@ fn main() -> ExitCode {
         } => cmd_run(scene, set, out, petsc),
         Command::Verify { cases, json, fast } => cmd_verify(cases, json, fast),
         Command::Info => cmd_info(),
+        Command::Theory { json, csv, png } => cmd_theory(json, csv, png),
         Command::Bench {
             what:
                 BenchKind::Stokes {
@@ -207,6 +220,110 @@ fn cmd_bench(sizes: Vec<usize>, recipes: Vec<String>, out: PathBuf) -> softbed::
     println!("{text}");
     softbed::io::write_atomic(&out.join("bench.md"), text.as_bytes())?;
     softbed::io::write_json(&out.join("bench.json"), &rows)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+fn cmd_theory(json: bool, csv: Option<PathBuf>, png: Option<PathBuf>) -> softbed::Result<ExitCode> {
+    use softbed::theory;
+    let session = Session::get()?;
+    let r = theory::report(&session)?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&r).unwrap_or_default());
+    } else {
+        println!("Deformable channel, Winkler walls: K = h0^3 f(beta), f = (1 + 3/2 b + b^2 + b^3/4) / 12");
+        println!(
+            "{:>10} {:>12} {:>14} {:>14} {:>14}",
+            "beta", "f(beta)", "K/K0", "K/K0 (ODE)", "K/K0 each wall"
+        );
+        for c in r.channel.iter().step_by(5) {
+            println!(
+                "{:>10.4} {:>12.6e} {:>14.6e} {:>14.6e} {:>14.6e}",
+                c.beta, c.f, c.k_over_rigid, c.k_over_rigid_ode, c.k_over_rigid_each_wall
+            );
+        }
+        println!("\nHoneycomb resistor network, 8 x 9 hexagons, bus bars, unit bonds (gamma = G_eff / g):");
+        for n in &r.networks {
+            println!(
+                "  {:<9} sides {:<9} gamma = {:.4}   C = gamma (3/8)^3 (L/W) = {:.4}",
+                format!("{:?}", n.network.orientation).to_lowercase(),
+                format!("{:?}", n.network.sides).to_lowercase(),
+                n.gamma,
+                n.c
+            );
+        }
+        println!(
+            "  as published: gamma = {}, C = {}",
+            r.gamma_as_published, r.c_as_published
+        );
+        println!("\nRandom networks (8 x 9, zigzag, free; bonds kept with probability P, else shorted; 200 realisations):");
+        println!(
+            "{:>6} {:>22} {:>18}",
+            "P", "direct G/G_uniform", "effective medium"
+        );
+        for x in &r.random {
+            println!(
+                "{:>6.2} {:>14.4} +- {:<6.4} {:>16.4}",
+                x.p, x.direct, x.direct_stderr, x.effective_medium
+            );
+        }
+        println!("\nHarmonic-mean homogenisation (C as published, D = 0.22):");
+        for h in &r.homogenisation {
+            println!(
+                "  <Phi_L> = {:.2}, sd = {:.2}, beta = {:>4}: k = {:.6e}, leading order K_L(<Phi_L>) = {:.6e} (ratio {:.4})",
+                h.mean_porosity, h.sd_porosity, h.beta, h.k_harmonic, h.k_leading, h.k_harmonic / h.k_leading
+            );
+        }
+    }
+    if let Some(path) = csv {
+        let mut text =
+            String::from("beta,f,k_over_rigid,k_over_rigid_ode,k_over_rigid_each_wall\n");
+        for c in &r.channel {
+            text.push_str(&format!(
+                "{},{},{},{},{}\n",
+                c.beta, c.f, c.k_over_rigid, c.k_over_rigid_ode, c.k_over_rigid_each_wall
+            ));
+        }
+        softbed::io::write_atomic(&path, text.as_bytes())?;
+        eprintln!("wrote {}", path.display());
+    }
+    if let Some(path) = png {
+        use softbed::io::plot::{png as draw, Figure, Series, Style};
+        let pts = |f: fn(&theory::ChannelRow) -> f64| {
+            r.channel
+                .iter()
+                .filter(|c| c.beta > 0.0)
+                .map(|c| (c.beta, f(c)))
+                .collect::<Vec<_>>()
+        };
+        draw(
+            &path,
+            &Figure {
+                title: "Winkler channel: K / K(0) = 12 f(beta)",
+                x_label: "beta = Delta P / G",
+                y_label: "K / K(0)  (theory of k / K_t)",
+                log_x: true,
+                log_y: true,
+            },
+            &[
+                Series {
+                    name: "12 f(beta), gap change p/kappa (paper)",
+                    points: pts(|c| c.k_over_rigid),
+                    style: Style::Line,
+                },
+                Series {
+                    name: "lubrication ODE (shooting)",
+                    points: pts(|c| c.k_over_rigid_ode),
+                    style: Style::Points,
+                },
+                Series {
+                    name: "each wall moves p/kappa: 12 f(2 beta)",
+                    points: pts(|c| c.k_over_rigid_each_wall),
+                    style: Style::Line,
+                },
+            ],
+        )?;
+        eprintln!("wrote {}", path.display());
+    }
     Ok(ExitCode::SUCCESS)
 }
 

@@ -229,3 +229,32 @@ fn verify_fails_on_an_unknown_case() {
     assert!(!o.status.success());
     assert!(stderr(&o).contains("poiseuille"));
 }
+
+#[test]
+fn theory_writes_table_json_and_plot() {
+    let d = scratch("theory");
+    let o = softbed(
+        &["theory", "--json", "--csv", "f.csv", "--png", "f.png"],
+        &d,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(r["gamma_as_published"], 3.047);
+    // The 8 x 9 networks: unit bonds give gamma of order one, not the published 3.047.
+    for n in r["networks"].as_array().unwrap() {
+        let g = n["gamma"].as_f64().unwrap();
+        assert!(g > 0.3 && g < 1.0, "{g}");
+    }
+    let csv = fs::read_to_string(d.join("f.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "beta,f,k_over_rigid,k_over_rigid_ode,k_over_rigid_each_wall"
+    );
+    for line in lines {
+        let v: Vec<f64> = line.split(',').map(|x| x.parse().unwrap()).collect();
+        // The closed form and the shooting solution of the lubrication ODE agree to its tolerance.
+        assert!((v[2] - v[3]).abs() <= 1e-8 * v[2], "{line}");
+    }
+    assert!(fs::read(d.join("f.png")).unwrap().starts_with(b"\x89PNG"));
+}
