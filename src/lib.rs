@@ -14,6 +14,7 @@ pub mod physics;
 pub mod run;
 pub mod scene;
 pub mod steady;
+pub mod stepper;
 pub mod theory;
 pub mod verify;
 

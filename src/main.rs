@@ -138,6 +138,16 @@ fn cmd_run(
         "max_divergence    {:.3e}   flux_spread {:.3e}",
         s.max_divergence, s.flux_spread
     );
+    if let Some(soft) = &s.soft {
+        if !soft.steady {
+            eprintln!("warning: {}", soft.stop_reason);
+        }
+        println!("{}", soft.stop_reason);
+        println!(
+            "soft              G {} beta {:.4} steps {} t {:.4} min eig B {:.4} |det B - 1| {:.2e} merges {} retries {}",
+            soft.shear_modulus, soft.beta, soft.steps, soft.sim_time, soft.min_eig_b, soft.max_det_b_error, soft.solid_merges, soft.step_retries
+        );
+    }
     println!(
         "wall_seconds      {:.3}   (assembly {:.3}, setup {:.3}, solve {:.3})",
         s.wall_seconds, s.timings.assembly, s.timings.setup, s.timings.solve

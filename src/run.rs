@@ -1,10 +1,16 @@
 //! `softbed run`: one scene, from its file to the outputs in DIR.
 
 use crate::error::{Error, Result};
+use crate::grid::MacGrid;
 use crate::io::{self, vtk};
 use crate::petsc::{self, Session, SolverSetup};
+use crate::physics::solid::BField;
+use crate::physics::stokes::Flow;
+use crate::scene::SolidModel;
 use crate::scene::{self, LoadedScene, OptionsSource};
 use crate::steady::{self, SteadySolution, Timings};
+use crate::stepper::{self, HistoryRow, SoftSolution, State};
+use ndarray::Array2;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -34,6 +40,27 @@ pub struct Summary {
     pub timings: Timings,
     pub wall_seconds: f64,
     pub unused_petsc_options: Vec<String>,
+    /// Time-stepping results of a soft scene.
+    #[serde(flatten, skip_serializing_if = "Option::is_none")]
+    pub soft: Option<SoftSummary>,
+}
+
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct SoftSummary {
+    pub steady: bool,
+    pub stop_reason: String,
+    pub steps: usize,
+    pub sim_time: f64,
+    pub shear_modulus: f64,
+    /// beta = Delta P / G.
+    pub beta: f64,
+    pub min_eig_b: f64,
+    pub max_det_b_error: f64,
+    /// Cylinders minus connected solid bodies at the end (0: none merged).
+    pub solid_merges: i64,
+    pub step_retries: usize,
+    pub seconds_per_step: f64,
+    pub total_ksp_iterations: usize,
 }
 
 /// The options file a scene names, as a path PETSc can read (a shipped file compiled into softbed is
@@ -62,15 +89,25 @@ pub fn run(loaded: &LoadedScene, out: &Path, petsc_args: &[String]) -> Result<Su
     let session = Session::get()?;
     let s = &loaded.scene;
     eprintln!(
-        "softbed: {} | {} x {} cells, {} cylinders, Delta P = {} | solver {}",
+        "softbed: {} | {} x {} cells, {} cylinders ({:?}), Delta P = {} | solver {}",
         loaded.name(),
         s.domain.cells_x,
         s.domain.cells_y,
         s.cylinders.len(),
+        s.solid.model,
         s.drive.pressure_drop,
         shown
     );
-    let sol = steady::solve(s, &session, &SolverSetup::default())?;
+    let result = if s.solid.model == SolidModel::Rigid {
+        let sol = steady::solve(s, &session, &SolverSetup::default())?;
+        Outcome::Rigid(Box::new(sol))
+    } else {
+        std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
+        let mut observer = RunObserver::new(out, s.time.output_every);
+        let sol = stepper::run(s, &session, &SolverSetup::default(), &mut observer);
+        observer.finish();
+        Outcome::Soft(Box::new(sol?))
+    };
     let options = session.options();
     let effective = options.effective()?;
     let unused = options.unused()?;
@@ -79,53 +116,264 @@ pub fn run(loaded: &LoadedScene, out: &Path, petsc_args: &[String]) -> Result<Su
             "warning: PETSc option {u} was set but never used (misspelt, or for another solver)"
         );
     }
-    let summary = summarise(loaded, &shown, &sol, unused, start.elapsed().as_secs_f64());
-    write_outputs(loaded, out, &sol, &summary, &effective)?;
+    let summary = summarise(
+        loaded,
+        &shown,
+        &result,
+        unused,
+        start.elapsed().as_secs_f64(),
+    );
+    write_outputs(loaded, out, &result, &summary, &effective)?;
     if opts.starts_with(std::env::temp_dir()) {
         let _ = std::fs::remove_file(&opts);
     }
     Ok(summary)
 }
 
+/// The result of a run: one steady solve, or a time-stepped soft scene.
+pub enum Outcome {
+    Rigid(Box<SteadySolution>),
+    Soft(Box<SoftSolution>),
+}
+
+impl Outcome {
+    fn grid(&self) -> &MacGrid {
+        match self {
+            Outcome::Rigid(s) => &s.grid,
+            Outcome::Soft(s) => &s.grid,
+        }
+    }
+}
+
+/// Progress, snapshots and the failure checkpoint of a soft run.
+struct RunObserver {
+    out: PathBuf,
+    every: usize,
+    snapshots: Vec<(f64, String)>,
+    bar: indicatif::ProgressBar,
+}
+
+impl RunObserver {
+    fn new(out: &Path, every: usize) -> Self {
+        let bar = indicatif::ProgressBar::new(1000);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{elapsed_precise} [{bar:30}] t/max_time {percent}% {msg}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        RunObserver {
+            out: out.to_path_buf(),
+            every,
+            snapshots: Vec::new(),
+            bar,
+        }
+    }
+
+    fn finish(&self) {
+        self.bar.finish_and_clear();
+    }
+
+    fn write_pvd(&self) -> Result<()> {
+        let mut x = String::from("<?xml version=\"1.0\"?>\n<VTKFile type=\"Collection\" version=\"0.1\">\n  <Collection>\n");
+        for (t, f) in &self.snapshots {
+            x.push_str(&format!(
+                "    <DataSet timestep=\"{t}\" part=\"0\" file=\"{f}\"/>\n"
+            ));
+        }
+        x.push_str("  </Collection>\n</VTKFile>\n");
+        io::write_atomic(&self.out.join("fields.pvd"), x.as_bytes())
+    }
+}
+
+impl stepper::Observer for RunObserver {
+    fn step(
+        &mut self,
+        row: &HistoryRow,
+        state: &State,
+        grid: &MacGrid,
+        max_time: f64,
+    ) -> Result<()> {
+        self.bar
+            .set_position((1000.0 * row.t / max_time).min(1000.0) as u64);
+        self.bar.set_message(format!(
+            "step {} q {:.6e} dt {:.2e} its {}",
+            row.step, row.darcy_flux, row.dt, row.ksp_iterations
+        ));
+        if self.every > 0 && row.step.is_multiple_of(self.every) {
+            let name = format!("snapshots/step_{:07}.vtr", row.step);
+            io::write_atomic(
+                &self.out.join(&name),
+                &vtk::rectilinear(
+                    grid,
+                    &cell_fields(grid, &state.flow, &state.phi, Some(&state.b)),
+                ),
+            )?;
+            self.snapshots.push((row.t, name));
+            self.write_pvd()?;
+        }
+        Ok(())
+    }
+
+    fn failed(&mut self, state: &State, grid: &MacGrid) -> Result<()> {
+        let path = self.out.join("checkpoint.json");
+        write_checkpoint(&path, state, grid)?;
+        eprintln!(
+            "the last good state (step {}, t = {:.4e}) is in {}",
+            state.step,
+            state.t,
+            path.display()
+        );
+        Ok(())
+    }
+}
+
+/// The full state as JSON: time, step, dt, grid size, and every field in unknown order (i fastest).
+pub fn write_checkpoint(path: &Path, state: &State, grid: &MacGrid) -> Result<()> {
+    let flat = |a: &Array2<f64>| a.t().iter().copied().collect::<Vec<f64>>();
+    let doc = serde_json::json!({
+        "t": state.t, "step": state.step, "dt": state.dt, "cells_x": grid.nx, "cells_y": grid.ny,
+        "u": flat(&state.flow.u), "v": flat(&state.flow.v), "p": flat(&state.flow.p), "phi": flat(&state.phi),
+        "b_xx": flat(&state.b.xx), "b_xy": flat(&state.b.xy), "b_yy": flat(&state.b.yy),
+    });
+    io::write_json(path, &doc)
+}
+
+/// Cell fields for VTK: p, phi, velocity at cell centres, the face velocities, and B with its
+/// smallest eigenvalue when there is a solid.
+fn cell_fields<'a>(
+    g: &MacGrid,
+    f: &'a Flow,
+    phi: &'a Array2<f64>,
+    b: Option<&'a BField>,
+) -> Vec<vtk::CellField<'a>> {
+    let mut vel = Vec::with_capacity(3 * g.cells());
+    for j in 0..g.ny {
+        for i in 0..g.nx {
+            let vn = g.north(j).map_or(0.0, |jn| f.v[[i, jn]]);
+            vel.extend_from_slice(&[
+                0.5 * (f.u[[i, j]] + f.u[[g.east(i), j]]),
+                0.5 * (f.v[[i, j]] + vn),
+                0.0,
+            ]);
+        }
+    }
+    let mut fields = vec![
+        vtk::CellField::scalar("p", &f.p),
+        vtk::CellField::scalar("phi", phi),
+        vtk::CellField::scalar("u_face", &f.u),
+        vtk::CellField::scalar("v_face", &f.v),
+        vtk::CellField {
+            name: "velocity",
+            components: 3,
+            values: vel,
+        },
+    ];
+    if let Some(b) = b {
+        let mut min_eig = g.zeros();
+        for ((i, j), m) in min_eig.indexed_iter_mut() {
+            *m = b.at(i, j).eigenvalues().0;
+        }
+        fields.push(vtk::CellField::scalar("b_xx", &b.xx));
+        fields.push(vtk::CellField::scalar("b_xy", &b.xy));
+        fields.push(vtk::CellField::scalar("b_yy", &b.yy));
+        fields.push(vtk::CellField {
+            name: "min_eig_b",
+            components: 1,
+            values: min_eig.t().iter().copied().collect(),
+        });
+    }
+    fields
+}
+
 fn summarise(
     loaded: &LoadedScene,
     options_file: &str,
-    sol: &SteadySolution,
+    result: &Outcome,
     unused: Vec<String>,
     wall: f64,
 ) -> Summary {
     let s = &loaded.scene;
+    let grid = result.grid();
+    let (measures, permeability, report, timings, true_relative_residual) = match result {
+        Outcome::Rigid(r) => (
+            r.measures,
+            r.permeability,
+            Some(r.report.clone()),
+            r.timings,
+            r.true_relative_residual,
+        ),
+        Outcome::Soft(r) => (
+            r.measures,
+            r.permeability,
+            r.last_report.clone(),
+            Timings {
+                assembly: 0.0,
+                setup: 0.0,
+                solve: r.seconds_in_solves,
+            },
+            f64::NAN,
+        ),
+    };
+    let soft = match result {
+        Outcome::Rigid(_) => None,
+        Outcome::Soft(r) => Some(SoftSummary {
+            steady: r.steady,
+            stop_reason: r.reason.clone(),
+            steps: r.state.step,
+            sim_time: r.state.t,
+            shear_modulus: r.shear_modulus,
+            beta: s.drive.pressure_drop / r.shear_modulus,
+            min_eig_b: r.min_eig_b,
+            max_det_b_error: r.max_det_b_error,
+            solid_merges: s.cylinders.len() as i64
+                - crate::analysis::solid_bodies(grid, &r.state.phi) as i64,
+            step_retries: r.retries,
+            seconds_per_step: r.wall_seconds / r.state.step.max(1) as f64,
+            total_ksp_iterations: r.total_ksp_iterations,
+        }),
+    };
+    let report = report.unwrap_or_else(|| crate::petsc::SolveReport {
+        iterations: 0,
+        residual_norm: 0.0,
+        reason: "none".into(),
+        reason_code: 0,
+        ksp_type: String::new(),
+        pc_type: String::new(),
+        inner: Vec::new(),
+    });
     Summary {
         softbed: crate::version(),
         scene: loaded.name(),
         options_file: options_file.to_string(),
-        darcy_flux: sol.measures.darcy_flux,
-        permeability: sol.permeability,
-        porosity: sol.measures.porosity,
+        darcy_flux: measures.darcy_flux,
+        permeability,
+        porosity: measures.porosity,
         pressure_drop: s.drive.pressure_drop,
         viscosity: s.fluid.viscosity,
         cells_x: s.domain.cells_x,
         cells_y: s.domain.cells_y,
-        unknowns: 3 * sol.grid.cells(),
-        ksp_type: sol.report.ksp_type.clone(),
-        pc_type: sol.report.pc_type.clone(),
-        ksp_iterations: sol.report.iterations,
-        ksp_reason: sol.report.reason.clone(),
-        ksp_residual_norm: sol.report.residual_norm,
-        true_relative_residual: sol.true_relative_residual,
-        inner_solves: sol.report.inner.clone(),
-        max_divergence: sol.measures.max_divergence,
-        flux_spread: sol.measures.flux_spread,
-        timings: sol.timings,
+        unknowns: 3 * grid.cells(),
+        ksp_type: report.ksp_type.clone(),
+        pc_type: report.pc_type.clone(),
+        ksp_iterations: report.iterations,
+        ksp_reason: report.reason.clone(),
+        ksp_residual_norm: report.residual_norm,
+        true_relative_residual,
+        inner_solves: report.inner.clone(),
+        max_divergence: measures.max_divergence,
+        flux_spread: measures.flux_spread,
+        timings,
         wall_seconds: wall,
         unused_petsc_options: unused,
+        soft,
     }
 }
 
 fn write_outputs(
     loaded: &LoadedScene,
     out: &Path,
-    sol: &SteadySolution,
+    result: &Outcome,
     summary: &Summary,
     effective: &str,
 ) -> Result<()> {
@@ -140,33 +388,35 @@ fn write_outputs(
         &out.join("petsc_options.txt"),
         format!("# PETSc options in force for this run\n{effective}").as_bytes(),
     )?;
-    if loaded.scene.output.vtk {
-        let g = &sol.grid;
-        let f = &sol.flow;
-        // Velocity at cell centres: the mean of the two faces of each cell.
-        let mut vel = Vec::with_capacity(3 * g.cells());
-        for j in 0..g.ny {
-            for i in 0..g.nx {
-                let vn = g.north(j).map_or(0.0, |jn| f.v[[i, jn]]);
-                vel.extend_from_slice(&[
-                    0.5 * (f.u[[i, j]] + f.u[[g.east(i), j]]),
-                    0.5 * (f.v[[i, j]] + vn),
-                    0.0,
-                ]);
-            }
+    if let Outcome::Soft(sol) = result {
+        let mut csv = String::from("step,t,dt,darcy_flux,max_solid_speed,min_eig_b,det_b_min,det_b_max,elastic_energy,ksp_iterations\n");
+        for r in &sol.history {
+            csv.push_str(&format!(
+                "{},{},{},{},{},{},{},{},{},{}\n",
+                r.step,
+                r.t,
+                r.dt,
+                r.darcy_flux,
+                r.max_solid_speed,
+                r.min_eig_b,
+                r.det_b_min,
+                r.det_b_max,
+                r.elastic_energy,
+                r.ksp_iterations
+            ));
         }
-        let fields = [
-            vtk::CellField::scalar("p", &f.p),
-            vtk::CellField::scalar("phi", &sol.phi),
-            vtk::CellField::scalar("u_face", &f.u),
-            vtk::CellField::scalar("v_face", &f.v),
-            vtk::CellField {
-                name: "velocity",
-                components: 3,
-                values: vel,
-            },
-        ];
-        io::write_atomic(&out.join("fields.vtr"), &vtk::rectilinear(g, &fields))?;
+        io::write_atomic(&out.join("history.csv"), csv.as_bytes())?;
+        write_checkpoint(&out.join("checkpoint.json"), &sol.state, &sol.grid)?;
+    }
+    if loaded.scene.output.vtk {
+        let fields = match result {
+            Outcome::Rigid(r) => cell_fields(&r.grid, &r.flow, &r.phi, None),
+            Outcome::Soft(r) => cell_fields(&r.grid, &r.state.flow, &r.state.phi, Some(&r.state.b)),
+        };
+        io::write_atomic(
+            &out.join("fields.vtr"),
+            &vtk::rectilinear(result.grid(), &fields),
+        )?;
     }
     // The summary goes last: its presence marks a complete run.
     io::write_json(&out.join("summary.json"), summary)

@@ -258,3 +258,60 @@ fn theory_writes_table_json_and_plot() {
     }
     assert!(fs::read(d.join("f.png")).unwrap().starts_with(b"\x89PNG"));
 }
+
+#[test]
+fn soft_run_writes_history_checkpoint_and_soft_summary() {
+    let d = scratch("soft");
+    let scene = format!("{}/configs/soft_cylinder.toml", repo().display());
+    let o = softbed(
+        &[
+            "run",
+            &scene,
+            "--set",
+            "domain.cells_x=24",
+            "--set",
+            "domain.cells_y=24",
+            "--set",
+            "time.max_time=3",
+            "--set",
+            "time.output_every=5",
+            "--out",
+            "o",
+        ],
+        &d,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s = summary(&d.join("o"));
+    for key in [
+        "steady",
+        "steps",
+        "sim_time",
+        "shear_modulus",
+        "beta",
+        "min_eig_b",
+        "max_det_b_error",
+        "solid_merges",
+    ] {
+        assert!(s.get(key).is_some(), "summary.json lacks {key}");
+    }
+    assert_eq!(s["beta"], 5.0);
+    assert_eq!(s["solid_merges"], 0);
+    let history = fs::read_to_string(d.join("o/history.csv")).unwrap();
+    assert!(history.starts_with("step,t,dt,darcy_flux,max_solid_speed,min_eig_b,det_b_min,det_b_max,elastic_energy,ksp_iterations\n"));
+    assert_eq!(
+        history.lines().count() - 1,
+        s["steps"].as_u64().unwrap() as usize
+    );
+    let pvd = fs::read_to_string(d.join("o/fields.pvd")).unwrap();
+    assert!(pvd.contains("snapshots/step_0000005.vtr"));
+    let ck: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(d.join("o/checkpoint.json")).unwrap()).unwrap();
+    assert_eq!(ck["b_xx"].as_array().unwrap().len(), 24 * 24);
+}
+
+#[test]
+fn bad_soft_keys() {
+    fails_cleanly("shear", "[solid]\nmodel = \"neo-hookean\"\nshear_modulus = -1.0\n[[cylinders]]\nx = 0.5\ny = 0.5\nradius = 0.2\n", &[], &["solid.shear_modulus", "> 0"]);
+    fails_cleanly("cfl", "[solid]\nmodel = \"neo-hookean\"\n[time]\ncfl = 0.9\n[[cylinders]]\nx = 0.5\ny = 0.5\nradius = 0.2\n", &[], &["time.cfl", "(0, 0.5]"]);
+    fails_cleanly("dt", "[solid]\nmodel = \"neo-hookean\"\n[time]\ndt = \"fast\"\n[[cylinders]]\nx = 0.5\ny = 0.5\nradius = 0.2\n", &[], &["dt", "auto"]);
+}

@@ -66,3 +66,36 @@ pub fn measure(grid: &MacGrid, flow: &Flow, phi: &Array2<f64>) -> FlowMeasures {
 pub fn permeability(darcy_flux: f64, viscosity: f64, length: f64, pressure_drop: f64) -> f64 {
     viscosity * darcy_flux * length / pressure_drop
 }
+
+/// Connected solid bodies: 4-connected groups of cells with solid fraction at least 1/2, with the
+/// grid's periodic wraps. Fewer bodies than cylinders means some have merged.
+pub fn solid_bodies(grid: &MacGrid, phi: &Array2<f64>) -> usize {
+    let solid = phi.mapv(|p| 1.0 - p >= 0.5);
+    let mut seen = grid.zeros().mapv(|_| false);
+    let mut bodies = 0;
+    for j0 in 0..grid.ny {
+        for i0 in 0..grid.nx {
+            if !solid[[i0, j0]] || seen[[i0, j0]] {
+                continue;
+            }
+            bodies += 1;
+            let mut stack = vec![(i0, j0)];
+            seen[[i0, j0]] = true;
+            while let Some((i, j)) = stack.pop() {
+                let around = [
+                    Some((grid.east(i), j)),
+                    Some((grid.west(i), j)),
+                    grid.north(j).map(|n| (i, n)),
+                    grid.south(j).map(|s| (i, s)),
+                ];
+                for (a, b) in around.into_iter().flatten() {
+                    if solid[[a, b]] && !seen[[a, b]] {
+                        seen[[a, b]] = true;
+                        stack.push((a, b));
+                    }
+                }
+            }
+        }
+    }
+    bodies
+}

@@ -2,4 +2,6 @@
 //! coefficients for a scene (rigid bodies by penalisation).
 
 pub mod rigid;
+pub mod solid;
 pub mod stokes;
+pub mod transport;

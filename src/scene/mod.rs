@@ -37,6 +37,7 @@ pub struct Scene {
     pub solid: Solid,
     pub cylinders: Vec<Cylinder>,
     pub solver: Solver,
+    pub time: Time,
     pub output: Output,
 }
 
@@ -71,13 +72,88 @@ pub struct Drive {
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
 #[serde(rename_all = "kebab-case")]
 pub enum SolidModel {
+    /// Rigid cylinders: one steady Stokes solve.
     Rigid,
+    /// Hyper-elastic cylinders, tau = G (B - I), time-stepped to a steady state.
+    NeoHookean,
+    /// tau = 2 c1 B + 2 c2 (tr(B) B - B B) (minus its value at rest).
+    MooneyRivlin,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct Solid {
     pub model: SolidModel,
+    /// G of the neo-Hookean model.
+    pub shear_modulus: f64,
+    /// Mooney-Rivlin constants (G = 2 (c1 + c2)).
+    pub c1: f64,
+    pub c2: f64,
+    /// Radius of the rigid core that anchors each soft cylinder, as a fraction of its radius.
+    pub core_radius_fraction: f64,
+    /// B is reset to I where the solid fraction is below this (there it carries little stress, and
+    /// left alone it would grow without bound in the sheared interface band).
+    pub b_reset_below: f64,
+    /// What B is in the interface band (solid fraction from b_reset_below to 0.99): "extrapolate"
+    /// copies it from the solid interior next to it; "transport" lets the band's own flow deform it.
+    pub band: BandTreatment,
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum BandTreatment {
+    Extrapolate,
+    Transport,
+}
+
+/// A time step: a number, or "auto".
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum TimeStep {
+    Auto,
+    Fixed(f64),
+}
+
+impl Serialize for TimeStep {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self {
+            TimeStep::Auto => s.serialize_str("auto"),
+            TimeStep::Fixed(v) => s.serialize_f64(*v),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for TimeStep {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        #[derive(Deserialize)]
+        #[serde(untagged)]
+        enum Raw {
+            Number(f64),
+            Text(String),
+        }
+        match Raw::deserialize(d)? {
+            Raw::Number(v) => Ok(TimeStep::Fixed(v)),
+            Raw::Text(t) if t == "auto" => Ok(TimeStep::Auto),
+            Raw::Text(t) => Err(serde::de::Error::custom(format!(
+                "dt = {t:?}: a number or \"auto\""
+            ))),
+        }
+    }
+}
+
+/// Time stepping of soft scenes.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Time {
+    /// "auto": dt = min(mu / G, cfl dx / (solid speed)), growing by at most 1.5 per step.
+    pub dt: TimeStep,
+    /// Hard stop; a run that reaches it is reported as not steady.
+    pub max_time: f64,
+    /// Relative change of q over a window of 2 mu / G (twice in a row) that counts as steady.
+    pub steady_tol: f64,
+    /// Largest interface displacement per step, in cells (auto dt).
+    pub cfl: f64,
+    /// Write a VTK snapshot every this many steps (0: only the final state).
+    pub output_every: usize,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -123,6 +199,38 @@ impl Default for Solid {
     fn default() -> Self {
         Solid {
             model: SolidModel::Rigid,
+            shear_modulus: 1.0,
+            c1: 0.5,
+            c2: 0.0,
+            core_radius_fraction: 0.5,
+            b_reset_below: 0.1,
+            band: BandTreatment::Extrapolate,
+        }
+    }
+}
+impl Default for Time {
+    fn default() -> Self {
+        Time {
+            dt: TimeStep::Auto,
+            max_time: 200.0,
+            steady_tol: 1e-4,
+            cfl: 0.25,
+            output_every: 0,
+        }
+    }
+}
+
+impl Solid {
+    /// The constitutive law of a soft model (None for rigid).
+    pub fn constitutive(&self) -> Option<crate::physics::solid::Constitutive> {
+        use crate::physics::solid::Constitutive;
+        match self.model {
+            SolidModel::Rigid => None,
+            SolidModel::NeoHookean => Some(Constitutive::neo_hookean(self.shear_modulus)),
+            SolidModel::MooneyRivlin => Some(Constitutive::MooneyRivlin {
+                c1: self.c1,
+                c2: self.c2,
+            }),
         }
     }
 }
@@ -247,8 +355,62 @@ pub fn validate(s: &Scene) -> Result<(), (String, String)> {
             format!("= {}: must be a finite number", s.drive.pressure_drop),
         ));
     }
-    if s.fluid.inertia {
-        return Err(("fluid.inertia".into(), "= true: steady rigid scenes are inertia-free Stokes solves; inertia comes with time stepping".into()));
+    if s.fluid.inertia && s.solid.model == SolidModel::Rigid {
+        return Err(("fluid.inertia".into(), "= true: rigid scenes are one steady (inertia-free) Stokes solve; inertia applies to soft, time-stepped scenes".into()));
+    }
+    match s.solid.model {
+        SolidModel::Rigid => {}
+        SolidModel::NeoHookean => positive("solid.shear_modulus", s.solid.shear_modulus)?,
+        SolidModel::MooneyRivlin => {
+            positive("solid.c1", s.solid.c1)?;
+            if !(s.solid.c2.is_finite() && s.solid.c2 >= 0.0) {
+                return Err((
+                    "solid.c2".into(),
+                    format!("= {}: must be a finite number >= 0", s.solid.c2),
+                ));
+            }
+        }
+    }
+    if s.solid.model != SolidModel::Rigid {
+        let f = s.solid.core_radius_fraction;
+        if !(f.is_finite() && f > 0.0 && f < 1.0) {
+            return Err((
+                "solid.core_radius_fraction".into(),
+                format!("= {f}: must be in (0, 1)"),
+            ));
+        }
+        let r = s.solid.b_reset_below;
+        if !(r.is_finite() && (0.0..1.0).contains(&r)) {
+            return Err((
+                "solid.b_reset_below".into(),
+                format!("= {r}: must be in [0, 1)"),
+            ));
+        }
+        if let TimeStep::Fixed(dt) = s.time.dt {
+            positive("time.dt", dt)?;
+        }
+        positive("time.max_time", s.time.max_time)?;
+        if !(s.time.steady_tol.is_finite() && s.time.steady_tol > 0.0 && s.time.steady_tol < 1.0) {
+            return Err((
+                "time.steady_tol".into(),
+                format!("= {}: must be in (0, 1)", s.time.steady_tol),
+            ));
+        }
+        if !(s.time.cfl.is_finite() && s.time.cfl > 0.0 && s.time.cfl <= 0.5) {
+            return Err((
+                "time.cfl".into(),
+                format!(
+                    "= {}: must be in (0, 0.5] (the transport is bounded up to 1/2)",
+                    s.time.cfl
+                ),
+            ));
+        }
+        if s.cylinders.is_empty() {
+            return Err((
+                "cylinders".into(),
+                "none given: a soft scene needs at least one cylinder".into(),
+            ));
+        }
     }
     let (lx, ly) = (s.domain.length, s.domain.height);
     for (k, c) in s.cylinders.iter().enumerate() {

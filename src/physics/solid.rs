@@ -1,0 +1,269 @@
+//! Hyper-elastic solid stress in terms of the left Cauchy-Green tensor B (plane strain, B_zz = 1).
+//!
+//! Mooney-Rivlin: tau = 2 c1 B + 2 c2 (tr(B) B - B B), tr B = B_xx + B_yy + 1; c2 = 0 is
+//! neo-Hookean with G = 2 c1 (paper: tau = G B). The isotropic part at rest, tau(I), is a pressure
+//! and is subtracted, so the stress vanishes at rest. The small-strain shear modulus is 2 (c1 + c2).
+//! In the one-continuum model the solid stress enters weighted by the solid fraction s = 1 - phi.
+
+use crate::grid::MacGrid;
+use ndarray::Array2;
+
+/// A symmetric 2 x 2 tensor (xx, xy, yy).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sym2 {
+    pub xx: f64,
+    pub xy: f64,
+    pub yy: f64,
+}
+
+impl Sym2 {
+    pub const IDENTITY: Sym2 = Sym2 {
+        xx: 1.0,
+        xy: 0.0,
+        yy: 1.0,
+    };
+
+    pub fn det(&self) -> f64 {
+        self.xx * self.yy - self.xy * self.xy
+    }
+
+    /// Eigenvalues, smallest first.
+    pub fn eigenvalues(&self) -> (f64, f64) {
+        let m = 0.5 * (self.xx + self.yy);
+        let r = (0.25 * (self.xx - self.yy).powi(2) + self.xy * self.xy).sqrt();
+        (m - r, m + r)
+    }
+
+    /// F B F^T for a general 2 x 2 F = [[a, b], [c, d]]: symmetric positive definite whenever B is
+    /// and F is invertible.
+    pub fn push_forward(&self, f: [[f64; 2]; 2]) -> Sym2 {
+        let [[a, b], [c, d]] = f;
+        // M = F B
+        let m00 = a * self.xx + b * self.xy;
+        let m01 = a * self.xy + b * self.yy;
+        let m10 = c * self.xx + d * self.xy;
+        let m11 = c * self.xy + d * self.yy;
+        Sym2 {
+            xx: m00 * a + m01 * b,
+            xy: m00 * c + m01 * d,
+            yy: m10 * c + m11 * d,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub enum Constitutive {
+    MooneyRivlin { c1: f64, c2: f64 },
+}
+
+impl Constitutive {
+    pub fn neo_hookean(shear_modulus: f64) -> Self {
+        Constitutive::MooneyRivlin {
+            c1: 0.5 * shear_modulus,
+            c2: 0.0,
+        }
+    }
+
+    /// Small-strain shear modulus G = 2 (c1 + c2).
+    pub fn shear_modulus(&self) -> f64 {
+        match *self {
+            Constitutive::MooneyRivlin { c1, c2 } => 2.0 * (c1 + c2),
+        }
+    }
+
+    /// Extra stress tau(B) - tau(I).
+    pub fn stress(&self, b: Sym2) -> Sym2 {
+        match *self {
+            Constitutive::MooneyRivlin { c1, c2 } => {
+                let tr = b.xx + b.yy + 1.0;
+                // B B for symmetric B.
+                let bb = Sym2 {
+                    xx: b.xx * b.xx + b.xy * b.xy,
+                    xy: b.xy * (b.xx + b.yy),
+                    yy: b.xy * b.xy + b.yy * b.yy,
+                };
+                let iso = 2.0 * c1 + 4.0 * c2; // tau(I) = (2 c1 + 2 c2 (3 - 1)) I
+                Sym2 {
+                    xx: 2.0 * c1 * b.xx + 2.0 * c2 * (tr * b.xx - bb.xx) - iso,
+                    xy: 2.0 * c1 * b.xy + 2.0 * c2 * (tr * b.xy - bb.xy),
+                    yy: 2.0 * c1 * b.yy + 2.0 * c2 * (tr * b.yy - bb.yy) - iso,
+                }
+            }
+        }
+    }
+
+    /// Stored energy density W(B) (incompressible, plane strain): c1 (I1 - 3) + c2 (I2 - 3).
+    pub fn energy(&self, b: Sym2) -> f64 {
+        match *self {
+            Constitutive::MooneyRivlin { c1, c2 } => {
+                let i1 = b.xx + b.yy + 1.0;
+                // I2 = (I1^2 - tr(B B)) / 2 with B_zz = 1.
+                let trbb = b.xx * b.xx + 2.0 * b.xy * b.xy + b.yy * b.yy + 1.0;
+                let i2 = 0.5 * (i1 * i1 - trbb);
+                c1 * (i1 - 3.0) + c2 * (i2 - 3.0)
+            }
+        }
+    }
+}
+
+/// The left Cauchy-Green tensor on the grid, at cell centres.
+#[derive(Debug, Clone)]
+pub struct BField {
+    pub xx: Array2<f64>,
+    pub xy: Array2<f64>,
+    pub yy: Array2<f64>,
+}
+
+impl BField {
+    pub fn identity(grid: &MacGrid) -> Self {
+        BField {
+            xx: grid.filled(1.0),
+            xy: grid.zeros(),
+            yy: grid.filled(1.0),
+        }
+    }
+    pub fn at(&self, i: usize, j: usize) -> Sym2 {
+        Sym2 {
+            xx: self.xx[[i, j]],
+            xy: self.xy[[i, j]],
+            yy: self.yy[[i, j]],
+        }
+    }
+    pub fn set(&mut self, i: usize, j: usize, b: Sym2) {
+        self.xx[[i, j]] = b.xx;
+        self.xy[[i, j]] = b.xy;
+        self.yy[[i, j]] = b.yy;
+    }
+}
+
+/// The force density div(s tau) at x-faces and y-faces. Normal stresses live at cell centres; the
+/// shear stress at nodes is the mean of the (s tau_xy) of the cells around the node (two at a wall).
+pub fn elastic_force(
+    grid: &MacGrid,
+    model: &Constitutive,
+    solid: &Array2<f64>,
+    b: &BField,
+) -> (Array2<f64>, Array2<f64>) {
+    let (nx, ny, dx, dy) = (grid.nx, grid.ny, grid.dx, grid.dy);
+    let (mut sxx, mut sxy, mut syy) = (grid.zeros(), grid.zeros(), grid.zeros());
+    for j in 0..ny {
+        for i in 0..nx {
+            let s = solid[[i, j]];
+            if s > 0.0 {
+                let t = model.stress(b.at(i, j));
+                sxx[[i, j]] = s * t.xx;
+                sxy[[i, j]] = s * t.xy;
+                syy[[i, j]] = s * t.yy;
+            }
+        }
+    }
+    // Shear stress at node (i, j), j in 0..=ny.
+    let node = |i: usize, j: usize| {
+        let iw = grid.west(i);
+        let above = if j < ny { Some(j) } else { grid.north(j - 1) };
+        let below = if j > 0 { Some(j - 1) } else { grid.south(0) };
+        let (mut sum, mut n) = (0.0, 0.0);
+        for jj in [above, below].into_iter().flatten() {
+            sum += sxy[[i, jj]] + sxy[[iw, jj]];
+            n += 2.0;
+        }
+        sum / n
+    };
+    let (mut fu, mut fv) = (grid.zeros(), grid.zeros());
+    for j in 0..ny {
+        for i in 0..nx {
+            fu[[i, j]] =
+                (sxx[[i, j]] - sxx[[grid.west(i), j]]) / dx + (node(i, j + 1) - node(i, j)) / dy;
+            if let Some(js) = grid.south(j) {
+                if !grid.v_on_wall(j) {
+                    fv[[i, j]] = (syy[[i, j]] - syy[[i, js]]) / dy
+                        + (node(grid.east(i), j) - node(i, j)) / dx;
+                }
+            }
+        }
+    }
+    (fu, fv)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stress_vanishes_at_rest_and_neo_hookean_is_g_b() {
+        let nh = Constitutive::neo_hookean(3.0);
+        assert_eq!(
+            nh.stress(Sym2::IDENTITY),
+            Sym2 {
+                xx: 0.0,
+                xy: 0.0,
+                yy: 0.0
+            }
+        );
+        let b = Sym2 {
+            xx: 1.3,
+            xy: 0.2,
+            yy: 0.8,
+        };
+        let t = nh.stress(b);
+        assert!((t.xx - 3.0 * (1.3 - 1.0)).abs() < 1e-15 && (t.xy - 0.6).abs() < 1e-15);
+        let mr = Constitutive::MooneyRivlin { c1: 0.4, c2: 0.1 };
+        assert_eq!(
+            mr.stress(Sym2::IDENTITY),
+            Sym2 {
+                xx: 0.0,
+                xy: 0.0,
+                yy: 0.0
+            }
+        );
+        assert!((mr.shear_modulus() - 1.0).abs() < 1e-15);
+    }
+
+    #[test]
+    fn small_simple_shear_gives_the_shear_modulus() {
+        // Simple shear gamma: B = [[1 + g^2, g], [g, 1]]; tau_xy = G g to first order.
+        let g = 1e-6;
+        let b = Sym2 {
+            xx: 1.0 + g * g,
+            xy: g,
+            yy: 1.0,
+        };
+        for m in [
+            Constitutive::neo_hookean(2.0),
+            Constitutive::MooneyRivlin { c1: 0.7, c2: 0.3 },
+        ] {
+            let t = m.stress(b);
+            assert!(
+                (t.xy / g - m.shear_modulus()).abs() < 1e-5 * m.shear_modulus(),
+                "{m:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn push_forward_keeps_spd_and_composes() {
+        let b = Sym2 {
+            xx: 2.0,
+            xy: 0.7,
+            yy: 0.5,
+        };
+        let f = [[1.0, 0.3], [-0.2, 0.9]];
+        let c = b.push_forward(f);
+        let (l0, _) = c.eigenvalues();
+        assert!(l0 > 0.0);
+        // det(F B F^T) = det(F)^2 det(B).
+        let det_f: f64 = 0.9 + 0.06;
+        assert!((c.det() - det_f * det_f * b.det()).abs() < 1e-14);
+    }
+
+    #[test]
+    fn uniform_stress_exerts_no_force() {
+        use crate::grid::YBoundary;
+        let g = MacGrid::new(8, 6, 1.0, 1.0, YBoundary::Periodic);
+        let mut b = BField::identity(&g);
+        b.xx.fill(1.4);
+        b.xy.fill(0.3);
+        let (fu, fv) = elastic_force(&g, &Constitutive::neo_hookean(1.0), &g.filled(1.0), &b);
+        assert!(fu.iter().chain(fv.iter()).all(|f| f.abs() < 1e-12));
+    }
+}

@@ -1,0 +1,434 @@
+//! Transport of the fluid fraction phi and of the left Cauchy-Green tensor B by the flow.
+//!
+//! - phi: conservative, bounded, sharp. THINC reconstruction (Xiao et al. 2005, beta = 2 by
+//!   default) of the face fluxes in interface cells, first-order upwind elsewhere, directionally
+//!   split with the dilation correction of Weymouth & Yue (2010): each sweep adds c dt du_d/dx_d with
+//!   c = [phi^n > 1/2] fixed over the sweeps, which sum to zero for a divergence-free flow; exactly
+//!   conservative and bounded for a Courant number up to 1/2 per direction.
+//! - B: dB/dt + u . grad B = L B + B L^T (upper convected), split as the push-forward
+//!   B <- F B F^T (symmetric positive definite by construction), then monotone first-order upwind
+//!   advection, a convex combination of neighbouring tensors (so SPD is kept). F is the Cayley
+//!   (midpoint) step F = (I - dt L / 2)^-1 (I + dt L / 2): second order, and det F = 1 exactly when
+//!   tr L = 0, so det B stays 1 in a divergence-free cell. (F = I + dt L would multiply det B by
+//!   1 + dt^2 omega^2 per step in a rotating cell.)
+
+use super::solid::{BField, Sym2};
+use crate::grid::MacGrid;
+use crate::physics::stokes::Flow;
+use ndarray::Array2;
+
+/// ln cosh x without overflow.
+fn ln_cosh(x: f64) -> f64 {
+    let a = x.abs();
+    a + (-2.0 * a).exp().ln_1p() - std::f64::consts::LN_2
+}
+
+/// Volume (in units of the cell) that leaves a cell through its downstream face when the fraction
+/// `courant` (0..1) of the cell is swept, given the cell's upstream neighbour, itself and its
+/// downstream neighbour. THINC where the cell is an interface cell between monotone neighbours,
+/// upwind otherwise.
+pub fn thinc_flux(up: f64, centre: f64, down: f64, courant: f64, beta: f64) -> f64 {
+    const EPS: f64 = 1e-10;
+    let monotone = (down - centre) * (centre - up) > 0.0;
+    if !(monotone && centre > EPS && centre < 1.0 - EPS) {
+        return centre * courant;
+    }
+    let (lo, hi) = (up.min(down), up.max(down));
+    let delta = hi - lo;
+    let alpha = if down > up { 1.0 } else { -1.0 };
+    let c = ((centre - lo) / delta).clamp(1e-12, 1.0 - 1e-12);
+    // Position of the jump xi~ in [0, 1] from the cell average (closed form of the tanh profile).
+    let q = (beta * (2.0 * c - 1.0) / alpha).exp();
+    let e = beta.exp();
+    let z = (q - e) / (1.0 / e - q);
+    let jump = z.ln() / (2.0 * beta);
+    let swept = courant;
+    let integral = lo * swept
+        + 0.5
+            * delta
+            * (swept
+                + alpha / beta
+                    * (ln_cosh(beta * (1.0 - jump)) - ln_cosh(beta * (1.0 - swept - jump))));
+    integral.clamp(0.0, centre.min(swept))
+}
+
+/// Advects phi over one step with the face velocities of `flow` (Courant number up to 1/2 per
+/// direction in interface cells); `x_first` alternates the order of the sweeps.
+pub fn advect_phi(
+    grid: &MacGrid,
+    flow: &Flow,
+    phi: &mut Array2<f64>,
+    dt: f64,
+    beta: f64,
+    x_first: bool,
+) {
+    let (nx, ny) = (grid.nx, grid.ny);
+    let dilation_weight = phi.mapv(|p| if p > 0.5 { 1.0 } else { 0.0 });
+    let sweep_x = |phi: &mut Array2<f64>| {
+        let old = phi.clone();
+        let mut flux = grid.zeros(); // through x-face (i, j), positive in +x
+        for j in 0..ny {
+            for i in 0..nx {
+                let u = flow.u[[i, j]];
+                let c = (u * dt / grid.dx).abs();
+                let (w, e) = (grid.west(i), i);
+                flux[[i, j]] = if u >= 0.0 {
+                    thinc_flux(old[[grid.west(w), j]], old[[w, j]], old[[e, j]], c, beta)
+                } else {
+                    -thinc_flux(old[[grid.east(e), j]], old[[e, j]], old[[w, j]], c, beta)
+                };
+            }
+        }
+        for j in 0..ny {
+            for i in 0..nx {
+                let ie = grid.east(i);
+                let div = (flow.u[[ie, j]] - flow.u[[i, j]]) * dt / grid.dx;
+                phi[[i, j]] =
+                    old[[i, j]] - (flux[[ie, j]] - flux[[i, j]]) + dilation_weight[[i, j]] * div;
+            }
+        }
+    };
+    let sweep_y = |phi: &mut Array2<f64>| {
+        let old = phi.clone();
+        let mut flux = grid.zeros(); // through y-face (i, j), positive in +y; zero on walls
+        let cell = |old: &Array2<f64>, i: usize, j: Option<usize>, fallback: f64| {
+            j.map_or(fallback, |j| old[[i, j]])
+        };
+        for j in 0..ny {
+            let Some(js) = grid.south(j) else { continue };
+            if grid.v_on_wall(j) {
+                continue;
+            }
+            for i in 0..nx {
+                let v = flow.v[[i, j]];
+                let c = (v * dt / grid.dy).abs();
+                flux[[i, j]] = if v >= 0.0 {
+                    let up = cell(&old, i, grid.south(js), old[[i, js]]);
+                    thinc_flux(up, old[[i, js]], old[[i, j]], c, beta)
+                } else {
+                    let up = cell(&old, i, grid.north(j), old[[i, j]]);
+                    -thinc_flux(up, old[[i, j]], old[[i, js]], c, beta)
+                };
+            }
+        }
+        for j in 0..ny {
+            for i in 0..nx {
+                let (fn_, vn) = grid
+                    .north(j)
+                    .map_or((0.0, 0.0), |jn| (flux[[i, jn]], flow.v[[i, jn]]));
+                let div = (vn - flow.v[[i, j]]) * dt / grid.dy;
+                phi[[i, j]] = old[[i, j]] - (fn_ - flux[[i, j]]) + dilation_weight[[i, j]] * div;
+            }
+        }
+    };
+    if x_first {
+        sweep_x(phi);
+        sweep_y(phi);
+    } else {
+        sweep_y(phi);
+        sweep_x(phi);
+    }
+    phi.mapv_inplace(|p| p.clamp(0.0, 1.0));
+}
+
+/// Velocity gradient L = grad u (L_ij = du_i/dx_j) at the centre of cell (i, j).
+pub fn velocity_gradient(grid: &MacGrid, flow: &Flow, i: usize, j: usize) -> [[f64; 2]; 2] {
+    let (dx, dy) = (grid.dx, grid.dy);
+    let ie = grid.east(i);
+    let vn = |i: usize| grid.north(j).map_or(0.0, |jn| flow.v[[i, jn]]);
+    let dudx = (flow.u[[ie, j]] - flow.u[[i, j]]) / dx;
+    let dvdy = (vn(i) - flow.v[[i, j]]) / dy;
+    // du/dy at node (ii, jj), jj in 0..=ny, with the no-slip ghost at walls; dv/dx likewise.
+    let dudy_node = |ii: usize, jj: usize| {
+        let above = if jj < grid.ny {
+            Some(jj)
+        } else {
+            grid.north(grid.ny - 1)
+        };
+        let below = if jj > 0 { Some(jj - 1) } else { grid.south(0) };
+        match (above, below) {
+            (Some(a), Some(b)) => (flow.u[[ii, a]] - flow.u[[ii, b]]) / dy,
+            (Some(a), None) => 2.0 * flow.u[[ii, a]] / dy,
+            (None, Some(b)) => -2.0 * flow.u[[ii, b]] / dy,
+            (None, None) => 0.0,
+        }
+    };
+    let dvdx_node = |ii: usize, jj: usize| {
+        let jv = if jj < grid.ny {
+            Some(jj)
+        } else {
+            grid.north(grid.ny - 1)
+        };
+        match jv {
+            Some(jv) if !grid.v_on_wall(jv) => {
+                (flow.v[[ii, jv]] - flow.v[[grid.west(ii), jv]]) / dx
+            }
+            _ => 0.0,
+        }
+    };
+    let dudy =
+        0.25 * (dudy_node(i, j) + dudy_node(ie, j) + dudy_node(i, j + 1) + dudy_node(ie, j + 1));
+    let dvdx =
+        0.25 * (dvdx_node(i, j) + dvdx_node(ie, j) + dvdx_node(i, j + 1) + dvdx_node(ie, j + 1));
+    [[dudx, dudy], [dvdx, dvdy]]
+}
+
+/// F = (I - dt L / 2)^-1 (I + dt L / 2).
+pub fn cayley(l: [[f64; 2]; 2], dt: f64) -> [[f64; 2]; 2] {
+    let h = 0.5 * dt;
+    let (p00, p01, p10, p11) = (
+        1.0 + h * l[0][0],
+        h * l[0][1],
+        h * l[1][0],
+        1.0 + h * l[1][1],
+    );
+    let (m00, m01, m10, m11) = (
+        1.0 - h * l[0][0],
+        -h * l[0][1],
+        -h * l[1][0],
+        1.0 - h * l[1][1],
+    );
+    let det = m00 * m11 - m01 * m10;
+    let (i00, i01, i10, i11) = (m11 / det, -m01 / det, -m10 / det, m00 / det);
+    [
+        [i00 * p00 + i01 * p10, i00 * p01 + i01 * p11],
+        [i10 * p00 + i11 * p10, i10 * p01 + i11 * p11],
+    ]
+}
+
+/// Stretches B by the Cayley step F and advects it upwind with the cell-centre velocity; where the
+/// solid fraction is below `reset_below`, B is set back to I (it carries no stress there).
+pub fn advance_b(
+    grid: &MacGrid,
+    flow: &Flow,
+    b: &mut BField,
+    solid: &Array2<f64>,
+    dt: f64,
+    reset_below: f64,
+) {
+    let (nx, ny) = (grid.nx, grid.ny);
+    let mut stretched = b.clone();
+    for j in 0..ny {
+        for i in 0..nx {
+            if solid[[i, j]] < reset_below {
+                stretched.set(i, j, Sym2::IDENTITY);
+                continue;
+            }
+            let l = velocity_gradient(grid, flow, i, j);
+            stretched.set(i, j, b.at(i, j).push_forward(cayley(l, dt)));
+        }
+    }
+    for j in 0..ny {
+        for i in 0..nx {
+            if solid[[i, j]] < reset_below {
+                b.set(i, j, Sym2::IDENTITY);
+                continue;
+            }
+            let uc = 0.5 * (flow.u[[i, j]] + flow.u[[grid.east(i), j]]);
+            let vc = 0.5 * (flow.v[[i, j]] + grid.north(j).map_or(0.0, |jn| flow.v[[i, jn]]));
+            let (cx, cy) = (uc * dt / grid.dx, vc * dt / grid.dy);
+            let ix = if cx >= 0.0 {
+                grid.west(i)
+            } else {
+                grid.east(i)
+            };
+            let jy = if cy >= 0.0 {
+                grid.south(j)
+            } else {
+                grid.north(j)
+            }
+            .unwrap_or(j);
+            let (wx, wy) = (cx.abs().min(1.0), cy.abs().min(1.0));
+            let w0 = (1.0 - wx - wy).max(0.0);
+            let (here, ex, ey) = (stretched.at(i, j), stretched.at(ix, j), stretched.at(i, jy));
+            let mix = |f: fn(&Sym2) -> f64| w0 * f(&here) + wx * f(&ex) + wy * f(&ey);
+            let norm = w0 + wx + wy;
+            b.set(
+                i,
+                j,
+                Sym2 {
+                    xx: mix(|s| s.xx) / norm,
+                    xy: mix(|s| s.xy) / norm,
+                    yy: mix(|s| s.yy) / norm,
+                },
+            );
+        }
+    }
+}
+
+/// Solid fraction from which a cell counts as solid interior, for the band treatment and the
+/// solid-speed measure.
+pub const INTERIOR: f64 = 0.99;
+
+/// Overwrites B in the interface band (reset_below <= s < INTERIOR) by the mean B of the
+/// neighbouring interior cells, repeating outward (up to `passes` cells) where no neighbour is
+/// interior yet; band cells that none reaches get B = I. The band then carries the stress of the
+/// solid it bounds instead of accumulating the shear of the fluid that slides past it.
+pub fn extrapolate_band(
+    grid: &MacGrid,
+    b: &mut BField,
+    solid: &Array2<f64>,
+    reset_below: f64,
+    passes: usize,
+) {
+    let (nx, ny) = (grid.nx, grid.ny);
+    let mut known = solid.mapv(|s| s >= INTERIOR);
+    for _ in 0..passes {
+        let mut updates = Vec::new();
+        for j in 0..ny {
+            for i in 0..nx {
+                let s = solid[[i, j]];
+                if known[[i, j]] || s < reset_below {
+                    continue;
+                }
+                let (mut sum, mut n) = (
+                    Sym2 {
+                        xx: 0.0,
+                        xy: 0.0,
+                        yy: 0.0,
+                    },
+                    0.0,
+                );
+                for jj in [grid.south(j), Some(j), grid.north(j)]
+                    .into_iter()
+                    .flatten()
+                {
+                    for ii in [grid.west(i), i, grid.east(i)] {
+                        if known[[ii, jj]] && (ii, jj) != (i, j) {
+                            let v = b.at(ii, jj);
+                            sum = Sym2 {
+                                xx: sum.xx + v.xx,
+                                xy: sum.xy + v.xy,
+                                yy: sum.yy + v.yy,
+                            };
+                            n += 1.0;
+                        }
+                    }
+                }
+                if n > 0.0 {
+                    updates.push((
+                        i,
+                        j,
+                        Sym2 {
+                            xx: sum.xx / n,
+                            xy: sum.xy / n,
+                            yy: sum.yy / n,
+                        },
+                    ));
+                }
+            }
+        }
+        if updates.is_empty() {
+            break;
+        }
+        for (i, j, v) in updates {
+            b.set(i, j, v);
+            known[[i, j]] = true;
+        }
+    }
+    for ((i, j), &k) in known.indexed_iter() {
+        if !k {
+            b.set(i, j, Sym2::IDENTITY);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::grid::YBoundary;
+
+    #[test]
+    fn thinc_flux_is_bounded_and_upwind_away_from_interfaces() {
+        // Flat regions: plain upwind.
+        assert_eq!(thinc_flux(1.0, 1.0, 1.0, 0.3, 2.0), 0.3);
+        assert_eq!(thinc_flux(0.0, 0.0, 0.0, 0.3, 2.0), 0.0);
+        // An interface cell: bounded by the material present and the swept volume.
+        for &(up, c, down) in &[(0.0, 0.5, 1.0), (1.0, 0.3, 0.0), (0.0, 0.9, 1.0)] {
+            for courant in [0.05, 0.2, 0.5] {
+                let f = thinc_flux(up, c, down, courant, 2.0);
+                assert!(
+                    f >= 0.0 && f <= c.min(courant) && courant - f <= 1.0 - c + 1e-15,
+                    "{up} {c} {down} {courant}: {f}"
+                );
+            }
+        }
+        // Sweeping the whole cell carries exactly its content.
+        assert!((thinc_flux(0.0, 0.37, 1.0, 1.0, 2.0) - 0.37).abs() < 1e-12);
+    }
+
+    #[test]
+    fn translation_conserves_and_stays_bounded_and_sharp() {
+        let g = MacGrid::new(64, 8, 1.0, 0.125, YBoundary::Periodic);
+        let mut phi = g.filled(1.0);
+        for j in 0..g.ny {
+            for i in 20..34 {
+                phi[[i, j]] = 0.0;
+            }
+            phi[[19, j]] = 0.4;
+            phi[[34, j]] = 0.7;
+        }
+        let flow = Flow {
+            u: g.filled(1.0),
+            v: g.zeros(),
+            p: g.zeros(),
+        };
+        let total: f64 = phi.sum();
+        let dt = 0.3 * g.dx;
+        // Translate by one period: 64 / 0.3 steps of Courant 0.3 (213 steps, then the remainder).
+        for k in 0..213 {
+            advect_phi(&g, &flow, &mut phi, dt, 2.0, k % 2 == 0);
+        }
+        assert!((phi.sum() - total).abs() < 1e-10 * total);
+        assert!(phi.iter().all(|&p| (0.0..=1.0).contains(&p)));
+        // Sharp: after a whole period the interface is still at most three cells wide per side.
+        let mixed = phi
+            .row(0)
+            .iter()
+            .filter(|&&p| p > 1e-3 && p < 1.0 - 1e-3)
+            .count();
+        assert!(mixed <= 6, "{mixed} mixed cells: {:?}", phi.row(0));
+    }
+
+    #[test]
+    fn rest_keeps_b_identity_and_shear_stretches_it_spd() {
+        let g = MacGrid::new(6, 6, 1.0, 1.0, YBoundary::Walls);
+        let mut b = BField::identity(&g);
+        let solid = g.filled(1.0);
+        let rest = Flow {
+            u: g.zeros(),
+            v: g.zeros(),
+            p: g.zeros(),
+        };
+        for _ in 0..1000 {
+            advance_b(&g, &rest, &mut b, &solid, 0.1, 0.01);
+        }
+        assert!(
+            b.xx.iter().chain(b.yy.iter()).all(|&x| x == 1.0) && b.xy.iter().all(|&x| x == 0.0)
+        );
+        // Cayley: det F = 1 for a traceless L, whatever dt.
+        let f = cayley([[0.3, 2.0], [-1.5, -0.3]], 0.7);
+        assert!((f[0][0] * f[1][1] - f[0][1] * f[1][0] - 1.0).abs() < 1e-14);
+        // Simple shear u = y: B_xy grows by dt per step in the interior, B stays SPD.
+        let mut u = g.zeros();
+        for ((_, j), x) in u.indexed_iter_mut() {
+            *x = g.y_centre(j);
+        }
+        let shear = Flow {
+            u,
+            v: g.zeros(),
+            p: g.zeros(),
+        };
+        for _ in 0..10 {
+            advance_b(&g, &shear, &mut b, &solid, 0.01, 0.01);
+        }
+        let mid = b.at(3, 3);
+        assert!((mid.xy - 0.1).abs() < 1e-12, "{mid:?}");
+        assert!(b
+            .xx
+            .iter()
+            .zip(b.yy.iter())
+            .zip(b.xy.iter())
+            .all(|((a, c), x)| a * c - x * x > 0.0 && *a > 0.0));
+    }
+}

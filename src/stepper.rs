@@ -1,0 +1,469 @@
+//! Time stepping of soft scenes to a true steady state: the one place that orders the steps.
+//!
+//! One step, from (u^n, B^n, phi^n):
+//! 1. the elastic force f_e = div(s tau(B^n)), s = 1 - phi^n;
+//! 2. the elastic viscosity eta = s G dt max(1, lambda_max(B^n)) is added to mu implicitly and its
+//!    action on u^n is added to the right-hand side: (A_mu + A_eta) u^{n+1} + grad p = f + A_eta u^n,
+//!    which removes the explicit-stress limit dt < 2 mu / G and cancels at steady state;
+//!    with `fluid.inertia` the mass term rho/dt is added the same way (rho/dt (u^{n+1} - u^n));
+//! 3. one implicit Stokes-type solve through the options-file solver, from u^n as initial guess;
+//!    each cylinder's rigid core (radius core_radius_fraction R) is held by the sharp immersed boundary;
+//! 4. B <- F B F^T with F = I + dt grad u^{n+1}, then B and phi are advected by u^{n+1}.
+//!
+//! dt "auto" = min(mu / G, cfl min(dx, dy) / u_solid), at most 1.5 x the previous step. A failed
+//! solve, a NaN or a B that is no longer positive definite restores the step's starting state and
+//! retries with dt / 4, at most four times; then the run stops, keeping a checkpoint of the last good
+//! state. Steady: the relative change of q over a window of 2 mu / G below `steady_tol` in two
+//! consecutive windows, and the solid speed below steady_tol times the mean interstitial speed.
+
+use crate::analysis::{self, FlowMeasures};
+use crate::error::{Error, Result};
+use crate::geometry::{solid_fraction, Cylinder, Stagger};
+use crate::grid::MacGrid;
+use crate::petsc::{SaddlePointSolver, Session, SolveReport, SolverSetup, SparseRows};
+use crate::physics::rigid::RigidBodies;
+use crate::physics::solid::{elastic_force, BField, Constitutive};
+use crate::physics::stokes::{self, Flow, Layout, StokesProblem};
+use crate::physics::transport;
+use crate::scene::{BandTreatment, Scene, TimeStep};
+use ndarray::Array2;
+use std::time::Instant;
+
+/// One row of history.csv.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct HistoryRow {
+    pub step: usize,
+    pub t: f64,
+    pub dt: f64,
+    pub darcy_flux: f64,
+    pub max_solid_speed: f64,
+    pub min_eig_b: f64,
+    pub det_b_min: f64,
+    pub det_b_max: f64,
+    pub elastic_energy: f64,
+    pub ksp_iterations: usize,
+}
+
+/// The state that a checkpoint holds.
+#[derive(Debug, Clone)]
+pub struct State {
+    pub t: f64,
+    pub step: usize,
+    pub dt: f64,
+    pub flow: Flow,
+    pub phi: Array2<f64>,
+    pub b: BField,
+}
+
+pub struct SoftSolution {
+    pub grid: MacGrid,
+    pub state: State,
+    pub steady: bool,
+    /// Why the run ended.
+    pub reason: String,
+    pub measures: FlowMeasures,
+    pub permeability: f64,
+    pub history: Vec<HistoryRow>,
+    pub last_report: Option<SolveReport>,
+    pub shear_modulus: f64,
+    pub min_eig_b: f64,
+    pub max_det_b_error: f64,
+    pub retries: usize,
+    pub wall_seconds: f64,
+    pub seconds_in_solves: f64,
+    pub total_ksp_iterations: usize,
+}
+
+/// What the stepper reports as it goes (progress, snapshots, checkpoints).
+pub trait Observer {
+    fn step(
+        &mut self,
+        _row: &HistoryRow,
+        _state: &State,
+        _grid: &MacGrid,
+        _max_time: f64,
+    ) -> Result<()> {
+        Ok(())
+    }
+    /// Called with the last good state when the run cannot go on, before the error is returned.
+    fn failed(&mut self, _state: &State, _grid: &MacGrid) -> Result<()> {
+        Ok(())
+    }
+}
+
+impl Observer for () {}
+
+/// Cell-wise B diagnostics where the solid fraction is at least 1/2.
+fn b_diagnostics(
+    b: &BField,
+    solid: &Array2<f64>,
+    model: &Constitutive,
+    area: f64,
+) -> (f64, f64, f64, f64) {
+    let (mut min_eig, mut dmin, mut dmax, mut energy) =
+        (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, 0.0);
+    for ((i, j), &s) in solid.indexed_iter() {
+        let bij = b.at(i, j);
+        energy += s * model.energy(bij) * area;
+        if s >= 0.5 {
+            min_eig = min_eig.min(bij.eigenvalues().0);
+            let d = bij.det();
+            dmin = dmin.min(d);
+            dmax = dmax.max(d);
+        }
+    }
+    if !min_eig.is_finite() {
+        (1.0, 1.0, 1.0, energy)
+    } else {
+        (min_eig, dmin, dmax, energy)
+    }
+}
+
+/// Largest speed at the centres of solid-interior cells, and the largest face speed
+/// next to any cell with solid in it (it bounds the interface displacement per step).
+fn solid_speeds(grid: &MacGrid, flow: &Flow, solid: &Array2<f64>) -> (f64, f64) {
+    let (mut body, mut near) = (0.0f64, 0.0f64);
+    for j in 0..grid.ny {
+        for i in 0..grid.nx {
+            let s = solid[[i, j]];
+            if s <= 1e-9 {
+                continue;
+            }
+            let vn = grid.north(j).map_or(0.0, |jn| flow.v[[i, jn]]);
+            let (ue, uw, vs) = (flow.u[[grid.east(i), j]], flow.u[[i, j]], flow.v[[i, j]]);
+            near = near.max(ue.abs()).max(uw.abs()).max(vs.abs()).max(vn.abs());
+            if s >= transport::INTERIOR {
+                body = body.max((0.5 * (ue + uw)).hypot(0.5 * (vs + vn)));
+            }
+        }
+    }
+    (body, near)
+}
+
+/// Velocity rows of A x for x = (u, v, p = 0).
+fn apply_velocity(rows: &SparseRows, grid: &MacGrid, flow: &Flow) -> Vec<f64> {
+    let mut zero_p = flow.clone();
+    zero_p.p.fill(0.0);
+    rows.mul(&stokes::pack(grid, &zero_p, 1.0))
+}
+
+pub fn run(
+    scene: &Scene,
+    session: &Session,
+    setup: &SolverSetup,
+    observer: &mut dyn Observer,
+) -> Result<SoftSolution> {
+    let start = Instant::now();
+    let model = scene
+        .solid
+        .constitutive()
+        .ok_or_else(|| Error::Usage("the stepper needs a soft solid model".into()))?;
+    let g_mod = model.shear_modulus();
+    let mu = scene.fluid.viscosity;
+    let grid = scene.grid();
+    let lay = Layout::new(&grid);
+    let cores: Vec<Cylinder> = scene
+        .cylinders
+        .iter()
+        .map(|c| Cylinder {
+            radius: c.radius * scene.solid.core_radius_fraction,
+            ..*c
+        })
+        .collect();
+    let bodies = RigidBodies::new(&grid, &cores);
+    let relax = mu / g_mod;
+    let dt_max = match scene.time.dt {
+        TimeStep::Fixed(dt) => dt,
+        TimeStep::Auto => relax,
+    };
+    let h = grid.dx.min(grid.dy);
+    let body_force = [scene.drive.pressure_drop / scene.domain.length, 0.0];
+
+    // A_mu: the viscous operator of the fluid alone, for the explicit half of the stabilisation.
+    let op = Operator {
+        grid: &grid,
+        bodies: &bodies,
+        body_force,
+        mu,
+    };
+    let a_mu = op
+        .assemble(&grid.filled(mu), 0.0, None, None, false)
+        .system
+        .matrix;
+
+    let phi0 = solid_fraction(&grid, &scene.cylinders, Stagger::Cell).mapv(|s| 1.0 - s);
+    let mut state = State {
+        t: 0.0,
+        step: 0,
+        dt: if scene.time.dt == TimeStep::Auto {
+            0.1 * relax
+        } else {
+            dt_max
+        },
+        flow: Flow {
+            u: grid.zeros(),
+            v: grid.zeros(),
+            p: grid.zeros(),
+        },
+        phi: phi0,
+        b: BField::identity(&grid),
+    };
+    let mut solver: Option<SaddlePointSolver> = None;
+    let mut history: Vec<HistoryRow> = Vec::new();
+    let mut last_report = None;
+    let (mut retries, mut seconds_in_solves, mut total_its) = (0usize, 0.0, 0usize);
+    let window = 2.0 * relax;
+    let (steady, reason) = loop {
+        if state.t >= scene.time.max_time * (1.0 - 1e-12) {
+            break (
+                false,
+                format!(
+                    "not steady: reached time.max_time = {}",
+                    scene.time.max_time
+                ),
+            );
+        }
+        let good = state.clone();
+        let mut attempt = 0;
+        let report = loop {
+            let dt = state.dt.min(scene.time.max_time - state.t);
+            match advance(
+                scene,
+                &op,
+                &lay,
+                &model,
+                &a_mu,
+                &mut solver,
+                session,
+                setup,
+                &mut state,
+                dt,
+                g_mod,
+            ) {
+                Ok(r) => break r,
+                Err(e) if attempt < 4 => {
+                    attempt += 1;
+                    retries += 1;
+                    eprintln!("warning: step {} (t = {:.4e}, dt = {:.3e}) failed: {e}; retrying with dt / 4", good.step + 1, good.t, dt);
+                    state = good.clone();
+                    state.dt = dt / 4.0;
+                }
+                Err(e) => {
+                    observer.failed(&good, &grid)?;
+                    return Err(Error::Usage(format!(
+                        "the run stopped at step {} (t = {:.4e}) after {attempt} retries with smaller steps: {e}",
+                        good.step, good.t
+                    )));
+                }
+            }
+        };
+        seconds_in_solves += report.1;
+        total_its += report.0.iterations;
+        let solid = state.phi.mapv(|p| 1.0 - p);
+        let measures = analysis::measure(&grid, &state.flow, &state.phi);
+        let (body_speed, near_speed) = solid_speeds(&grid, &state.flow, &solid);
+        let (min_eig, dmin, dmax, energy) =
+            b_diagnostics(&state.b, &solid, &model, grid.dx * grid.dy);
+        let row = HistoryRow {
+            step: state.step,
+            t: state.t,
+            dt: state.dt,
+            darcy_flux: measures.darcy_flux,
+            max_solid_speed: body_speed,
+            min_eig_b: min_eig,
+            det_b_min: dmin,
+            det_b_max: dmax,
+            elastic_energy: energy,
+            ksp_iterations: report.0.iterations,
+        };
+        observer.step(&row, &state, &grid, scene.time.max_time)?;
+        history.push(row);
+        last_report = Some(report.0);
+
+        // Steady over two consecutive windows, with the solid at rest.
+        let q = measures.darcy_flux;
+        let at = |t: f64| {
+            history
+                .iter()
+                .rev()
+                .find(|r| r.t <= t + 1e-12)
+                .map(|r| r.darcy_flux)
+        };
+        if state.t >= 2.0 * window {
+            if let (Some(q1), Some(q2)) = (at(state.t - window), at(state.t - 2.0 * window)) {
+                let tol = scene.time.steady_tol * q.abs().max(f64::MIN_POSITIVE);
+                let interstitial = q.abs() / measures.porosity.max(1e-12);
+                if (q - q1).abs() <= tol
+                    && (q1 - q2).abs() <= tol
+                    && body_speed <= scene.time.steady_tol * interstitial.max(f64::MIN_POSITIVE)
+                {
+                    break (true, format!("steady: q changed by less than {} over two windows of 2 mu/G = {window:.4e}", scene.time.steady_tol));
+                }
+            }
+            if q == 0.0 && body_speed == 0.0 && state.t >= 2.0 * window {
+                break (true, "steady: no flow and the solid at rest".into());
+            }
+        }
+        // Next dt.
+        if scene.time.dt == TimeStep::Auto {
+            let by_motion = if near_speed > 0.0 {
+                scene.time.cfl * h / near_speed
+            } else {
+                f64::INFINITY
+            };
+            state.dt = dt_max.min(by_motion).min(1.5 * state.dt);
+        } else {
+            state.dt = dt_max
+                .min(0.45 * h / near_speed.max(f64::MIN_POSITIVE))
+                .min(if attempt > 0 { state.dt * 2.0 } else { dt_max });
+        }
+    };
+    let solid = state.phi.mapv(|p| 1.0 - p);
+    let (min_eig, dmin, dmax, _) = b_diagnostics(&state.b, &solid, &model, grid.dx * grid.dy);
+    let measures = analysis::measure(&grid, &state.flow, &state.phi);
+    let permeability = analysis::permeability(
+        measures.darcy_flux,
+        mu,
+        scene.domain.length,
+        scene.drive.pressure_drop,
+    );
+    Ok(SoftSolution {
+        grid,
+        state,
+        steady,
+        reason,
+        measures,
+        permeability,
+        history,
+        last_report,
+        shear_modulus: g_mod,
+        min_eig_b: min_eig,
+        max_det_b_error: (dmax - 1.0).abs().max((1.0 - dmin).abs()),
+        retries,
+        wall_seconds: start.elapsed().as_secs_f64(),
+        seconds_in_solves,
+        total_ksp_iterations: total_its,
+    })
+}
+
+/// The Stokes-type operator of a soft scene: grid, rigid cores and drive fixed, coefficients per step.
+struct Operator<'a> {
+    grid: &'a MacGrid,
+    bodies: &'a RigidBodies<'a>,
+    body_force: [f64; 2],
+    mu: f64,
+}
+
+impl Operator<'_> {
+    fn assemble(
+        &self,
+        viscosity: &Array2<f64>,
+        mass: f64,
+        fu: Option<&Array2<f64>>,
+        fv: Option<&Array2<f64>>,
+        with_pc: bool,
+    ) -> stokes::AssembledStokes {
+        stokes::assemble(
+            &StokesProblem {
+                grid: self.grid,
+                viscosity,
+                mass,
+                penalty_u: None,
+                penalty_v: None,
+                fixed_u: Some(&self.bodies.fixed_u),
+                fixed_v: Some(&self.bodies.fixed_v),
+                boundary: Some(self.bodies),
+                body_force: self.body_force,
+                force_u: fu,
+                force_v: fv,
+                viscosity_scale: self.mu,
+            },
+            with_pc,
+        )
+    }
+}
+
+/// One step of length dt; on success the state holds the new time level.
+#[allow(clippy::too_many_arguments)]
+fn advance<'s>(
+    scene: &Scene,
+    op: &Operator,
+    lay: &Layout,
+    model: &Constitutive,
+    a_mu: &SparseRows,
+    solver: &mut Option<SaddlePointSolver<'s>>,
+    session: &'s Session,
+    setup: &SolverSetup,
+    state: &mut State,
+    dt: f64,
+    g_mod: f64,
+) -> Result<(SolveReport, f64)> {
+    let (grid, mu) = (op.grid, scene.fluid.viscosity);
+    let solid = state.phi.mapv(|p| 1.0 - p);
+    let (mut fu, mut fv) = elastic_force(grid, model, &solid, &state.b);
+    let mut viscosity = grid.filled(mu);
+    for ((i, j), v) in viscosity.indexed_iter_mut() {
+        let s = solid[[i, j]];
+        if s > 0.0 {
+            *v += s * g_mod * dt * state.b.at(i, j).eigenvalues().1.max(1.0);
+        }
+    }
+    let mass = if scene.fluid.inertia {
+        scene.fluid.density / dt
+    } else {
+        0.0
+    };
+    // Right-hand side: body force and elastic force, plus (A_main - A_mu) u^n, which is the
+    // explicit half of the elastic viscosity and, with inertia, the old-time mass term.
+    let assembled = op.assemble(&viscosity, mass, Some(&fu), Some(&fv), true);
+    let main_u = apply_velocity(&assembled.system.matrix, grid, &state.flow);
+    let fluid_u = apply_velocity(a_mu, grid, &state.flow);
+    for j in 0..grid.ny {
+        for i in 0..grid.nx {
+            fu[[i, j]] += main_u[lay.u(i, j)] - fluid_u[lay.u(i, j)];
+            fv[[i, j]] += main_u[lay.v(i, j)] - fluid_u[lay.v(i, j)];
+        }
+    }
+    let assembled = op.assemble(&viscosity, mass, Some(&fu), Some(&fv), true);
+    let t = Instant::now();
+    if solver.is_none() {
+        *solver = Some(SaddlePointSolver::new(session, &assembled.system, setup)?);
+    } else if let Some(s) = solver.as_mut() {
+        s.update(&assembled.system)?;
+    }
+    let guess = stokes::pack(grid, &state.flow, assembled.pressure_scale);
+    let (x, report) = solver
+        .as_mut()
+        .expect("solver built above")
+        .solve(&assembled.system.rhs, Some(&guess))?;
+    let solve_seconds = t.elapsed().as_secs_f64();
+    if x.iter().any(|v| !v.is_finite()) {
+        return Err(Error::Usage("the solution has NaN or Inf".into()));
+    }
+    let flow = stokes::unpack(grid, &x, &assembled);
+    let mut b = state.b.clone();
+    transport::advance_b(grid, &flow, &mut b, &solid, dt, scene.solid.b_reset_below);
+    let mut phi = state.phi.clone();
+    transport::advect_phi(grid, &flow, &mut phi, dt, 2.0, state.step.is_multiple_of(2));
+    let new_solid = phi.mapv(|p| 1.0 - p);
+    if scene.solid.band == BandTreatment::Extrapolate {
+        transport::extrapolate_band(grid, &mut b, &new_solid, scene.solid.b_reset_below, 3);
+    }
+    for ((i, j), &s) in new_solid.indexed_iter() {
+        let bij = b.at(i, j);
+        if !(bij.xx.is_finite() && bij.xy.is_finite() && bij.yy.is_finite()) {
+            return Err(Error::Usage(format!("B is not finite in cell ({i}, {j})")));
+        }
+        if s >= scene.solid.b_reset_below && bij.eigenvalues().0 <= 0.0 {
+            return Err(Error::Usage(format!(
+                "B lost positive definiteness in cell ({i}, {j}): {bij:?}"
+            )));
+        }
+    }
+    state.flow = flow;
+    state.b = b;
+    state.phi = phi;
+    state.t += dt;
+    state.step += 1;
+    Ok((report, solve_seconds))
+}

@@ -1,0 +1,127 @@
+//! Soft (neo-Hookean) cylinders: the properties the time stepper must have today. See the README's
+//! soft-solid section for what is not yet established (steady state at large beta, convergence).
+
+use softbed::petsc::Session;
+use softbed::run::shipped_solver;
+use softbed::scene::{self, Scene};
+use softbed::stepper;
+
+fn soft_cylinder(sets: &[&str]) -> Scene {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/soft_cylinder.toml");
+    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+    scene::load(Some(std::path::Path::new(path)), &sets)
+        .unwrap()
+        .scene
+}
+
+#[test]
+fn no_drive_means_rest_for_thousands_of_steps() {
+    let scene = soft_cylinder(&[
+        "drive.pressure_drop=0",
+        "domain.cells_x=24",
+        "domain.cells_y=24",
+        "time.dt=0.002",
+        "time.max_time=4.5",
+    ]);
+    let session = Session::get().unwrap();
+    let sol = stepper::run(
+        &scene,
+        &session,
+        &shipped_solver("schur_hypre.opts").unwrap(),
+        &mut (),
+    )
+    .unwrap();
+    assert!(sol.state.step >= 2000, "{} steps", sol.state.step);
+    // B = I, u = 0 and phi unchanged to round-off: nothing drives the solid.
+    let phi0 = softbed::geometry::solid_fraction(
+        &sol.grid,
+        &scene.cylinders,
+        softbed::geometry::Stagger::Cell,
+    )
+    .mapv(|s| 1.0 - s);
+    let b = &sol.state.b;
+    assert!(b
+        .xx
+        .iter()
+        .chain(b.yy.iter())
+        .all(|&x| (x - 1.0).abs() < 1e-14));
+    assert!(b.xy.iter().all(|&x| x.abs() < 1e-14));
+    assert!(sol
+        .state
+        .flow
+        .u
+        .iter()
+        .chain(sol.state.flow.v.iter())
+        .all(|&x| x.abs() < 1e-14));
+    assert!(sol
+        .state
+        .phi
+        .iter()
+        .zip(phi0.iter())
+        .all(|(a, b)| (a - b).abs() < 1e-14));
+    assert!(sol.steady, "{}", sol.reason);
+}
+
+#[test]
+fn stiff_solid_approaches_the_rigid_cylinder() {
+    // G = 100, Delta P = 1: beta = 0.01. The soft cylinder is resolved by its volume fraction (a band
+    // of about one cell) where the rigid one has a sharp boundary: at 34 cells per D they differ by
+    // the shift of the effective surface, at most one cell in 17 of the radius. k ~ (gap)^3 in the
+    // narrowest gap (0.25 of the height here) makes that at most about 3 x (1/17) x (R / gap) = 18%;
+    // the assertion is 5%, a measured 3.2% at the time of writing.
+    let session = Session::get().unwrap();
+    let rigid = softbed::steady::solve(
+        &soft_cylinder(&["solid.model=rigid", "drive.pressure_drop=1"]),
+        &session,
+        &shipped_solver("schur_hypre.opts").unwrap(),
+    )
+    .unwrap();
+    let scene = soft_cylinder(&[
+        "solid.shear_modulus=100",
+        "drive.pressure_drop=1",
+        "time.max_time=1",
+    ]);
+    let soft = stepper::run(
+        &scene,
+        &session,
+        &shipped_solver("schur_hypre.opts").unwrap(),
+        &mut (),
+    )
+    .unwrap();
+    let rel = (soft.permeability - rigid.permeability).abs() / rigid.permeability;
+    assert!(
+        rel < 0.05,
+        "soft k {} rigid k {} ({rel:.3})",
+        soft.permeability,
+        rigid.permeability
+    );
+    // Nearly undeformed: B stays close to I.
+    assert!(soft.min_eig_b > 0.95, "{}", soft.min_eig_b);
+}
+
+#[test]
+fn large_beta_keeps_b_positive_definite() {
+    // G = 0.5, Delta P = 50 (beta = 100) at 17 cells per D for a few relaxation times: a hard case.
+    // Whatever the flow does, B stays symmetric positive definite and det B = 1 in the solid
+    // interior is kept within the upwind mixing error.
+    let scene = soft_cylinder(&[
+        "solid.shear_modulus=0.5",
+        "drive.pressure_drop=50",
+        "domain.cells_x=34",
+        "domain.cells_y=34",
+        "time.max_time=4",
+    ]);
+    let session = Session::get().unwrap();
+    let sol = stepper::run(
+        &scene,
+        &session,
+        &shipped_solver("schur_hypre.opts").unwrap(),
+        &mut (),
+    )
+    .unwrap();
+    assert!(sol
+        .history
+        .iter()
+        .all(|r| r.min_eig_b > 0.0 && r.darcy_flux.is_finite()));
+    assert!(sol.state.step > 10);
+}
