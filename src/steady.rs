@@ -44,21 +44,9 @@ pub fn solve(
     let phi = solid_fraction(&grid, &scene.cylinders, Stagger::Cell).mapv(|s| 1.0 - s);
     let viscosity = grid.filled(mu);
     let bodies = rigid::RigidBodies::new(&grid, &scene.cylinders);
+    let body_force = [scene.drive.pressure_drop / scene.domain.length, 0.0];
     let assembled = stokes::assemble(
-        &stokes::StokesProblem {
-            grid: &grid,
-            viscosity: &viscosity,
-            mass: 0.0,
-            penalty_u: None,
-            penalty_v: None,
-            fixed_u: Some(&bodies.fixed_u),
-            fixed_v: Some(&bodies.fixed_v),
-            boundary: Some(&bodies),
-            body_force: [scene.drive.pressure_drop / scene.domain.length, 0.0],
-            force_u: None,
-            force_v: None,
-            viscosity_scale: mu,
-        },
+        &bodies.stokes_problem(&viscosity, 0.0, body_force, None, None, mu),
         true,
     );
     let assembly = t0.elapsed().as_secs_f64();

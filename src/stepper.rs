@@ -23,7 +23,7 @@ use crate::grid::MacGrid;
 use crate::petsc::{SaddlePointSolver, Session, SolveReport, SolverSetup, SparseRows};
 use crate::physics::rigid::RigidBodies;
 use crate::physics::solid::{elastic_force, BField, Constitutive};
-use crate::physics::stokes::{self, Flow, Layout, StokesProblem};
+use crate::physics::stokes::{self, Flow, Layout};
 use crate::physics::transport;
 use crate::scene::{BandTreatment, Scene, TimeStep};
 use ndarray::Array2;
@@ -364,20 +364,9 @@ impl Operator<'_> {
         with_pc: bool,
     ) -> stokes::AssembledStokes {
         stokes::assemble(
-            &StokesProblem {
-                grid: self.grid,
-                viscosity,
-                mass,
-                penalty_u: None,
-                penalty_v: None,
-                fixed_u: Some(&self.bodies.fixed_u),
-                fixed_v: Some(&self.bodies.fixed_v),
-                boundary: Some(self.bodies),
-                body_force: self.body_force,
-                force_u: fu,
-                force_v: fv,
-                viscosity_scale: self.mu,
-            },
+            &self
+                .bodies
+                .stokes_problem(viscosity, mass, self.body_force, fu, fv, self.mu),
             with_pc,
         )
     }

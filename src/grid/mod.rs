@@ -95,6 +95,24 @@ impl MacGrid {
         self.y_boundary == YBoundary::Walls && j == 0
     }
 
+    /// Mean of a cell field at node (i, j), the corner at (i dx, j dy), j in 0..=ny: over the four
+    /// cells around it, or the two that exist at a wall.
+    pub fn node_mean(&self, a: &Array2<f64>, i: usize, j: usize) -> f64 {
+        let iw = self.west(i);
+        let above = if j < self.ny {
+            Some(j)
+        } else {
+            self.north(j - 1)
+        };
+        let below = if j > 0 { Some(j - 1) } else { self.south(0) };
+        let (mut sum, mut n) = (0.0, 0.0);
+        for jj in [above, below].into_iter().flatten() {
+            sum += a[[i, jj]] + a[[iw, jj]];
+            n += 2.0;
+        }
+        sum / n
+    }
+
     pub fn x_centre(&self, i: usize) -> f64 {
         (i as f64 + 0.5) * self.dx
     }

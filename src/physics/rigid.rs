@@ -9,7 +9,7 @@
 
 use crate::geometry::Cylinder;
 use crate::grid::{MacGrid, YBoundary};
-use crate::physics::stokes::{BoundaryDistance, Component};
+use crate::physics::stokes::{BoundaryDistance, Component, StokesProblem};
 use ndarray::Array2;
 
 /// theta is kept above this so that a surface passing through a face centre does not make the
@@ -84,6 +84,34 @@ impl<'a> RigidBodies<'a> {
             }
         };
         (near(from.0, to.0, g.lx), near(from.1, to.1, g.ly))
+    }
+}
+
+impl RigidBodies<'_> {
+    /// The Stokes-type problem with these bodies held fixed and no drag terms.
+    pub fn stokes_problem<'a>(
+        &'a self,
+        viscosity: &'a Array2<f64>,
+        mass: f64,
+        body_force: [f64; 2],
+        force_u: Option<&'a Array2<f64>>,
+        force_v: Option<&'a Array2<f64>>,
+        viscosity_scale: f64,
+    ) -> StokesProblem<'a> {
+        StokesProblem {
+            grid: self.grid,
+            viscosity,
+            mass,
+            penalty_u: None,
+            penalty_v: None,
+            fixed_u: Some(&self.fixed_u),
+            fixed_v: Some(&self.fixed_v),
+            boundary: Some(self),
+            body_force,
+            force_u,
+            force_v,
+            viscosity_scale,
+        }
     }
 }
 

@@ -157,18 +157,7 @@ pub fn elastic_force(
             }
         }
     }
-    // Shear stress at node (i, j), j in 0..=ny.
-    let node = |i: usize, j: usize| {
-        let iw = grid.west(i);
-        let above = if j < ny { Some(j) } else { grid.north(j - 1) };
-        let below = if j > 0 { Some(j - 1) } else { grid.south(0) };
-        let (mut sum, mut n) = (0.0, 0.0);
-        for jj in [above, below].into_iter().flatten() {
-            sum += sxy[[i, jj]] + sxy[[iw, jj]];
-            n += 2.0;
-        }
-        sum / n
-    };
+    let node = |i: usize, j: usize| grid.node_mean(&sxy, i, j);
     let (mut fu, mut fv) = (grid.zeros(), grid.zeros());
     for j in 0..ny {
         for i in 0..nx {

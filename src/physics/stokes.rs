@@ -106,20 +106,6 @@ pub struct Flow {
     pub p: Array2<f64>,
 }
 
-/// Viscosity at node (i, j), the corner at (i dx, j dy), j in 0..=ny: the mean of the cells around
-/// it that exist (two at a wall).
-fn node_viscosity(g: &MacGrid, mu: &Array2<f64>, i: usize, j: usize) -> f64 {
-    let iw = g.west(i);
-    let above = if j < g.ny { Some(j) } else { g.north(j - 1) };
-    let below = if j > 0 { Some(j - 1) } else { g.south(0) };
-    let (mut sum, mut n) = (0.0, 0.0);
-    for jj in [above, below].into_iter().flatten() {
-        sum += mu[[i, jj]] + mu[[iw, jj]];
-        n += 2.0;
-    }
-    sum / n
-}
-
 /// Which unknowns are fixed: wall faces, faces inside rigid bodies, and pressures of cells whose
 /// faces are all fixed.
 fn fixed_unknowns(pb: &StokesProblem, lay: &Layout) -> Vec<bool> {
@@ -181,7 +167,7 @@ impl Assembler<'_> {
             lay.u(i, j),
             cxx * (m_e + m_w) + self.pb.mass + self.drag(self.pb.penalty_u, i, j),
         ));
-        let mt = node_viscosity(g, mu, i, j + 1);
+        let mt = g.node_mean(mu, i, j + 1);
         match g.north(j) {
             Some(jn) => {
                 e.push((lay.u(i, jn), -mt / (dy * dy)));
@@ -193,7 +179,7 @@ impl Assembler<'_> {
             }
             None => e.push((lay.u(i, j), 2.0 * mt / (dy * dy))),
         }
-        let mb = node_viscosity(g, mu, i, j);
+        let mb = g.node_mean(mu, i, j);
         match g.south(j) {
             Some(js) => {
                 e.push((lay.u(i, j), mb / (dy * dy)));
@@ -227,8 +213,8 @@ impl Assembler<'_> {
             e.push((lay.v(i, jn), -cyy * m_n));
         }
         e.push((lay.v(i, js), -cyy * m_s));
-        let me = node_viscosity(g, mu, ie, j);
-        let mw = node_viscosity(g, mu, i, j);
+        let me = g.node_mean(mu, ie, j);
+        let mw = g.node_mean(mu, i, j);
         if full {
             e.push((lay.u(ie, j), -me * cxy));
             e.push((lay.u(ie, js), me * cxy));
