@@ -98,6 +98,16 @@ pub fn run(loaded: &LoadedScene, out: &Path, petsc_args: &[String]) -> Result<Su
         s.drive.pressure_drop,
         shown
     );
+    if let Some(bed) = &loaded.bed {
+        eprintln!(
+            "bed: {} lattice sites, {} removed, {} cylinders; porosity {:.4} (full lattice {:.4})",
+            bed.sites,
+            bed.removed,
+            bed.cylinders.len(),
+            bed.porosity,
+            bed.full_porosity
+        );
+    }
     let result = if s.solid.model == SolidModel::Rigid {
         let sol = steady::solve(s, &session, &SolverSetup::default())?;
         Outcome::Rigid(Box::new(sol))

@@ -1,6 +1,8 @@
 //! Bodies placed in the domain and their exact area fractions on the grid.
 
 mod area;
+pub mod lattice;
+pub mod rng;
 
 pub use area::circle_rect_area;
 

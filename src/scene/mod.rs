@@ -36,6 +36,9 @@ pub struct Scene {
     pub drive: Drive,
     pub solid: Solid,
     pub cylinders: Vec<Cylinder>,
+    /// A generated bed: sets the domain, the grid and the cylinders (see geometry::lattice).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lattice: Option<crate::geometry::lattice::Lattice>,
     pub solver: Solver,
     pub time: Time,
     pub output: Output,
@@ -274,6 +277,8 @@ pub struct LoadedScene {
     pub scene: Scene,
     /// The file it was read from; `None` for the built-in default.
     pub source: Option<PathBuf>,
+    /// The generated bed, when the scene has a `[lattice]`.
+    pub bed: Option<crate::geometry::lattice::Bed>,
 }
 
 impl LoadedScene {
@@ -308,14 +313,96 @@ pub fn load(path: Option<&Path>, overrides: &[String]) -> Result<LoadedScene, Sc
     for o in overrides {
         apply_override(&mut table, o).map_err(|m| err(None, format!("--set {o}: {m}")))?;
     }
-    let scene: Scene = toml::Value::Table(table)
+    let mut scene: Scene = toml::Value::Table(table)
         .try_into()
         .map_err(|e: toml::de::Error| err(None, e.message().trim().to_string()))?;
+    let bed = expand_lattice(&mut scene).map_err(|(key, message)| err(Some(key), message))?;
     validate(&scene).map_err(|(key, message)| err(Some(key), message))?;
     Ok(LoadedScene {
         scene,
         source: path.map(Path::to_path_buf),
+        bed,
     })
+}
+
+/// Fewest grid cells across the narrowest gap of a bed: below it the scene is refused; below
+/// `GAP_CELLS_WARN` it runs with a warning (a one-cell wall shift changes a channel flux by 10-20%).
+pub const GAP_CELLS_MIN: f64 = 1.0;
+pub const GAP_CELLS_WARN: f64 = 3.0;
+
+/// Generates a `[lattice]` bed into the scene's domain, grid and cylinders.
+fn expand_lattice(
+    s: &mut Scene,
+) -> Result<Option<crate::geometry::lattice::Bed>, (String, String)> {
+    let Some(l) = s.lattice.clone() else {
+        return Ok(None);
+    };
+    if !s.cylinders.is_empty() {
+        return Err((
+            "cylinders".into(),
+            "given together with [lattice]: the lattice places the cylinders".into(),
+        ));
+    }
+    if !(l.diameter.is_finite() && l.diameter > 0.0) {
+        return Err((
+            "lattice.diameter".into(),
+            format!("= {}: must be a finite number > 0", l.diameter),
+        ));
+    }
+    if !(1..=4096).contains(&l.columns) || !(1..=4096).contains(&l.rows) {
+        return Err((
+            "lattice.columns".into(),
+            format!(
+                "columns = {}, rows = {}: each from 1 to 4096",
+                l.columns, l.rows
+            ),
+        ));
+    }
+    if !(l.gap.is_finite() && (0.0..0.5).contains(&l.gap) && l.gap > 0.0) {
+        return Err((
+            "lattice.gap".into(),
+            format!(
+                "= {}: must be in (0, 0.5); 0 makes neighbouring cylinders touch",
+                l.gap
+            ),
+        ));
+    }
+    if !(4..=1024).contains(&l.cells_per_diameter) {
+        return Err((
+            "lattice.cells_per_diameter".into(),
+            format!("= {}: must be from 4 to 1024", l.cells_per_diameter),
+        ));
+    }
+    let gap_cells = l.gap * l.cells_per_diameter as f64;
+    if gap_cells < GAP_CELLS_MIN {
+        return Err((
+            "lattice.cells_per_diameter".into(),
+            format!("= {}: the narrowest gap (gap x D) gets {gap_cells:.2} cells, at least {GAP_CELLS_MIN} is needed", l.cells_per_diameter),
+        ));
+    }
+    if gap_cells < GAP_CELLS_WARN {
+        eprintln!("warning: the narrowest gap of the bed gets {gap_cells:.2} cells (fewer than {GAP_CELLS_WARN}); channel fluxes there are under-resolved");
+    }
+    let bed = l.generate();
+    if bed.sites == 0 {
+        return Err((
+            "lattice.rows".into(),
+            format!("= {}: no row of cylinders fits between the walls", l.rows),
+        ));
+    }
+    if !(l.porosity.is_finite() && l.porosity > bed.full_porosity && l.porosity < 1.0) {
+        return Err((
+            "lattice.porosity".into(),
+            format!("= {}: this lattice reaches porosities from {:.4} (no cylinder removed) to 1; choose a value in between", l.porosity, bed.full_porosity),
+        ));
+    }
+    s.domain.length = bed.length;
+    s.domain.height = bed.height;
+    s.domain.cells_x = l.columns * l.cells_per_diameter;
+    s.domain.cells_y = l.rows * l.cells_per_diameter;
+    s.domain.y_boundary = YBoundary::Walls;
+    s.cylinders = bed.cylinders.clone();
+    Ok(Some(bed))
 }
 
 /// Checks every value against its allowed range; returns the key and the reason of the first failure.
@@ -573,6 +660,45 @@ mod tests {
     fn malformed_toml_names_the_file() {
         let e = load_str("[domain\nlength = 1\n", &[]).unwrap_err();
         assert!(e.to_string().contains(".toml: not valid TOML"), "{e}");
+    }
+
+    #[test]
+    fn lattice_sets_domain_grid_and_cylinders() {
+        let l = load(
+            Some(Path::new(concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/configs/bed_8x9.toml"
+            ))),
+            &["lattice.cells_per_diameter=34".into()],
+        )
+        .unwrap();
+        let bed = l.bed.unwrap();
+        assert_eq!(
+            (l.scene.domain.cells_x, l.scene.domain.cells_y),
+            (8 * 34, 9 * 34)
+        );
+        assert!((l.scene.domain.length - 1.76).abs() < 1e-12);
+        assert_eq!(l.scene.cylinders.len(), bed.sites - bed.removed);
+        assert!((bed.porosity - 0.42).abs() < 0.01);
+    }
+
+    #[test]
+    fn bad_lattices_are_refused_before_compute() {
+        let bed = "[lattice]\ncolumns = 8\nrows = 9\n";
+        let e = load_str(&format!("{bed}porosity = 0.1\n"), &[]).unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("lattice.porosity"), "{e}");
+        assert!(e.message.contains("no cylinder removed"), "{e}");
+        let e = load_str(&format!("{bed}gap = 0.0\n"), &[]).unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("lattice.gap"), "{e}");
+        let e = load_str(&format!("{bed}gap = 0.05\ncells_per_diameter = 10\n"), &[]).unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("lattice.cells_per_diameter"), "{e}");
+        assert!(e.message.contains("narrowest gap"), "{e}");
+        let e = load_str(
+            &format!("{bed}[[cylinders]]\nx = 0.5\ny = 0.5\nradius = 0.1\n"),
+            &[],
+        )
+        .unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("cylinders"), "{e}");
     }
 
     #[test]

@@ -243,22 +243,12 @@ pub fn random_conductance(
     realisations: usize,
     seed: u64,
 ) -> Result<(f64, f64)> {
-    let mut state = seed
-        .wrapping_mul(6364136223846793005)
-        .wrapping_add(1442695040888963407);
-    let mut uniform = move || {
-        // SplitMix64: a small, well-tested generator; the result is in [0, 1).
-        state = state.wrapping_add(0x9E3779B97F4A7C15);
-        let mut z = state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58476D1CE4E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D049BB133111EB);
-        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
-    };
+    let mut rng = crate::geometry::rng::SplitMix64::new(seed);
     let mut values = Vec::with_capacity(realisations);
     for _ in 0..realisations {
         let mut g = net.graph();
         for b in g.bonds.iter_mut() {
-            if uniform() >= p {
+            if rng.uniform() >= p {
                 b.g = f64::INFINITY;
             }
         }
