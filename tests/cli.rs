@@ -4,6 +4,11 @@ mod common;
 use common::{repo, scratch, softbed, stderr};
 use std::fs;
 
+/// Three rigid cylinders in a channel: a small scene whose grid can be set directly.
+fn default_scene_file() -> String {
+    format!("{}/configs/default.toml", repo().display())
+}
+
 fn summary(dir: &std::path::Path) -> serde_json::Value {
     serde_json::from_str(&fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
 }
@@ -29,7 +34,9 @@ fn default_scene_runs_and_writes_its_outputs() {
     ] {
         assert!(s.get(key).is_some(), "summary.json lacks {key}");
     }
-    assert_eq!(s["cells_x"], 256);
+    // The built-in default is configs/quick.toml: the 8 x 9 bed at 20 cells per D.
+    assert_eq!(s["cells_x"], 160);
+    assert_eq!(s["cells_y"], 180);
     assert!(s["ksp_reason"].as_str().unwrap().starts_with("CONVERGED"));
     // A divergence-free flow between walls carries the same flux through every column: the spread
     // is bounded by the solver's relative tolerance (1e-9), with a factor 100 for the flux sum.
@@ -45,8 +52,8 @@ fn default_scene_runs_and_writes_its_outputs() {
     );
     let k = s["permeability"].as_f64().unwrap();
     let q = s["darcy_flux"].as_f64().unwrap();
-    // k = mu q Lx / Delta P with mu = 1, Lx = 2, Delta P = 1.
-    assert!((k - 2.0 * q).abs() <= 1e-15 * k.abs(), "k {k} q {q}");
+    // k = mu q Lx / Delta P with mu = 1, Lx = 8 x 0.22, Delta P = 5.
+    assert!((k - q * 1.76 / 5.0).abs() <= 1e-14 * k.abs(), "k {k} q {q}");
     let vtr = fs::read(d.join("out/fields.vtr")).unwrap();
     assert!(vtr.starts_with(b"<?xml") && vtr.ends_with(b"</VTKFile>\n"));
     assert!(fs::read_to_string(d.join("out/petsc_options.txt"))
@@ -60,6 +67,7 @@ fn options_after_the_double_dash_win_and_unused_ones_are_reported() {
     let o = softbed(
         &[
             "run",
+            &default_scene_file(),
             "--set",
             "domain.cells_x=64",
             "--set",
@@ -92,6 +100,7 @@ fn fails_cleanly(name: &str, scene: &str, extra: &[&str], expect: &[&str]) {
     let good = softbed(
         &[
             "run",
+            &default_scene_file(),
             "--set",
             "domain.cells_x=32",
             "--set",

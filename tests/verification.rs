@@ -33,3 +33,25 @@ fn poiseuille_exact_on_the_grid_and_second_order() {
 fn rigid_cylinder_same_permeability_with_every_recipe() {
     assert_all_pass("rigid-cylinder");
 }
+
+#[test]
+fn rigid_bed_same_permeability_with_the_bed_recipe_and_lu() {
+    // The built-in default bed (8 x 9, 20 cells per D): the iterative bed recipe stops at relative
+    // residual 1e-9; 1e-8 allows a factor 10 from residual to k.
+    let session = Session::get().unwrap();
+    let bed = softbed::scene::load(None, &[]).unwrap();
+    let k = |recipe: &str| {
+        softbed::steady::solve(
+            &bed.scene,
+            &session,
+            &softbed::run::shipped_solver(recipe).unwrap(),
+        )
+        .unwrap()
+        .permeability
+    };
+    let (direct, iterative) = (k("lu.opts"), k("bed_schur.opts"));
+    assert!(
+        (iterative - direct).abs() <= 1e-8 * direct,
+        "bed_schur {iterative:e} vs lu {direct:e}"
+    );
+}

@@ -12,7 +12,7 @@ use std::fmt;
 use std::path::{Path, PathBuf};
 
 /// The built-in default scene, run by `softbed run` without a scene file.
-pub const DEFAULT_SCENE: &str = include_str!("../../configs/default.toml");
+pub const DEFAULT_SCENE: &str = include_str!("../../configs/quick.toml");
 
 /// The options files shipped in `configs/`, compiled in so a scene can name them from anywhere.
 pub const SHIPPED_OPTIONS: &[(&str, &str)] = &[
@@ -25,6 +25,10 @@ pub const SHIPPED_OPTIONS: &[(&str, &str)] = &[
     (
         "minres_blockdiag.opts",
         include_str!("../../configs/minres_blockdiag.opts"),
+    ),
+    (
+        "bed_schur.opts",
+        include_str!("../../configs/bed_schur.opts"),
     ),
 ];
 
@@ -337,6 +341,12 @@ fn expand_lattice(
     let Some(l) = s.lattice.clone() else {
         return Ok(None);
     };
+    if s.domain != Domain::default() {
+        return Err((
+            "domain".into(),
+            "given together with [lattice]: the lattice sets the domain and the grid (use lattice.columns, rows, diameter, cells_per_diameter)".into(),
+        ));
+    }
     if !s.cylinders.is_empty() {
         return Err((
             "cylinders".into(),
@@ -625,7 +635,9 @@ mod tests {
     fn load_str(text: &str, sets: &[&str]) -> Result<Scene, SceneError> {
         let dir = std::env::temp_dir().join(format!("softbed-scene-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        let f = dir.join(format!("s{}.toml", text.len() + sets.len()));
+        static NEXT: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+        let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let f = dir.join(format!("s{n}.toml"));
         std::fs::write(&f, text).unwrap();
         let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
         load(Some(&f), &sets).map(|l| l.scene)
@@ -699,6 +711,8 @@ mod tests {
         )
         .unwrap_err();
         assert_eq!(e.key.as_deref(), Some("cylinders"), "{e}");
+        let e = load_str(bed, &["domain.cells_x=100"]).unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("domain"), "{e}");
     }
 
     #[test]
