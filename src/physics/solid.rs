@@ -34,6 +34,22 @@ impl Sym2 {
         (m - r, m + r)
     }
 
+    /// B / sqrt(det B): the nearest tensor with det B = 1, which an incompressible solid keeps in
+    /// the continuum (upwind mixing of unlike tensors raises det B above 1).
+    pub fn isochoric(&self) -> Sym2 {
+        let d = self.det();
+        if d > 0.0 {
+            let s = 1.0 / d.sqrt();
+            Sym2 {
+                xx: self.xx * s,
+                xy: self.xy * s,
+                yy: self.yy * s,
+            }
+        } else {
+            *self
+        }
+    }
+
     /// F B F^T for a general 2 x 2 F = [[a, b], [c, d]]: symmetric positive definite whenever B is
     /// and F is invertible.
     pub fn push_forward(&self, f: [[f64; 2]; 2]) -> Sym2 {
@@ -243,6 +259,18 @@ mod tests {
         // det(F B F^T) = det(F)^2 det(B).
         let det_f: f64 = 0.9 + 0.06;
         assert!((c.det() - det_f * det_f * b.det()).abs() < 1e-14);
+    }
+
+    #[test]
+    fn isochoric_projection_keeps_the_shape_and_makes_det_one() {
+        let b = Sym2 {
+            xx: 2.0,
+            xy: 0.7,
+            yy: 0.9,
+        };
+        let p = b.isochoric();
+        assert!((p.det() - 1.0).abs() < 1e-14);
+        assert!((p.xy / p.xx - b.xy / b.xx).abs() < 1e-14);
     }
 
     #[test]

@@ -7,7 +7,8 @@
 //!   conservative and bounded for a Courant number up to 1/2 per direction.
 //! - B: dB/dt + u . grad B = L B + B L^T (upper convected), split as the push-forward
 //!   B <- F B F^T (symmetric positive definite by construction), then monotone first-order upwind
-//!   advection, a convex combination of neighbouring tensors (so SPD is kept). F is the Cayley
+//!   advection, a convex combination of neighbouring tensors (so SPD is kept), projected back to
+//!   det B = 1 (B / sqrt(det B)), which the incompressible solid keeps exactly. F is the Cayley
 //!   (midpoint) step F = (I - dt L / 2)^-1 (I + dt L / 2): second order, and det F = 1 exactly when
 //!   tr L = 0, so det B stays 1 in a divergence-free cell. (F = I + dt L would multiply det B by
 //!   1 + dt^2 omega^2 per step in a rotating cell.)
@@ -243,15 +244,12 @@ pub fn advance_b(
             let (here, ex, ey) = (stretched.at(i, j), stretched.at(ix, j), stretched.at(i, jy));
             let mix = |f: fn(&Sym2) -> f64| w0 * f(&here) + wx * f(&ex) + wy * f(&ey);
             let norm = w0 + wx + wy;
-            b.set(
-                i,
-                j,
-                Sym2 {
-                    xx: mix(|s| s.xx) / norm,
-                    xy: mix(|s| s.xy) / norm,
-                    yy: mix(|s| s.yy) / norm,
-                },
-            );
+            let mixed = Sym2 {
+                xx: mix(|s| s.xx) / norm,
+                xy: mix(|s| s.xy) / norm,
+                yy: mix(|s| s.yy) / norm,
+            };
+            b.set(i, j, mixed.isochoric());
         }
     }
 }
@@ -306,15 +304,12 @@ pub fn extrapolate_band(
                     }
                 }
                 if n > 0.0 {
-                    updates.push((
-                        i,
-                        j,
-                        Sym2 {
-                            xx: sum.xx / n,
-                            xy: sum.xy / n,
-                            yy: sum.yy / n,
-                        },
-                    ));
+                    let mean = Sym2 {
+                        xx: sum.xx / n,
+                        xy: sum.xy / n,
+                        yy: sum.yy / n,
+                    };
+                    updates.push((i, j, mean.isochoric()));
                 }
             }
         }
