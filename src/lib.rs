@@ -15,6 +15,7 @@ pub mod run;
 pub mod scene;
 pub mod steady;
 pub mod stepper;
+pub mod sweep;
 pub mod theory;
 pub mod verify;
 

@@ -61,6 +61,22 @@ enum Command {
         #[arg(long, value_name = "FILE")]
         png: Option<PathBuf>,
     },
+    /// Run a base scene over lists of G, Delta P and seeds; results.csv grows as points finish.
+    Sweep {
+        /// Sweep file (TOML): scene, shear_modulus, pressure_drop, seeds, set.
+        sweep: PathBuf,
+        /// Output folder: results.csv, sweep.json, points/.
+        #[arg(long, default_value = "out/sweep")]
+        out: PathBuf,
+        /// Points run at once (each a separate process).
+        #[arg(long, default_value_t = 1)]
+        jobs: usize,
+    },
+    /// Figure 2 of a sweep folder: figure2.csv, figure2_q.png, figure2_k.png, collapse.json.
+    Analyze {
+        /// A folder written by `softbed sweep`.
+        dir: PathBuf,
+    },
     /// Benchmarks (release build): `softbed bench stokes`.
     Bench {
         #[command(subcommand)]
@@ -95,6 +111,8 @@ fn main() -> ExitCode {
         } => cmd_run(scene, set, out, petsc),
         Command::Verify { cases, json, fast } => cmd_verify(cases, json, fast),
         Command::Info => cmd_info(),
+        Command::Sweep { sweep, out, jobs } => cmd_sweep(sweep, out, jobs),
+        Command::Analyze { dir } => cmd_analyze(&dir),
         Command::Theory { json, csv, png } => cmd_theory(json, csv, png),
         Command::Bench {
             what:
@@ -333,6 +351,47 @@ fn cmd_theory(json: bool, csv: Option<PathBuf>, png: Option<PathBuf>) -> softbed
             ],
         )?;
         eprintln!("wrote {}", path.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn cmd_sweep(file: PathBuf, out: PathBuf, jobs: usize) -> softbed::Result<ExitCode> {
+    if !(1..=256).contains(&jobs) {
+        return Err(softbed::Error::Usage(format!(
+            "--jobs {jobs}: must be from 1 to 256"
+        )));
+    }
+    let sweep = softbed::sweep::load(&file)?;
+    let n = softbed::sweep::points(&sweep.spec).len();
+    eprintln!(
+        "sweep {}: {n} points of {}, {jobs} at a time, into {}",
+        file.display(),
+        sweep.scene.display(),
+        out.display()
+    );
+    let (ran, skipped, failed) = softbed::sweep::run(&sweep, &out, jobs)?;
+    println!(
+        "{ran} points run, {skipped} already done, {failed} failed; results in {}",
+        out.join("results.csv").display()
+    );
+    cmd_analyze(&out)?;
+    Ok(if failed == 0 {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
+}
+
+fn cmd_analyze(dir: &std::path::Path) -> softbed::Result<ExitCode> {
+    let c = softbed::analysis::figure2::analyze(dir)?;
+    println!(
+        "figure 2: {}/figure2.csv, figure2_q.png, figure2_k.png",
+        dir.display()
+    );
+    if c.groups.is_empty() {
+        println!("collapse: no beta is reached by two values of G");
+    } else {
+        println!("collapse: spread of k/K_t across G at equal beta: mean {:.4}, max {:.4} over {} values of beta", c.mean_spread, c.max_spread, c.groups.len());
     }
     Ok(ExitCode::SUCCESS)
 }

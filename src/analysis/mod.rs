@@ -1,4 +1,7 @@
-//! Scalars measured on a flow: Darcy flux, permeability, porosity, and checks of the solve.
+//! Scalars measured on a flow: Darcy flux, permeability, porosity, and checks of the solve; and the
+//! analysis of sweeps (figure 2).
+
+pub mod figure2;
 
 use crate::grid::MacGrid;
 use crate::physics::stokes::Flow;

@@ -1,0 +1,324 @@
+//! `softbed sweep`: a base scene run over lists of shear moduli, pressure drops and seeds, each
+//! point as its own `softbed run` process (PETSc state never crosses points), up to `--jobs` at once.
+//! `results.csv` is rewritten atomically as each point finishes; a rerun skips the points already in
+//! it, so a killed sweep loses nothing. Failed points are recorded with their reason.
+
+use crate::error::{Error, Result};
+use crate::io;
+use crate::theory::homogenisation::C_AS_PUBLISHED;
+use serde::Deserialize;
+use std::collections::{BTreeMap, VecDeque};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::{mpsc, Arc, Mutex};
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SweepFile {
+    /// Base scene, relative to the sweep file's folder or the working directory.
+    pub scene: String,
+    pub shear_modulus: Vec<f64>,
+    pub pressure_drop: Vec<f64>,
+    #[serde(default)]
+    pub seeds: Vec<u64>,
+    /// Overrides of the base scene, as `--set` takes them.
+    #[serde(default)]
+    pub set: Vec<String>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Point {
+    pub shear_modulus: f64,
+    pub pressure_drop: f64,
+    pub seed: Option<u64>,
+}
+
+impl Point {
+    fn key(&self) -> String {
+        format!(
+            "{}|{}|{}",
+            self.shear_modulus,
+            self.pressure_drop,
+            self.seed.map_or("-".into(), |s| s.to_string())
+        )
+    }
+    fn dir_name(&self) -> String {
+        format!(
+            "G{}_dP{}_seed{}",
+            self.shear_modulus,
+            self.pressure_drop,
+            self.seed.map_or("-".into(), |s| s.to_string())
+        )
+    }
+}
+
+pub const COLUMNS: &str = "shear_modulus,pressure_drop,beta,darcy_flux,permeability,k_over_kt,porosity,steps,steady,wall_seconds,ksp_iterations,seed,status";
+
+/// One finished point: its CSV row.
+#[derive(Debug, Clone)]
+pub struct Row {
+    pub point: Point,
+    pub line: String,
+}
+
+/// A validated sweep, ready to run.
+pub struct Sweep {
+    pub file: PathBuf,
+    pub scene: PathBuf,
+    pub spec: SweepFile,
+    /// D of K_t = C D^2 Phi^3: the lattice spacing, or the first cylinder's diameter.
+    pub diameter: f64,
+    pub length: f64,
+}
+
+pub fn load(path: &Path) -> Result<Sweep> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let spec: SweepFile = toml::from_str(&text)
+        .map_err(|e| Error::Usage(format!("{}: {}", path.display(), e.message().trim())))?;
+    let bad = |key: &str, msg: String| Error::Usage(format!("{}: {key}: {msg}", path.display()));
+    for (key, list) in [
+        ("shear_modulus", &spec.shear_modulus),
+        ("pressure_drop", &spec.pressure_drop),
+    ] {
+        if list.is_empty() {
+            return Err(bad(key, "is empty: give at least one value".into()));
+        }
+        if let Some(v) = list.iter().find(|v| !(v.is_finite() && **v > 0.0)) {
+            return Err(bad(
+                key,
+                format!("contains {v}: every value must be a finite number > 0"),
+            ));
+        }
+    }
+    let given = Path::new(&spec.scene);
+    let beside = path.parent().map(|d| d.join(given));
+    let scene = match beside {
+        Some(p) if p.is_file() => p,
+        _ if given.is_file() => given.to_path_buf(),
+        _ => {
+            return Err(bad(
+                "scene",
+                format!(
+                    "= {:?}: no such file next to the sweep file or in the working directory",
+                    spec.scene
+                ),
+            ))
+        }
+    };
+    // Every point's scene must be valid before any compute starts.
+    let mut first = None;
+    for p in points(&spec) {
+        let loaded = crate::scene::load(Some(&scene), &point_overrides(&spec, &p))?;
+        first.get_or_insert(loaded);
+    }
+    let loaded = first.expect("at least one point");
+    let diameter = loaded
+        .scene
+        .lattice
+        .as_ref()
+        .map(|l| l.diameter)
+        .or_else(|| loaded.scene.cylinders.first().map(|c| 2.0 * c.radius))
+        .unwrap_or(1.0);
+    Ok(Sweep {
+        file: path.to_path_buf(),
+        scene,
+        length: loaded.scene.domain.length,
+        diameter,
+        spec,
+    })
+}
+
+pub fn points(spec: &SweepFile) -> Vec<Point> {
+    let seeds: Vec<Option<u64>> = if spec.seeds.is_empty() {
+        vec![None]
+    } else {
+        spec.seeds.iter().map(|&s| Some(s)).collect()
+    };
+    let mut out = Vec::new();
+    for &seed in &seeds {
+        for &g in &spec.shear_modulus {
+            for &dp in &spec.pressure_drop {
+                out.push(Point {
+                    shear_modulus: g,
+                    pressure_drop: dp,
+                    seed,
+                });
+            }
+        }
+    }
+    out
+}
+
+fn point_overrides(spec: &SweepFile, p: &Point) -> Vec<String> {
+    let mut sets = spec.set.clone();
+    sets.push(format!("solid.shear_modulus={}", p.shear_modulus));
+    sets.push(format!("drive.pressure_drop={}", p.pressure_drop));
+    if let Some(seed) = p.seed {
+        sets.push(format!("lattice.seed={seed}"));
+    }
+    sets
+}
+
+/// Rows already in `results.csv`, by point key.
+fn existing(path: &Path) -> BTreeMap<String, String> {
+    let mut out = BTreeMap::new();
+    if let Ok(text) = std::fs::read_to_string(path) {
+        for line in text.lines().skip(1).filter(|l| !l.trim().is_empty()) {
+            let f: Vec<&str> = line.split(',').collect();
+            if f.len() >= 13 {
+                let seed = if f[11].is_empty() {
+                    "-".to_string()
+                } else {
+                    f[11].to_string()
+                };
+                out.insert(
+                    format!(
+                        "{}|{}|{seed}",
+                        f[0].parse::<f64>().unwrap_or(f64::NAN),
+                        f[1].parse::<f64>().unwrap_or(f64::NAN)
+                    ),
+                    line.to_string(),
+                );
+            }
+        }
+    }
+    out
+}
+
+fn run_point(exe: &Path, sweep: &Sweep, p: &Point, out: &Path) -> String {
+    let dir = out.join("points").join(p.dir_name());
+    let mut cmd = Command::new(exe);
+    cmd.arg("run").arg(&sweep.scene);
+    for s in point_overrides(&sweep.spec, p) {
+        cmd.arg("--set").arg(s);
+    }
+    cmd.arg("--out").arg(&dir);
+    let beta = p.pressure_drop / p.shear_modulus;
+    let seed = p.seed.map_or(String::new(), |s| s.to_string());
+    let failed = |why: String| {
+        let why = why.replace([',', '\n'], ";");
+        format!(
+            "{},{},{beta},,,,,,,,,{seed},failed: {why}",
+            p.shear_modulus, p.pressure_drop
+        )
+    };
+    let output = match cmd.output() {
+        Ok(o) => o,
+        Err(e) => return failed(format!("cannot start softbed: {e}")),
+    };
+    if !output.status.success() {
+        let err = String::from_utf8_lossy(&output.stderr);
+        let last = err
+            .lines()
+            .rev()
+            .find(|l| l.starts_with("error:"))
+            .or_else(|| err.lines().last())
+            .unwrap_or("failed");
+        return failed(last.trim_start_matches("error: ").to_string());
+    }
+    let summary: serde_json::Value = match std::fs::read_to_string(dir.join("summary.json"))
+        .ok()
+        .and_then(|s| serde_json::from_str(&s).ok())
+    {
+        Some(v) => v,
+        None => return failed("no summary.json".into()),
+    };
+    let num = |k: &str| summary[k].as_f64().unwrap_or(f64::NAN);
+    let (q, k, phi) = (num("darcy_flux"), num("permeability"), num("porosity"));
+    let kt = C_AS_PUBLISHED * sweep.diameter * sweep.diameter * phi.powi(3);
+    let steady = summary["steady"].as_bool().unwrap_or(true);
+    let steps = summary["steps"].as_u64().unwrap_or(0);
+    let its = summary["ksp_iterations"].as_u64().unwrap_or(0);
+    let status = if steady { "ok" } else { "not steady" };
+    format!(
+        "{},{},{beta},{q},{k},{},{phi},{steps},{steady},{},{its},{seed},{status}",
+        p.shear_modulus,
+        p.pressure_drop,
+        k / kt,
+        num("wall_seconds")
+    )
+}
+
+fn write_results(path: &Path, order: &[Point], rows: &BTreeMap<String, String>) -> Result<()> {
+    let mut text = format!("{COLUMNS}\n");
+    for p in order {
+        if let Some(line) = rows.get(&p.key()) {
+            text.push_str(line);
+            text.push('\n');
+        }
+    }
+    io::write_atomic(path, text.as_bytes())
+}
+
+/// Runs the sweep into `out`; returns (points run now, points skipped as already done, failures).
+pub fn run(sweep: &Sweep, out: &Path, jobs: usize) -> Result<(usize, usize, usize)> {
+    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
+    let exe = std::env::current_exe().map_err(|e| Error::io("softbed executable", e))?;
+    let results = out.join("results.csv");
+    let order = points(&sweep.spec);
+    let mut rows = existing(&results);
+    let todo: VecDeque<Point> = order
+        .iter()
+        .copied()
+        .filter(|p| !rows.contains_key(&p.key()))
+        .collect();
+    let skipped = order.len() - todo.len();
+    io::write_json(
+        &out.join("sweep.json"),
+        &serde_json::json!({"sweep": sweep.file, "scene": sweep.scene, "length": sweep.length, "diameter": sweep.diameter, "c": C_AS_PUBLISHED}),
+    )?;
+    write_results(&results, &order, &rows)?;
+    let total = todo.len();
+    let bar = indicatif::ProgressBar::new(total as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:30}] {pos}/{len} points, eta {eta} {msg}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let queue = Arc::new(Mutex::new(todo));
+    let (tx, rx) = mpsc::channel::<(Point, String)>();
+    let mut workers = Vec::new();
+    for _ in 0..jobs.max(1).min(total.max(1)) {
+        let (queue, tx, exe, out) = (
+            Arc::clone(&queue),
+            tx.clone(),
+            exe.clone(),
+            out.to_path_buf(),
+        );
+        let sweep = Sweep {
+            file: sweep.file.clone(),
+            scene: sweep.scene.clone(),
+            spec: sweep.spec.clone(),
+            diameter: sweep.diameter,
+            length: sweep.length,
+        };
+        workers.push(std::thread::spawn(move || loop {
+            let next = queue.lock().map(|mut q| q.pop_front()).unwrap_or(None);
+            let Some(p) = next else { break };
+            let line = run_point(&exe, &sweep, &p, &out);
+            if tx.send((p, line)).is_err() {
+                break;
+            }
+        }));
+    }
+    drop(tx);
+    let mut failures = 0;
+    for (p, line) in rx {
+        if line.contains(",failed: ") {
+            failures += 1;
+        }
+        bar.set_message(format!(
+            "last: G {} dP {}",
+            p.shear_modulus, p.pressure_drop
+        ));
+        bar.inc(1);
+        rows.insert(p.key(), line);
+        write_results(&results, &order, &rows)?;
+    }
+    for w in workers {
+        let _ = w.join();
+    }
+    bar.finish_and_clear();
+    Ok((total, skipped, failures))
+}
