@@ -29,9 +29,13 @@ enum Command {
         /// Override a scene key, e.g. --set drive.pressure_drop=5 (repeatable, applied in order).
         #[arg(long = "set", value_name = "KEY=VALUE")]
         set: Vec<String>,
-        /// Output folder.
-        #[arg(long, default_value = "out")]
-        out: PathBuf,
+        /// Output folder (default: out, or the --restart folder).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Continue a soft run from DIR/checkpoint.json (written periodically, on failure and on
+        /// SIGINT/SIGTERM); --set may change keys such as time.max_time.
+        #[arg(long, value_name = "DIR", conflicts_with = "scene")]
+        restart: Option<PathBuf>,
         /// PETSc options (after `--`).
         #[arg(last = true, value_name = "PETSC_OPTIONS")]
         petsc: Vec<String>,
@@ -107,8 +111,9 @@ fn main() -> ExitCode {
             scene,
             set,
             out,
+            restart,
             petsc,
-        } => cmd_run(scene, set, out, petsc),
+        } => cmd_run(scene, set, out, restart, petsc),
         Command::Verify { cases, json, fast } => cmd_verify(cases, json, fast),
         Command::Info => cmd_info(),
         Command::Sweep { sweep, out, jobs } => cmd_sweep(sweep, out, jobs),
@@ -140,11 +145,34 @@ fn main() -> ExitCode {
 fn cmd_run(
     scene_file: Option<PathBuf>,
     set: Vec<String>,
-    out: PathBuf,
+    out: Option<PathBuf>,
+    restart: Option<PathBuf>,
     petsc_args: Vec<String>,
 ) -> softbed::Result<ExitCode> {
-    let loaded = scene::load(scene_file.as_deref(), &set)?;
-    let s = run::run(&loaded, &out, &petsc_args)?;
+    let (loaded, resume, out) = match &restart {
+        Some(dir) => {
+            let path = dir.join("checkpoint.json");
+            let (text, state, history) = run::read_checkpoint(&path)?;
+            eprintln!(
+                "restarting from {} at step {} (t = {:.4e})",
+                path.display(),
+                state.step,
+                state.t
+            );
+            let loaded = scene::parse(&text, Some(&path), &set)?;
+            (
+                loaded,
+                Some((state, history)),
+                out.unwrap_or_else(|| dir.clone()),
+            )
+        }
+        None => (
+            scene::load(scene_file.as_deref(), &set)?,
+            None,
+            out.unwrap_or_else(|| PathBuf::from("out")),
+        ),
+    };
+    let s = run::run(&loaded, &out, &petsc_args, resume)?;
     println!("darcy_flux        {:.10e}", s.darcy_flux);
     println!("permeability      {:.10e}", s.permeability);
     println!("porosity          {:.6}", s.porosity);

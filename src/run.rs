@@ -12,6 +12,8 @@ use crate::steady::{self, SteadySolution, Timings};
 use crate::stepper::{self, HistoryRow, SoftSolution, State};
 use ndarray::Array2;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::Instant;
 
 /// What `summary.json` holds.
@@ -82,10 +84,20 @@ pub fn options_path(loaded: &LoadedScene) -> Result<(PathBuf, String)> {
 /// Runs a scene: initialises PETSc with the scene's options file, then `PETSC_OPTIONS`, then
 /// `petsc_args` (later wins), solves, and writes summary.json, petsc_options.txt, scene.toml and
 /// fields.vtr into `out`. Nothing in `out` is replaced unless the solve succeeded.
-pub fn run(loaded: &LoadedScene, out: &Path, petsc_args: &[String]) -> Result<Summary> {
+pub fn run(
+    loaded: &LoadedScene,
+    out: &Path,
+    petsc_args: &[String],
+    resume: Option<(State, Vec<HistoryRow>)>,
+) -> Result<Summary> {
     let start = Instant::now();
     let (opts, shown) = options_path(loaded)?;
-    petsc::initialize(petsc_args, Some(&opts))?;
+    // Soft runs catch SIGINT/SIGTERM themselves (to checkpoint), so PETSc must not abort on them.
+    let mut args = petsc_args.to_vec();
+    if loaded.scene.solid.model != SolidModel::Rigid {
+        args.insert(0, "-no_signal_handler".into());
+    }
+    petsc::initialize(&args, Some(&opts))?;
     let session = Session::get()?;
     let s = &loaded.scene;
     eprintln!(
@@ -113,8 +125,14 @@ pub fn run(loaded: &LoadedScene, out: &Path, petsc_args: &[String]) -> Result<Su
         Outcome::Rigid(Box::new(sol))
     } else {
         std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
-        let mut observer = RunObserver::new(out, s.time.output_every);
-        let sol = stepper::run(s, &session, &SolverSetup::default(), &mut observer);
+        let stop = Arc::new(AtomicBool::new(false));
+        for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+            signal_hook::flag::register(sig, Arc::clone(&stop))
+                .map_err(|e| Error::io("signal handler", e))?;
+        }
+        let history = resume.as_ref().map(|r| r.1.clone()).unwrap_or_default();
+        let mut observer = RunObserver::new(out, loaded, history, stop);
+        let sol = stepper::run(s, &session, &SolverSetup::default(), &mut observer, resume);
         observer.finish();
         Outcome::Soft(Box::new(sol?))
     };
@@ -155,16 +173,25 @@ impl Outcome {
     }
 }
 
-/// Progress, snapshots and the failure checkpoint of a soft run.
+/// Progress, snapshots and checkpoints of a soft run.
 struct RunObserver {
     out: PathBuf,
     every: usize,
+    checkpoint_every: usize,
+    scene_toml: String,
+    history: Vec<HistoryRow>,
+    stop: Arc<AtomicBool>,
     snapshots: Vec<(f64, String)>,
     bar: indicatif::ProgressBar,
 }
 
 impl RunObserver {
-    fn new(out: &Path, every: usize) -> Self {
+    fn new(
+        out: &Path,
+        loaded: &LoadedScene,
+        history: Vec<HistoryRow>,
+        stop: Arc<AtomicBool>,
+    ) -> Self {
         let bar = indicatif::ProgressBar::new(1000);
         bar.set_style(
             indicatif::ProgressStyle::with_template(
@@ -174,7 +201,11 @@ impl RunObserver {
         );
         RunObserver {
             out: out.to_path_buf(),
-            every,
+            every: loaded.scene.time.output_every,
+            checkpoint_every: loaded.scene.time.checkpoint_every,
+            scene_toml: loaded.as_run_toml(),
+            history,
+            stop,
             snapshots: Vec::new(),
             bar,
         }
@@ -222,12 +253,32 @@ impl stepper::Observer for RunObserver {
             self.snapshots.push((row.t, name));
             self.write_pvd()?;
         }
+        self.history.push(row.clone());
+        if self.checkpoint_every > 0 && row.step.is_multiple_of(self.checkpoint_every) {
+            write_checkpoint(
+                &self.out.join("checkpoint.json"),
+                state,
+                grid,
+                &self.scene_toml,
+                &self.history,
+            )?;
+        }
         Ok(())
+    }
+
+    fn interrupted(&self) -> bool {
+        self.stop.load(Ordering::Relaxed)
     }
 
     fn failed(&mut self, state: &State, grid: &MacGrid) -> Result<()> {
         let path = self.out.join("checkpoint.json");
-        write_checkpoint(&path, state, grid)?;
+        let upto: Vec<HistoryRow> = self
+            .history
+            .iter()
+            .filter(|h| h.step <= state.step)
+            .cloned()
+            .collect();
+        write_checkpoint(&path, state, grid, &self.scene_toml, &upto)?;
         eprintln!(
             "the last good state (step {}, t = {:.4e}) is in {}",
             state.step,
@@ -238,15 +289,79 @@ impl stepper::Observer for RunObserver {
     }
 }
 
-/// The full state as JSON: time, step, dt, grid size, and every field in unknown order (i fastest).
-pub fn write_checkpoint(path: &Path, state: &State, grid: &MacGrid) -> Result<()> {
+/// The full state as JSON: the scene as run (TOML), time, step, dt, grid size, every field in
+/// unknown order (i fastest), and the history so far; `softbed run --restart DIR` continues from it.
+pub fn write_checkpoint(
+    path: &Path,
+    state: &State,
+    grid: &MacGrid,
+    scene_toml: &str,
+    history: &[HistoryRow],
+) -> Result<()> {
     let flat = |a: &Array2<f64>| a.t().iter().copied().collect::<Vec<f64>>();
     let doc = serde_json::json!({
-        "t": state.t, "step": state.step, "dt": state.dt, "cells_x": grid.nx, "cells_y": grid.ny,
+        "scene": scene_toml, "t": state.t, "step": state.step, "dt": state.dt, "cells_x": grid.nx, "cells_y": grid.ny,
         "u": flat(&state.flow.u), "v": flat(&state.flow.v), "p": flat(&state.flow.p), "phi": flat(&state.phi),
         "b_xx": flat(&state.b.xx), "b_xy": flat(&state.b.xy), "b_yy": flat(&state.b.yy),
+        "history": history,
     });
     io::write_json(path, &doc)
+}
+
+/// A checkpoint written by `write_checkpoint`: the scene text, the state and the history.
+pub fn read_checkpoint(path: &Path) -> Result<(String, State, Vec<HistoryRow>)> {
+    let bad = |what: &str| {
+        Error::Usage(format!(
+            "{}: not a softbed checkpoint ({what})",
+            path.display()
+        ))
+    };
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let doc: serde_json::Value = serde_json::from_str(&text).map_err(|e| bad(&e.to_string()))?;
+    let nx = doc["cells_x"].as_u64().ok_or_else(|| bad("cells_x"))? as usize;
+    let ny = doc["cells_y"].as_u64().ok_or_else(|| bad("cells_y"))? as usize;
+    let field = |name: &str| -> Result<Array2<f64>> {
+        let v: Vec<f64> = doc[name]
+            .as_array()
+            .ok_or_else(|| bad(name))?
+            .iter()
+            .map(|x| x.as_f64().unwrap_or(f64::NAN))
+            .collect();
+        if v.len() != nx * ny {
+            return Err(bad(&format!(
+                "{name} has {} values, not {}",
+                v.len(),
+                nx * ny
+            )));
+        }
+        // Stored i fastest: as an (ny, nx) row-major array, transposed to (nx, ny).
+        Ok(Array2::from_shape_vec((ny, nx), v)
+            .map_err(|e| bad(&e.to_string()))?
+            .reversed_axes())
+    };
+    let state = State {
+        t: doc["t"].as_f64().ok_or_else(|| bad("t"))?,
+        step: doc["step"].as_u64().ok_or_else(|| bad("step"))? as usize,
+        dt: doc["dt"].as_f64().ok_or_else(|| bad("dt"))?,
+        flow: Flow {
+            u: field("u")?,
+            v: field("v")?,
+            p: field("p")?,
+        },
+        phi: field("phi")?,
+        b: BField {
+            xx: field("b_xx")?,
+            xy: field("b_xy")?,
+            yy: field("b_yy")?,
+        },
+    };
+    let history: Vec<HistoryRow> =
+        serde_json::from_value(doc["history"].clone()).map_err(|e| bad(&e.to_string()))?;
+    let scene = doc["scene"]
+        .as_str()
+        .ok_or_else(|| bad("scene"))?
+        .to_string();
+    Ok((scene, state, history))
 }
 
 /// Cell fields for VTK: p, phi, velocity at cell centres, the face velocities, and B with its
@@ -388,12 +503,8 @@ fn write_outputs(
     effective: &str,
 ) -> Result<()> {
     std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
-    let scene_text = toml::to_string_pretty(&loaded.scene)
-        .map_err(|e| Error::Usage(format!("cannot write the scene: {e}")))?;
-    io::write_atomic(
-        &out.join("scene.toml"),
-        format!("# The scene as run, with every default and override.\n{scene_text}").as_bytes(),
-    )?;
+    let scene_text = loaded.as_run_toml();
+    io::write_atomic(&out.join("scene.toml"), scene_text.as_bytes())?;
     io::write_atomic(
         &out.join("petsc_options.txt"),
         format!("# PETSc options in force for this run\n{effective}").as_bytes(),
@@ -416,7 +527,13 @@ fn write_outputs(
             ));
         }
         io::write_atomic(&out.join("history.csv"), csv.as_bytes())?;
-        write_checkpoint(&out.join("checkpoint.json"), &sol.state, &sol.grid)?;
+        write_checkpoint(
+            &out.join("checkpoint.json"),
+            &sol.state,
+            &sol.grid,
+            &scene_text,
+            &sol.history,
+        )?;
     }
     if loaded.scene.output.vtk {
         let fields = match result {

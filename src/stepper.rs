@@ -30,7 +30,7 @@ use ndarray::Array2;
 use std::time::Instant;
 
 /// One row of history.csv.
-#[derive(Debug, Clone, serde::Serialize)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct HistoryRow {
     pub step: usize,
     pub t: f64,
@@ -88,6 +88,10 @@ pub trait Observer {
     /// Called with the last good state when the run cannot go on, before the error is returned.
     fn failed(&mut self, _state: &State, _grid: &MacGrid) -> Result<()> {
         Ok(())
+    }
+    /// Asked after every step: true stops the run (after `failed` has kept the state).
+    fn interrupted(&self) -> bool {
+        false
     }
 }
 
@@ -147,11 +151,13 @@ fn apply_velocity(rows: &SparseRows, grid: &MacGrid, flow: &Flow) -> Vec<f64> {
     rows.mul(&stokes::pack(grid, &zero_p, 1.0))
 }
 
+/// Runs from rest, or from `resume`: a checkpointed state and the history up to it.
 pub fn run(
     scene: &Scene,
     session: &Session,
     setup: &SolverSetup,
     observer: &mut dyn Observer,
+    resume: Option<(State, Vec<HistoryRow>)>,
 ) -> Result<SoftSolution> {
     let start = Instant::now();
     let model = scene
@@ -192,7 +198,7 @@ pub fn run(
         .matrix;
 
     let phi0 = solid_fraction(&grid, &scene.cylinders, Stagger::Cell).mapv(|s| 1.0 - s);
-    let mut state = State {
+    let fresh = State {
         t: 0.0,
         step: 0,
         dt: if scene.time.dt == TimeStep::Auto {
@@ -208,12 +214,35 @@ pub fn run(
         phi: phi0,
         b: BField::identity(&grid),
     };
+    let (mut state, resumed_history) = match resume {
+        Some((s, h)) => {
+            if (s.phi.dim(), s.b.xx.dim()) != ((grid.nx, grid.ny), (grid.nx, grid.ny)) {
+                return Err(Error::Usage(format!(
+                    "the checkpoint's grid {:?} is not the scene's {} x {}",
+                    s.phi.dim(),
+                    grid.nx,
+                    grid.ny
+                )));
+            }
+            (s, h)
+        }
+        None => (fresh, Vec::new()),
+    };
     let mut solver: Option<SaddlePointSolver> = None;
-    let mut history: Vec<HistoryRow> = Vec::new();
+    let mut history: Vec<HistoryRow> = resumed_history;
     let mut last_report = None;
     let (mut retries, mut seconds_in_solves, mut total_its) = (0usize, 0.0, 0usize);
     let window = 2.0 * relax;
     let (steady, reason) = loop {
+        if scene.time.max_steps > 0 && state.step >= scene.time.max_steps {
+            break (
+                false,
+                format!(
+                    "not steady: reached time.max_steps = {}",
+                    scene.time.max_steps
+                ),
+            );
+        }
         if state.t >= scene.time.max_time * (1.0 - 1e-12) {
             break (
                 false,
@@ -276,9 +305,29 @@ pub fn run(
             elastic_energy: energy,
             ksp_iterations: report.0.iterations,
         };
+        // Next dt, before the observer sees the state, so that a checkpoint carries it.
+        if scene.time.dt == TimeStep::Auto {
+            let by_motion = if near_speed > 0.0 {
+                scene.time.cfl * h / near_speed
+            } else {
+                f64::INFINITY
+            };
+            state.dt = dt_max.min(by_motion).min(1.5 * state.dt);
+        } else {
+            state.dt = dt_max
+                .min(0.45 * h / near_speed.max(f64::MIN_POSITIVE))
+                .min(if attempt > 0 { state.dt * 2.0 } else { dt_max });
+        }
         observer.step(&row, &state, &grid, scene.time.max_time)?;
         history.push(row);
         last_report = Some(report.0);
+        if observer.interrupted() {
+            observer.failed(&state, &grid)?;
+            return Err(Error::Usage(format!(
+                "interrupted at step {} (t = {:.4e}); restart with --restart",
+                state.step, state.t
+            )));
+        }
 
         // Steady over two consecutive windows, with the solid at rest.
         let q = measures.darcy_flux;
@@ -303,19 +352,6 @@ pub fn run(
             if q == 0.0 && body_speed == 0.0 && state.t >= 2.0 * window {
                 break (true, "steady: no flow and the solid at rest".into());
             }
-        }
-        // Next dt.
-        if scene.time.dt == TimeStep::Auto {
-            let by_motion = if near_speed > 0.0 {
-                scene.time.cfl * h / near_speed
-            } else {
-                f64::INFINITY
-            };
-            state.dt = dt_max.min(by_motion).min(1.5 * state.dt);
-        } else {
-            state.dt = dt_max
-                .min(0.45 * h / near_speed.max(f64::MIN_POSITIVE))
-                .min(if attempt > 0 { state.dt * 2.0 } else { dt_max });
         }
     };
     let solid = state.phi.mapv(|p| 1.0 - p);

@@ -324,3 +324,84 @@ fn bad_soft_keys() {
     fails_cleanly("cfl", "[solid]\nmodel = \"neo-hookean\"\n[time]\ncfl = 0.9\n[[cylinders]]\nx = 0.5\ny = 0.5\nradius = 0.2\n", &[], &["time.cfl", "(0, 0.5]"]);
     fails_cleanly("dt", "[solid]\nmodel = \"neo-hookean\"\n[time]\ndt = \"fast\"\n[[cylinders]]\nx = 0.5\ny = 0.5\nradius = 0.2\n", &[], &["dt", "auto"]);
 }
+
+#[test]
+fn a_restarted_run_reaches_the_uninterrupted_answer() {
+    let d = scratch("restart");
+    let scene = format!("{}/configs/soft_cylinder.toml", repo().display());
+    let common = [
+        "--set",
+        "domain.cells_x=24",
+        "--set",
+        "domain.cells_y=24",
+        "--set",
+        "time.max_time=4",
+    ];
+    let mut whole = vec!["run", scene.as_str()];
+    whole.extend_from_slice(&common);
+    whole.extend_from_slice(&["--out", "whole"]);
+    assert!(softbed(&whole, &d).status.success());
+    let mut first = vec!["run", scene.as_str()];
+    first.extend_from_slice(&common);
+    first.extend_from_slice(&["--set", "time.max_steps=15", "--out", "split"]);
+    assert!(softbed(&first, &d).status.success());
+    let o = softbed(
+        &["run", "--restart", "split", "--set", "time.max_steps=0"],
+        &d,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (a, b) = (summary(&d.join("whole")), summary(&d.join("split")));
+    assert_eq!(a["steps"], b["steps"]);
+    // Same steps from the same state: the same q to the solver's relative tolerance.
+    let (qa, qb) = (
+        a["darcy_flux"].as_f64().unwrap(),
+        b["darcy_flux"].as_f64().unwrap(),
+    );
+    assert!((qa - qb).abs() <= 1e-8 * qa.abs(), "{qa} vs {qb}");
+    let rows = |p: &str| {
+        fs::read_to_string(d.join(p).join("history.csv"))
+            .unwrap()
+            .lines()
+            .count()
+    };
+    assert_eq!(rows("whole"), rows("split"));
+}
+
+#[test]
+fn sigint_leaves_a_checkpoint_to_restart_from() {
+    let d = scratch("sigint");
+    let scene = format!("{}/configs/soft_cylinder.toml", repo().display());
+    let child = std::process::Command::new(env!("CARGO_BIN_EXE_softbed"))
+        .args([
+            "run",
+            &scene,
+            "--set",
+            "domain.cells_x=24",
+            "--set",
+            "domain.cells_y=24",
+            "--set",
+            "time.max_time=1e6",
+            "--set",
+            "time.checkpoint_every=0",
+            "--out",
+            "o",
+        ])
+        .current_dir(&d)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_secs(3));
+    let sent = std::process::Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(sent.success());
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(err.contains("interrupted at step"), "{err}");
+    let o = softbed(&["run", "--restart", "o", "--set", "time.max_steps=1"], &d);
+    // max_steps = 1 is already reached: the restart stops at once, reported as not steady.
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("restarting from"));
+}

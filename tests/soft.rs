@@ -29,6 +29,7 @@ fn no_drive_means_rest_for_thousands_of_steps() {
         &session,
         &shipped_solver("schur_hypre.opts").unwrap(),
         &mut (),
+        None,
     )
     .unwrap();
     assert!(sol.state.step >= 2000, "{} steps", sol.state.step);
@@ -86,6 +87,7 @@ fn stiff_solid_approaches_the_rigid_cylinder() {
         &session,
         &shipped_solver("schur_hypre.opts").unwrap(),
         &mut (),
+        None,
     )
     .unwrap();
     let rel = (soft.permeability - rigid.permeability).abs() / rigid.permeability;
@@ -117,6 +119,7 @@ fn large_beta_keeps_b_positive_definite() {
         &session,
         &shipped_solver("schur_hypre.opts").unwrap(),
         &mut (),
+        None,
     )
     .unwrap();
     assert!(sol

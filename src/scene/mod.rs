@@ -155,12 +155,16 @@ pub struct Time {
     pub dt: TimeStep,
     /// Hard stop; a run that reaches it is reported as not steady.
     pub max_time: f64,
+    /// Hard stop after this many steps in all (0: none); reported as not steady.
+    pub max_steps: usize,
     /// Relative change of q over a window of 2 mu / G (twice in a row) that counts as steady.
     pub steady_tol: f64,
     /// Largest interface displacement per step, in cells (auto dt).
     pub cfl: f64,
     /// Write a VTK snapshot every this many steps (0: only the final state).
     pub output_every: usize,
+    /// Write checkpoint.json every this many steps (0: only at the end, on failure and on SIGINT/SIGTERM).
+    pub checkpoint_every: usize,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -220,9 +224,11 @@ impl Default for Time {
         Time {
             dt: TimeStep::Auto,
             max_time: 200.0,
+            max_steps: 0,
             steady_tol: 1e-4,
             cfl: 0.25,
             output_every: 0,
+            checkpoint_every: 50,
         }
     }
 }
@@ -286,6 +292,27 @@ pub struct LoadedScene {
 }
 
 impl LoadedScene {
+    /// The scene as run, as TOML that loads back to the same scene: a generated bed is written as
+    /// its domain and cylinders, with the lattice that made it in a comment.
+    pub fn as_run_toml(&self) -> String {
+        let mut plain = self.scene.clone();
+        let lattice = plain.lattice.take();
+        let mut head = String::from("# The scene as run, with every default and override.\n");
+        if let (Some(l), Some(bed)) = (lattice, &self.bed) {
+            let l = toml::to_string(&l).unwrap_or_default();
+            head.push_str(&format!(
+                "# Generated from this [lattice] ({} of {} sites kept, porosity {:.4}):\n",
+                bed.cylinders.len(),
+                bed.sites,
+                bed.porosity
+            ));
+            for line in l.lines() {
+                head.push_str(&format!("#   {line}\n"));
+            }
+        }
+        head + &toml::to_string_pretty(&plain).unwrap_or_default()
+    }
+
     pub fn name(&self) -> String {
         self.source
             .as_ref()
@@ -311,6 +338,24 @@ pub fn load(path: Option<&Path>, overrides: &[String]) -> Result<LoadedScene, Sc
             .map_err(|e| err(None, format!("cannot read the scene file: {e}")))?,
         None => DEFAULT_SCENE.to_string(),
     };
+    parse(&text, path, overrides)
+}
+
+/// A scene from TOML text; `source` names it in messages and anchors relative paths.
+pub fn parse(
+    text: &str,
+    source: Option<&Path>,
+    overrides: &[String],
+) -> Result<LoadedScene, SceneError> {
+    let file = source.map_or("<built-in default scene>".to_string(), |p| {
+        p.display().to_string()
+    });
+    let err = |key: Option<String>, message: String| SceneError {
+        file: file.clone(),
+        key,
+        message,
+    };
+    let path = source;
     let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
         err(None, format!("not valid TOML: {}", e.message().trim()))
     })?;
