@@ -76,10 +76,14 @@ enum Command {
         #[arg(long, default_value_t = 1)]
         jobs: usize,
     },
-    /// Figure 2 of a sweep folder: figure2.csv, figure2_q.png, figure2_k.png, collapse.json.
+    /// Figure 2 of a sweep folder (figure2.csv, figure2_q.png, figure2_k.png, collapse.json), or
+    /// figure 3 of a run folder (figure3.csv/.json/.png, porosity_map.png).
     Analyze {
-        /// A folder written by `softbed sweep`.
+        /// A folder written by `softbed sweep` or by `softbed run`.
         dir: PathBuf,
+        /// Sub-domain size L in cylinder diameters (figure 3).
+        #[arg(long, default_value_t = 8.0)]
+        r#box: f64,
     },
     /// Benchmarks (release build): `softbed bench stokes`.
     Bench {
@@ -117,7 +121,13 @@ fn main() -> ExitCode {
         Command::Verify { cases, json, fast } => cmd_verify(cases, json, fast),
         Command::Info => cmd_info(),
         Command::Sweep { sweep, out, jobs } => cmd_sweep(sweep, out, jobs),
-        Command::Analyze { dir } => cmd_analyze(&dir),
+        Command::Analyze { dir, r#box } => {
+            if dir.join("results.csv").is_file() {
+                cmd_analyze(&dir)
+            } else {
+                cmd_figure3(&dir, r#box)
+            }
+        }
         Command::Theory { json, csv, png } => cmd_theory(json, csv, png),
         Command::Bench {
             what:
@@ -421,6 +431,30 @@ fn cmd_analyze(dir: &std::path::Path) -> softbed::Result<ExitCode> {
     } else {
         println!("collapse: spread of k/K_t across G at equal beta: mean {:.4}, max {:.4} over {} values of beta", c.mean_spread, c.max_spread, c.groups.len());
     }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn cmd_figure3(dir: &std::path::Path, box_d: f64) -> softbed::Result<ExitCode> {
+    if !(box_d.is_finite() && box_d > 0.0) {
+        return Err(softbed::Error::Usage(format!(
+            "--box {box_d}: must be a number of diameters > 0"
+        )));
+    }
+    let f = softbed::analysis::figure3::analyze(dir, box_d)?;
+    println!(
+        "figure 3: {} boxes of {} D: {}/figure3.csv, figure3.png, porosity_map.png",
+        f.boxes.len(),
+        f.box_diameters,
+        dir.display()
+    );
+    println!(
+        "Phi_L: mean {:.4}, sd {:.4} (Gaussian fit)",
+        f.mean_porosity, f.sd_porosity
+    );
+    println!(
+        "k: measured {:.6e}, harmonic mean of the boxes {:.6e}, theory (harmonic mean of C D^2 Phi^3 f(beta) over the fit) {:.6e}",
+        f.k_measured, f.k_harmonic_of_boxes, f.k_theory_harmonic
+    );
     Ok(ExitCode::SUCCESS)
 }
 

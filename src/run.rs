@@ -535,6 +535,24 @@ fn write_outputs(
             &sol.history,
         )?;
     }
+    if let Outcome::Rigid(sol) = result {
+        // The steady state, in the same form, for the analysis of sub-domains.
+        let state = State {
+            t: 0.0,
+            step: 0,
+            dt: 0.0,
+            flow: sol.flow.clone(),
+            phi: sol.phi.clone(),
+            b: BField::identity(&sol.grid),
+        };
+        write_checkpoint(
+            &out.join("checkpoint.json"),
+            &state,
+            &sol.grid,
+            &scene_text,
+            &[],
+        )?;
+    }
     if loaded.scene.output.vtk {
         let fields = match result {
             Outcome::Rigid(r) => cell_fields(&r.grid, &r.flow, &r.phi, None),

@@ -405,3 +405,40 @@ fn sigint_leaves_a_checkpoint_to_restart_from() {
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stderr(&o).contains("restarting from"));
 }
+
+#[test]
+fn figure3_of_a_rigid_bed() {
+    let d = scratch("figure3");
+    let run = softbed(
+        &[
+            "run",
+            "--set",
+            "lattice.columns=16",
+            "--set",
+            "lattice.rows=18",
+            "--set",
+            "lattice.cells_per_diameter=14",
+            "--out",
+            "bed",
+        ],
+        &d,
+    );
+    assert!(run.status.success(), "{}", stderr(&run));
+    let o = softbed(&["analyze", "bed", "--box", "4"], &d);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let f: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(d.join("bed/figure3.json")).unwrap()).unwrap();
+    let boxes = f["boxes"].as_array().unwrap();
+    assert_eq!(boxes.len(), 20, "4 x 5 boxes of 4 cylinder diameters");
+    // Flow along +x through every box, driven down the gradient: K_L > 0 everywhere.
+    for b in boxes {
+        let (phi, k) = (
+            b["porosity"].as_f64().unwrap(),
+            b["permeability"].as_f64().unwrap(),
+        );
+        assert!(phi > 0.0 && phi < 1.0 && k > 0.0, "{b}");
+    }
+    for file in ["figure3.csv", "figure3.png", "porosity_map.png"] {
+        assert!(d.join("bed").join(file).exists(), "{file}");
+    }
+}

@@ -2,6 +2,8 @@
 //! analysis of sweeps (figure 2).
 
 pub mod figure2;
+pub mod figure3;
+pub mod subdomains;
 
 use crate::grid::MacGrid;
 use crate::physics::stokes::Flow;

@@ -168,3 +168,64 @@ fn encode_png(rgb: &[u8], w: u32, h: u32, out: &mut Vec<u8>) -> std::result::Res
     let mut writer = enc.write_header().map_err(|e| e.to_string())?;
     writer.write_image_data(rgb).map_err(|e| e.to_string())
 }
+
+/// A grey-scale map of `values` (nx x ny blocks, i fastest) from black at `lo` to white at `hi`,
+/// with the extent `width` x `height`, as a PNG (written atomically).
+#[allow(clippy::too_many_arguments)]
+pub fn grey_map(
+    path: &Path,
+    title: &str,
+    nx: usize,
+    ny: usize,
+    values: &[f64],
+    lo: f64,
+    hi: f64,
+    width: f64,
+    height: f64,
+) -> Result<()> {
+    ensure_font()?;
+    let (w, h) = (
+        900u32,
+        (900.0 * height / width).clamp(300.0, 1400.0) as u32 + 60,
+    );
+    let mut buf = vec![0u8; (w * h * 3) as usize];
+    let draw_err = |e: String| Error::Usage(format!("{}: cannot draw: {e}", path.display()));
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| draw_err(e.to_string()))?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 22))
+            .margin(15)
+            .x_label_area_size(35)
+            .y_label_area_size(45)
+            .build_cartesian_2d(0.0..width, 0.0..height)
+            .map_err(|e| draw_err(e.to_string()))?;
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .draw()
+            .map_err(|e| draw_err(e.to_string()))?;
+        let (dx, dy) = (width / nx as f64, height / ny as f64);
+        chart
+            .draw_series(
+                (0..ny)
+                    .flat_map(|j| (0..nx).map(move |i| (i, j)))
+                    .map(|(i, j)| {
+                        let t = ((values[j * nx + i] - lo) / (hi - lo)).clamp(0.0, 1.0);
+                        let g = (255.0 * t) as u8;
+                        Rectangle::new(
+                            [
+                                (i as f64 * dx, j as f64 * dy),
+                                ((i + 1) as f64 * dx, (j + 1) as f64 * dy),
+                            ],
+                            RGBColor(g, g, g).filled(),
+                        )
+                    }),
+            )
+            .map_err(|e| draw_err(e.to_string()))?;
+        root.present().map_err(|e| draw_err(e.to_string()))?;
+    }
+    let mut png = Vec::new();
+    encode_png(&buf, w, h, &mut png).map_err(draw_err)?;
+    super::write_atomic(path, &png)
+}
