@@ -128,3 +128,92 @@ fn large_beta_keeps_b_positive_definite() {
         .all(|r| r.min_eig_b > 0.0 && r.darcy_flux.is_finite()));
     assert!(sol.state.step > 10);
 }
+
+#[test]
+fn stiff_solid_with_a_step_ten_times_its_relaxation_time_stays_stable() {
+    // G = 50, dt = 0.2 = 10 mu / G: the explicit elastic stress alone is unstable beyond 2 mu / G;
+    // the implicit elastic viscosity keeps the step stable.
+    let scene = soft_cylinder(&[
+        "solid.shear_modulus=50",
+        "drive.pressure_drop=5",
+        "domain.cells_x=34",
+        "domain.cells_y=34",
+        "time.dt=0.2",
+        "time.max_time=4",
+    ]);
+    let session = Session::get().unwrap();
+    let sol = stepper::run(
+        &scene,
+        &session,
+        &shipped_solver("schur_hypre.opts").unwrap(),
+        &mut (),
+        None,
+    )
+    .unwrap();
+    assert_eq!(sol.retries, 0);
+    assert!(
+        sol.history
+            .iter()
+            .all(|r| r.darcy_flux.is_finite() && r.min_eig_b > 0.5),
+        "{:?}",
+        sol.history.last()
+    );
+    // The splitting error is first order in dt: at t = 4 the dt = 10 mu/G answer is within 5% of
+    // the dt = 2.5 mu/G one (2.7% when this was written; dt = 5 mu/G gave 0.2%, the sequence is not
+    // yet in its asymptotic range because the transport limit also caps dt).
+    let fine = soft_cylinder(&[
+        "solid.shear_modulus=50",
+        "drive.pressure_drop=5",
+        "domain.cells_x=34",
+        "domain.cells_y=34",
+        "time.dt=0.05",
+        "time.max_time=4",
+    ]);
+    let reference = stepper::run(
+        &fine,
+        &session,
+        &shipped_solver("schur_hypre.opts").unwrap(),
+        &mut (),
+        None,
+    )
+    .unwrap();
+    let (q, q_ref) = (sol.measures.darcy_flux, reference.measures.darcy_flux);
+    assert!((q - q_ref).abs() < 0.05 * q_ref, "{q} vs {q_ref}");
+}
+
+#[test]
+fn cylinders_near_contact_run_and_report_merges() {
+    // Two soft cylinders one cell apart: they may merge as they deform; the run must neither fail
+    // silently nor lose positive definiteness, and it counts merged bodies.
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/soft_cylinder.toml");
+    let text = std::fs::read_to_string(path).unwrap().replace(
+        "[[cylinders]]\nx = 0.5\ny = 0.5\nradius = 0.25\n",
+        "[[cylinders]]\nx = 0.3\ny = 0.5\nradius = 0.19\n\n[[cylinders]]\nx = 0.7\ny = 0.5\nradius = 0.19\n",
+    );
+    let loaded = scene::parse(
+        &text,
+        None,
+        &[
+            "domain.cells_x=34".into(),
+            "domain.cells_y=34".into(),
+            "time.max_time=3".into(),
+        ],
+    )
+    .unwrap();
+    assert_eq!(loaded.scene.cylinders.len(), 2);
+    let session = Session::get().unwrap();
+    let sol = stepper::run(
+        &loaded.scene,
+        &session,
+        &shipped_solver("schur_hypre.opts").unwrap(),
+        &mut (),
+        None,
+    )
+    .unwrap();
+    assert!(sol
+        .history
+        .iter()
+        .all(|r| r.min_eig_b > 0.0 && r.darcy_flux.is_finite()));
+    let bodies = softbed::analysis::solid_bodies(&sol.grid, &sol.state.phi);
+    assert!((1..=2).contains(&bodies), "{bodies} bodies");
+}

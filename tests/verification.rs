@@ -55,3 +55,25 @@ fn rigid_bed_same_permeability_with_the_bed_recipe_and_lu() {
         "bed_schur {iterative:e} vs lu {direct:e}"
     );
 }
+
+#[test]
+fn a_bed_shifted_by_one_lattice_period_has_the_same_permeability() {
+    // The default bed at 20 cells per D: D is a whole number of cells, so a shift by D in x maps the
+    // discrete problem onto itself; k must agree to the solver tolerance (rtol 1e-9, x10 to k).
+    let session = Session::get().unwrap();
+    let bed = softbed::scene::load(None, &[]).unwrap();
+    let d = bed.scene.lattice.as_ref().unwrap().diameter;
+    let mut shifted = bed.scene.clone();
+    let lx = shifted.domain.length;
+    for c in shifted.cylinders.iter_mut() {
+        c.x = (c.x + d).rem_euclid(lx);
+    }
+    let setup = softbed::run::shipped_solver("bed_schur.opts").unwrap();
+    let k0 = softbed::steady::solve(&bed.scene, &session, &setup)
+        .unwrap()
+        .permeability;
+    let k1 = softbed::steady::solve(&shifted, &session, &setup)
+        .unwrap()
+        .permeability;
+    assert!((k1 - k0).abs() <= 1e-8 * k0, "{k0:e} vs {k1:e}");
+}
