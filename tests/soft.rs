@@ -14,6 +14,19 @@ fn soft_cylinder(sets: &[&str]) -> Scene {
         .scene
 }
 
+/// Time-steps a soft scene with the default recipe, from rest.
+fn run_soft(scene: &Scene) -> stepper::SoftSolution {
+    let session = Session::get().unwrap();
+    stepper::run(
+        scene,
+        &session,
+        &shipped_solver("schur_hypre.opts").unwrap(),
+        &mut (),
+        None,
+    )
+    .unwrap()
+}
+
 #[test]
 fn no_drive_means_rest_for_thousands_of_steps() {
     let scene = soft_cylinder(&[
@@ -23,15 +36,7 @@ fn no_drive_means_rest_for_thousands_of_steps() {
         "time.dt=0.002",
         "time.max_time=4.5",
     ]);
-    let session = Session::get().unwrap();
-    let sol = stepper::run(
-        &scene,
-        &session,
-        &shipped_solver("schur_hypre.opts").unwrap(),
-        &mut (),
-        None,
-    )
-    .unwrap();
+    let sol = run_soft(&scene);
     assert!(sol.state.step >= 2000, "{} steps", sol.state.step);
     // B = I, u = 0 and phi unchanged to round-off: nothing drives the solid.
     let phi0 = softbed::geometry::solid_fraction(
@@ -70,26 +75,21 @@ fn stiff_solid_approaches_the_rigid_cylinder() {
     // the shift of the effective surface, at most one cell in 17 of the radius. k ~ (gap)^3 in the
     // narrowest gap (0.25 of the height here) makes that at most about 3 x (1/17) x (R / gap) = 18%;
     // the assertion is 5%, a measured 3.2% at the time of writing.
-    let session = Session::get().unwrap();
-    let rigid = softbed::steady::solve(
-        &soft_cylinder(&["solid.model=rigid", "drive.pressure_drop=1"]),
-        &session,
-        &shipped_solver("schur_hypre.opts").unwrap(),
-    )
-    .unwrap();
+    let rigid = {
+        let session = Session::get().unwrap();
+        softbed::steady::solve(
+            &soft_cylinder(&["solid.model=rigid", "drive.pressure_drop=1"]),
+            &session,
+            &shipped_solver("schur_hypre.opts").unwrap(),
+        )
+        .unwrap()
+    };
     let scene = soft_cylinder(&[
         "solid.shear_modulus=100",
         "drive.pressure_drop=1",
         "time.max_time=1",
     ]);
-    let soft = stepper::run(
-        &scene,
-        &session,
-        &shipped_solver("schur_hypre.opts").unwrap(),
-        &mut (),
-        None,
-    )
-    .unwrap();
+    let soft = run_soft(&scene);
     let rel = (soft.permeability - rigid.permeability).abs() / rigid.permeability;
     assert!(
         rel < 0.05,
@@ -113,15 +113,7 @@ fn large_beta_keeps_b_positive_definite() {
         "domain.cells_y=34",
         "time.max_time=4",
     ]);
-    let session = Session::get().unwrap();
-    let sol = stepper::run(
-        &scene,
-        &session,
-        &shipped_solver("schur_hypre.opts").unwrap(),
-        &mut (),
-        None,
-    )
-    .unwrap();
+    let sol = run_soft(&scene);
     assert!(sol
         .history
         .iter()
@@ -141,15 +133,7 @@ fn stiff_solid_with_a_step_ten_times_its_relaxation_time_stays_stable() {
         "time.dt=0.2",
         "time.max_time=4",
     ]);
-    let session = Session::get().unwrap();
-    let sol = stepper::run(
-        &scene,
-        &session,
-        &shipped_solver("schur_hypre.opts").unwrap(),
-        &mut (),
-        None,
-    )
-    .unwrap();
+    let sol = run_soft(&scene);
     assert_eq!(sol.retries, 0);
     assert!(
         sol.history
@@ -169,14 +153,7 @@ fn stiff_solid_with_a_step_ten_times_its_relaxation_time_stays_stable() {
         "time.dt=0.05",
         "time.max_time=4",
     ]);
-    let reference = stepper::run(
-        &fine,
-        &session,
-        &shipped_solver("schur_hypre.opts").unwrap(),
-        &mut (),
-        None,
-    )
-    .unwrap();
+    let reference = run_soft(&fine);
     let (q, q_ref) = (sol.measures.darcy_flux, reference.measures.darcy_flux);
     assert!((q - q_ref).abs() < 0.05 * q_ref, "{q} vs {q_ref}");
 }
@@ -201,15 +178,7 @@ fn cylinders_near_contact_run_and_report_merges() {
     )
     .unwrap();
     assert_eq!(loaded.scene.cylinders.len(), 2);
-    let session = Session::get().unwrap();
-    let sol = stepper::run(
-        &loaded.scene,
-        &session,
-        &shipped_solver("schur_hypre.opts").unwrap(),
-        &mut (),
-        None,
-    )
-    .unwrap();
+    let sol = run_soft(&loaded.scene);
     assert!(sol
         .history
         .iter()
