@@ -328,3 +328,131 @@ pub fn machine() -> String {
         .map_or("?".into(), |kb| format!("{:.1} GiB", kb / 1048576.0));
     format!("{cores} cores, {mem}")
 }
+
+/// `softbed bench accuracy`: speed against error for a rigid hexagonal array (periodic unit cell
+/// of two cylinders, flow along a lattice row) at several resolutions and recipes. The reference is
+/// the finest resolution solved by `lu.opts` (else by the first recipe that solved it).
+pub struct AccuracyOptions {
+    pub cells_per_diameter: Vec<usize>,
+    pub recipes: Vec<String>,
+    pub solid_fraction: f64,
+    pub out: PathBuf,
+}
+
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct AccuracyRow {
+    pub cells_per_diameter: usize,
+    pub cells: usize,
+    pub recipe: String,
+    pub permeability: Option<f64>,
+    pub rel_error: Option<f64>,
+    pub iterations: Option<usize>,
+    pub process_seconds: f64,
+    pub peak_memory_mib: Option<f64>,
+    pub status: String,
+}
+
+/// The hexagonal unit cell: width 1 (the lattice spacing), height sqrt 3, cylinders at a quarter
+/// and three quarters of the diagonal; radius from the solid fraction 2 pi r^2 / sqrt 3.
+fn hexagonal_cell(solid_fraction: f64, cells_per_diameter: usize, recipe: &str) -> (String, usize) {
+    let h = 3f64.sqrt();
+    let r = (solid_fraction * h / (2.0 * std::f64::consts::PI)).sqrt();
+    let nx = ((cells_per_diameter as f64) / (2.0 * r)).round() as usize;
+    let ny = ((nx as f64) * h).round() as usize;
+    let text = format!(
+        "[domain]\nlength = 1.0\nheight = {h}\ncells_x = {nx}\ncells_y = {ny}\ny_boundary = \"periodic\"\n\n\
+         [[cylinders]]\nx = 0.25\ny = {}\nradius = {r}\n\n[[cylinders]]\nx = 0.75\ny = {}\nradius = {r}\n\n\
+         [solver]\noptions_file = \"configs/{recipe}\"\n\n[output]\nvtk = false\n",
+        0.25 * h,
+        0.75 * h
+    );
+    (text, nx * ny)
+}
+
+pub fn accuracy(opts: &AccuracyOptions) -> Result<Vec<AccuracyRow>> {
+    std::fs::create_dir_all(&opts.out).map_err(|e| Error::io(&opts.out, e))?;
+    let me = std::env::current_exe().map_err(|e| Error::io("softbed executable", e))?;
+    let mut rows = Vec::new();
+    for &cpd in &opts.cells_per_diameter {
+        for recipe in &opts.recipes {
+            let (scene, cells) = hexagonal_cell(opts.solid_fraction, cpd, recipe);
+            let file = opts.out.join(format!("hex-{cpd}-{recipe}.toml"));
+            io::write_atomic(&file, scene.as_bytes())?;
+            let dir = opts.out.join(format!("run-{cpd}-{recipe}"));
+            eprintln!("hexagonal array, {cpd} cells per D, {recipe} ...");
+            let (secs, text, ok) = timed(
+                Command::new(&me)
+                    .arg("run")
+                    .arg(&file)
+                    .arg("--out")
+                    .arg(&dir),
+            )?;
+            let summary: Option<serde_json::Value> = ok
+                .then(|| {
+                    std::fs::read_to_string(dir.join("summary.json"))
+                        .ok()
+                        .and_then(|s| serde_json::from_str(&s).ok())
+                })
+                .flatten();
+            rows.push(AccuracyRow {
+                cells_per_diameter: cpd,
+                cells,
+                recipe: recipe.clone(),
+                permeability: summary.as_ref().and_then(|s| s["permeability"].as_f64()),
+                rel_error: None,
+                iterations: summary
+                    .as_ref()
+                    .and_then(|s| s["ksp_iterations"].as_u64())
+                    .map(|v| v as usize),
+                process_seconds: secs,
+                peak_memory_mib: summary.as_ref().and_then(|s| s["peak_memory_mib"].as_f64()),
+                status: if ok {
+                    "converged".into()
+                } else {
+                    text.lines()
+                        .rev()
+                        .find(|l| l.starts_with("error:"))
+                        .unwrap_or("failed")
+                        .to_string()
+                },
+            });
+        }
+    }
+    let finest = opts.cells_per_diameter.iter().copied().max().unwrap_or(0);
+    let reference = rows
+        .iter()
+        .filter(|r| r.cells_per_diameter == finest && r.permeability.is_some())
+        .min_by_key(|r| if r.recipe == "lu.opts" { 0 } else { 1 })
+        .and_then(|r| r.permeability);
+    if let Some(k_ref) = reference {
+        for r in rows.iter_mut() {
+            r.rel_error = r.permeability.map(|k| (k - k_ref).abs() / k_ref);
+        }
+    }
+    Ok(rows)
+}
+
+/// The accuracy table as Markdown, and the observed order of each recipe between successive
+/// resolutions (against the finest-grid reference).
+pub fn accuracy_report(rows: &[AccuracyRow], solid_fraction: f64) -> String {
+    let mut s = format!(
+        "Rigid hexagonal array, solid fraction {solid_fraction}, flow along a lattice row; error against the finest grid.\n\n\
+         | cells per D | cells | recipe | k | rel. error | iterations | process s | peak MiB | status |\n|---|---|---|---|---|---|---|---|---|\n"
+    );
+    for r in rows {
+        let f = |v: Option<f64>, fmt: fn(f64) -> String| v.map_or(String::new(), fmt);
+        s.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} | {:.2} | {} | {} |\n",
+            r.cells_per_diameter,
+            r.cells,
+            r.recipe,
+            f(r.permeability, |k| format!("{k:.6e}")),
+            f(r.rel_error, |e| format!("{e:.2e}")),
+            r.iterations.map_or(String::new(), |i| i.to_string()),
+            r.process_seconds,
+            f(r.peak_memory_mib, |m| format!("{m:.0}")),
+            r.status
+        ));
+    }
+    s
+}

@@ -94,6 +94,21 @@ enum Command {
 
 #[derive(Subcommand)]
 enum BenchKind {
+    /// Speed against error: a rigid hexagonal array at several resolutions for each recipe.
+    Accuracy {
+        /// Resolutions, in cells per cylinder diameter.
+        #[arg(long, value_delimiter = ',', default_value = "17,34,68,136")]
+        cells_per_diameter: Vec<usize>,
+        /// Recipes (shipped options files); all by default.
+        #[arg(long, value_delimiter = ',')]
+        recipes: Vec<String>,
+        /// Solid area fraction of the array.
+        #[arg(long, default_value_t = 0.4)]
+        solid_fraction: f64,
+        /// Folder for the runs and bench_accuracy.md / .json / .png.
+        #[arg(long, default_value = "out/bench-accuracy")]
+        out: PathBuf,
+    },
     /// One steady solve at N x N cells per recipe, beside PETSc's DMStag ex4 and KSP ex2.
     Stokes {
         /// Grid sizes N (cells per side).
@@ -129,6 +144,15 @@ fn main() -> ExitCode {
             }
         }
         Command::Theory { json, csv, png } => cmd_theory(json, csv, png),
+        Command::Bench {
+            what:
+                BenchKind::Accuracy {
+                    cells_per_diameter,
+                    recipes,
+                    solid_fraction,
+                    out,
+                },
+        } => cmd_bench_accuracy(cells_per_diameter, recipes, solid_fraction, out),
         Command::Bench {
             what:
                 BenchKind::Stokes {
@@ -286,6 +310,84 @@ fn cmd_bench(sizes: Vec<usize>, recipes: Vec<String>, out: PathBuf) -> softbed::
     println!("{text}");
     softbed::io::write_atomic(&out.join("bench.md"), text.as_bytes())?;
     softbed::io::write_json(&out.join("bench.json"), &rows)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+fn cmd_bench_accuracy(
+    cpd: Vec<usize>,
+    recipes: Vec<String>,
+    solid_fraction: f64,
+    out: PathBuf,
+) -> softbed::Result<ExitCode> {
+    use softbed::bench;
+    if cpd.is_empty() || cpd.iter().any(|&n| !(4..=1024).contains(&n)) {
+        return Err(softbed::Error::Usage(format!(
+            "--cells-per-diameter {cpd:?}: each from 4 to 1024"
+        )));
+    }
+    if !(solid_fraction > 0.0 && solid_fraction < 0.9) {
+        return Err(softbed::Error::Usage(format!(
+            "--solid-fraction {solid_fraction}: must be in (0, 0.9); touching at 0.907"
+        )));
+    }
+    let recipes = if recipes.is_empty() {
+        bench::default_recipes()
+    } else {
+        recipes
+    };
+    for r in &recipes {
+        if !scene::SHIPPED_OPTIONS.iter().any(|(n, _)| n == r) {
+            return Err(softbed::Error::Usage(format!(
+                "--recipes: {r} is not a shipped options file (see softbed info)"
+            )));
+        }
+    }
+    let rows = bench::accuracy(&bench::AccuracyOptions {
+        cells_per_diameter: cpd,
+        recipes: recipes.clone(),
+        solid_fraction,
+        out: out.clone(),
+    })?;
+    let text = format!(
+        "# Speed against error\n\nMachine: {}. softbed {}.\n\n{}",
+        bench::machine(),
+        softbed::version(),
+        bench::accuracy_report(&rows, solid_fraction)
+    );
+    println!("{text}");
+    softbed::io::write_atomic(&out.join("bench_accuracy.md"), text.as_bytes())?;
+    softbed::io::write_json(&out.join("bench_accuracy.json"), &rows)?;
+    use softbed::io::plot::{png, Figure, Series, Style};
+    let series: Vec<Series> = recipes
+        .iter()
+        .map(|r| Series {
+            name: r,
+            points: rows
+                .iter()
+                .filter(|x| &x.recipe == r)
+                .filter_map(|x| {
+                    x.rel_error
+                        .filter(|e| *e > 0.0)
+                        .map(|e| (x.process_seconds, e))
+                })
+                .collect(),
+            style: Style::Line,
+        })
+        .filter(|s| !s.points.is_empty())
+        .collect();
+    if !series.is_empty() {
+        png(
+            &out.join("bench_accuracy.png"),
+            &Figure {
+                title: "Speed against error (rigid hexagonal array)",
+                x_label: "process seconds",
+                y_label: "relative error of k",
+                log_x: true,
+                log_y: true,
+            },
+            &series,
+        )?;
+    }
     Ok(ExitCode::SUCCESS)
 }
 

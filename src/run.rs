@@ -41,6 +41,8 @@ pub struct Summary {
     pub flux_spread: f64,
     pub timings: Timings,
     pub wall_seconds: f64,
+    /// Peak resident memory of the process (VmHWM), MiB; 0 where /proc is not available.
+    pub peak_memory_mib: f64,
     pub unused_petsc_options: Vec<String>,
     /// Time-stepping results of a soft scene.
     #[serde(flatten, skip_serializing_if = "Option::is_none")]
@@ -171,6 +173,19 @@ impl Outcome {
             Outcome::Soft(s) => &s.grid,
         }
     }
+}
+
+/// Peak resident memory of this process in MiB, from /proc/self/status (VmHWM).
+fn peak_memory_mib() -> f64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmHWM:"))
+                .and_then(|l| l.split_whitespace().nth(1))
+                .and_then(|kb| kb.parse::<f64>().ok())
+        })
+        .map_or(0.0, |kb| kb / 1024.0)
 }
 
 /// Progress, snapshots and checkpoints of a soft run.
@@ -490,6 +505,7 @@ fn summarise(
         flux_spread: measures.flux_spread,
         timings,
         wall_seconds: wall,
+        peak_memory_mib: peak_memory_mib(),
         unused_petsc_options: unused,
         soft,
     }

@@ -4,8 +4,9 @@
 //! A free face next to one sees, in its viscous stencil, the ghost value u (1 - 1/theta) that is
 //! linear through zero at the body surface, theta being where the surface cuts the grid line (exact
 //! for circles). Only the diagonal changes, so the matrix stays symmetric; the no-slip wall ghost
-//! u_ghost = -u is the case theta = 1/2. The approach is second order in the flux for smooth
-//! bodies (measured in `softbed verify rigid-cylinder`).
+//! u_ghost = -u is the case theta = 1/2. Measured convergence (`softbed bench accuracy`, hexagonal
+//! array at solid fraction 0.4): k differs from its 136-cells-per-D value by 6.1e-3, 4.7e-3 and
+//! 2.0e-3 at 17, 34 and 68 cells per D, an irregular, roughly first-order approach.
 
 use crate::geometry::Cylinder;
 use crate::grid::{MacGrid, YBoundary};
