@@ -42,7 +42,7 @@ enum Command {
     },
     /// Run verification cases against exact or published references (all when none is named).
     Verify {
-        /// Cases to run: poiseuille, rigid-cylinder.
+        /// Cases to run: poiseuille, lubrication, rigid-cylinder.
         cases: Vec<String>,
         /// Print the results as JSON.
         #[arg(long)]
@@ -255,7 +255,7 @@ fn cmd_verify(cases: Vec<String>, json: bool, fast: bool) -> softbed::Result<Exi
     } else {
         for c in &checks {
             println!(
-                "{} {:<15} {:<46} value {:<13.6e} ref {:<13.6e} rel.err {:.2e} <= tol {:.0e}  [{}; {:.2} s]",
+                "{} {:<15} {:<46} value {:<13.6e} ref {:<13.6e} rel.err {:.2e} <= tol {:.2e}  [{}; {:.2} s]",
                 if c.pass { "PASS" } else { "FAIL" }, c.case, c.quantity, c.value, c.reference, c.rel_error, c.tolerance, c.cells, c.wall_seconds
             );
             println!(

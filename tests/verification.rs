@@ -30,6 +30,11 @@ fn poiseuille_exact_on_the_grid_and_second_order() {
 }
 
 #[test]
+fn lubrication_channel_error_falls_as_the_square_of_the_slope() {
+    assert_all_pass("lubrication");
+}
+
+#[test]
 fn rigid_cylinder_same_permeability_with_every_recipe() {
     assert_all_pass("rigid-cylinder");
 }

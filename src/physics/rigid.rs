@@ -17,16 +17,46 @@ use ndarray::Array2;
 /// diagonal unbounded; the error it allows is a shift of 1e-3 cells.
 const THETA_MIN: f64 = 1e-3;
 
+/// Walls y = c +- h(x)/2 of a channel whose width varies as h(x) = h0 (1 + e sin(2 pi x / lambda)):
+/// solid where |y - c| > h(x)/2 (the lubrication verification case).
+#[derive(Debug, Clone, Copy)]
+pub struct WavyChannel {
+    pub centre: f64,
+    pub h0: f64,
+    pub amplitude: f64,
+    pub wavelength: f64,
+}
+
+impl WavyChannel {
+    pub fn width(&self, x: f64) -> f64 {
+        self.h0 * (1.0 + self.amplitude * (2.0 * std::f64::consts::PI * x / self.wavelength).sin())
+    }
+    /// Positive in the solid, negative in the channel.
+    fn level(&self, x: f64, y: f64) -> f64 {
+        (y - self.centre).abs() - 0.5 * self.width(x)
+    }
+}
+
 pub struct RigidBodies<'a> {
     grid: &'a MacGrid,
     /// The cylinders and their periodic images.
     images: Vec<Cylinder>,
+    channel: Option<WavyChannel>,
     pub fixed_u: Array2<bool>,
     pub fixed_v: Array2<bool>,
 }
 
 impl<'a> RigidBodies<'a> {
     pub fn new(grid: &'a MacGrid, cylinders: &[Cylinder]) -> Self {
+        Self::with_channel(grid, cylinders, None)
+    }
+
+    /// Cylinders and, optionally, the walls of a wavy channel.
+    pub fn with_channel(
+        grid: &'a MacGrid,
+        cylinders: &[Cylinder],
+        channel: Option<WavyChannel>,
+    ) -> Self {
         let mut images = Vec::with_capacity(9 * cylinders.len());
         let ky: &[f64] = match grid.y_boundary {
             YBoundary::Periodic => &[-1.0, 0.0, 1.0],
@@ -46,6 +76,7 @@ impl<'a> RigidBodies<'a> {
         let mut bodies = RigidBodies {
             grid,
             images,
+            channel,
             fixed_u: grid.zeros().mapv(|_| false),
             fixed_v: grid.zeros().mapv(|_| false),
         };
@@ -67,9 +98,11 @@ impl<'a> RigidBodies<'a> {
     }
 
     fn inside(&self, (x, y): (f64, f64)) -> bool {
-        self.images
-            .iter()
-            .any(|c| (x - c.x).powi(2) + (y - c.y).powi(2) < c.radius * c.radius)
+        self.channel.is_some_and(|w| w.level(x, y) > 0.0)
+            || self
+                .images
+                .iter()
+                .any(|c| (x - c.x).powi(2) + (y - c.y).powi(2) < c.radius * c.radius)
     }
 
     /// The neighbour's position unwrapped to lie next to `from` across a periodic seam.
@@ -134,6 +167,22 @@ impl BoundaryDistance for RigidBodies<'_> {
                 if (0.0..=1.0).contains(&t) {
                     t_hit = t_hit.min(t);
                 }
+            }
+        }
+        if let Some(w) = self.channel {
+            // The level function is negative at `a` (free) and positive at `b` (fixed): bisect.
+            let level = |t: f64| w.level(a.0 + t * dx, a.1 + t * dy);
+            if level(1.0) > 0.0 && level(0.0) <= 0.0 {
+                let (mut lo, mut hi) = (0.0, 1.0);
+                for _ in 0..60 {
+                    let mid = 0.5 * (lo + hi);
+                    if level(mid) > 0.0 {
+                        hi = mid
+                    } else {
+                        lo = mid
+                    }
+                }
+                t_hit = t_hit.min(0.5 * (lo + hi));
             }
         }
         t_hit.max(THETA_MIN)

@@ -1,6 +1,7 @@
 //! Verification cases: each computes quantities with known references and says how far off they
 //! are, against a tolerance whose origin is stated.
 
+mod lubrication;
 mod poiseuille;
 mod rigid_cylinder;
 
@@ -77,6 +78,11 @@ pub const CASES: &[Case] = &[
         name: "poiseuille",
         about: "plane channel between walls: exact discrete flux Q(1 + 2/N^2) and second-order convergence to Q",
         run: poiseuille::run,
+    },
+    Case {
+        name: "lubrication",
+        about: "rigid channel of slowly varying width: the flux against the lubrication integral, error O((h0/lambda)^2)",
+        run: lubrication::run,
     },
     Case {
         name: "rigid-cylinder",
