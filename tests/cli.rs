@@ -442,3 +442,66 @@ fn figure3_of_a_rigid_bed() {
         assert!(d.join("bed").join(file).exists(), "{file}");
     }
 }
+
+#[test]
+fn a_soft_run_whose_solves_fail_retries_then_stops_with_a_checkpoint() {
+    let d = scratch("softfail");
+    let scene = format!("{}/configs/soft_cylinder.toml", repo().display());
+    let o = softbed(
+        &[
+            "run",
+            &scene,
+            "--set",
+            "domain.cells_x=24",
+            "--set",
+            "domain.cells_y=24",
+            "--out",
+            "o",
+            "--",
+            "-ksp_max_it",
+            "1",
+        ],
+        &d,
+    );
+    assert!(!o.status.success());
+    let err = stderr(&o);
+    assert_eq!(err.matches("retrying with dt / 4").count(), 4, "{err}");
+    assert!(
+        err.contains("the run stopped at step 0") && err.contains("DIVERGED_ITS"),
+        "{err}"
+    );
+    // The last good state (the initial one) is kept and restarts.
+    let ck: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(d.join("o/checkpoint.json")).unwrap()).unwrap();
+    assert_eq!(ck["step"], 0);
+    assert!(
+        !d.join("o/summary.json").exists(),
+        "a failed run writes no summary"
+    );
+}
+
+#[test]
+fn a_soft_run_with_inertia() {
+    let d = scratch("inertia");
+    let scene = format!("{}/configs/soft_cylinder.toml", repo().display());
+    let o = softbed(
+        &[
+            "run",
+            &scene,
+            "--set",
+            "domain.cells_x=24",
+            "--set",
+            "domain.cells_y=24",
+            "--set",
+            "fluid.inertia=true",
+            "--set",
+            "time.max_time=2",
+            "--out",
+            "o",
+        ],
+        &d,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s = summary(&d.join("o"));
+    assert!(s["darcy_flux"].as_f64().unwrap() > 0.0 && s["min_eig_b"].as_f64().unwrap() > 0.0);
+}
