@@ -307,8 +307,19 @@ pub fn report(rows: &[Row]) -> String {
     s
 }
 
-pub fn default_recipes() -> Vec<String> {
-    SHIPPED_OPTIONS.iter().map(|(n, _)| n.to_string()).collect()
+/// The recipes a benchmark runs: those requested, each a shipped options file, or all of them.
+pub fn recipes(requested: Vec<String>) -> Result<Vec<String>> {
+    if requested.is_empty() {
+        return Ok(SHIPPED_OPTIONS.iter().map(|(n, _)| n.to_string()).collect());
+    }
+    for r in &requested {
+        if !SHIPPED_OPTIONS.iter().any(|(n, _)| n == r) {
+            return Err(Error::Usage(format!(
+                "--recipes: {r} is not a shipped options file (see softbed info)"
+            )));
+        }
+    }
+    Ok(requested)
 }
 
 /// Cores and memory of this machine, for the report.

@@ -280,18 +280,7 @@ fn cmd_bench(sizes: Vec<usize>, recipes: Vec<String>, out: PathBuf) -> softbed::
             "--sizes {sizes:?}: each N must be from 8 to 4096"
         )));
     }
-    let recipes = if recipes.is_empty() {
-        bench::default_recipes()
-    } else {
-        recipes
-    };
-    for r in &recipes {
-        if !scene::SHIPPED_OPTIONS.iter().any(|(n, _)| n == r) {
-            return Err(softbed::Error::Usage(format!(
-                "--recipes: {r} is not a shipped options file (see softbed info)"
-            )));
-        }
-    }
+    let recipes = bench::recipes(recipes)?;
     if cfg!(debug_assertions) {
         eprintln!(
             "warning: this is a debug build; benchmark with `cargo run --release -- bench stokes`"
@@ -330,18 +319,7 @@ fn cmd_bench_accuracy(
             "--solid-fraction {solid_fraction}: must be in (0, 0.9); touching at 0.907"
         )));
     }
-    let recipes = if recipes.is_empty() {
-        bench::default_recipes()
-    } else {
-        recipes
-    };
-    for r in &recipes {
-        if !scene::SHIPPED_OPTIONS.iter().any(|(n, _)| n == r) {
-            return Err(softbed::Error::Usage(format!(
-                "--recipes: {r} is not a shipped options file (see softbed info)"
-            )));
-        }
-    }
+    let recipes = bench::recipes(recipes)?;
     let rows = bench::accuracy(&bench::AccuracyOptions {
         cells_per_diameter: cpd,
         recipes: recipes.clone(),
