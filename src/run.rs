@@ -390,12 +390,8 @@ fn cell_fields<'a>(
     let mut vel = Vec::with_capacity(3 * g.cells());
     for j in 0..g.ny {
         for i in 0..g.nx {
-            let vn = g.north(j).map_or(0.0, |jn| f.v[[i, jn]]);
-            vel.extend_from_slice(&[
-                0.5 * (f.u[[i, j]] + f.u[[g.east(i), j]]),
-                0.5 * (f.v[[i, j]] + vn),
-                0.0,
-            ]);
+            let (uc, vc) = f.centre_velocity(g, i, j);
+            vel.extend_from_slice(&[uc, vc, 0.0]);
         }
     }
     let mut fields = vec![

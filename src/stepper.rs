@@ -137,7 +137,8 @@ fn solid_speeds(grid: &MacGrid, flow: &Flow, solid: &Array2<f64>) -> (f64, f64) 
             let (ue, uw, vs) = (flow.u[[grid.east(i), j]], flow.u[[i, j]], flow.v[[i, j]]);
             near = near.max(ue.abs()).max(uw.abs()).max(vs.abs()).max(vn.abs());
             if s >= transport::INTERIOR {
-                body = body.max((0.5 * (ue + uw)).hypot(0.5 * (vs + vn)));
+                let (uc, vc) = flow.centre_velocity(grid, i, j);
+                body = body.max(uc.hypot(vc));
             }
         }
     }

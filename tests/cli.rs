@@ -4,6 +4,11 @@ mod common;
 use common::{repo, scratch, softbed, stderr};
 use std::fs;
 
+/// One anchored soft cylinder in a channel.
+fn soft_scene_file() -> String {
+    format!("{}/configs/soft_cylinder.toml", repo().display())
+}
+
 /// Three rigid cylinders in a channel: a small scene whose grid can be set directly.
 fn default_scene_file() -> String {
     format!("{}/configs/default.toml", repo().display())
@@ -271,7 +276,7 @@ fn theory_writes_table_json_and_plot() {
 #[test]
 fn soft_run_writes_history_checkpoint_and_soft_summary() {
     let d = scratch("soft");
-    let scene = format!("{}/configs/soft_cylinder.toml", repo().display());
+    let scene = soft_scene_file();
     let o = softbed(
         &[
             "run",
@@ -328,7 +333,7 @@ fn bad_soft_keys() {
 #[test]
 fn a_restarted_run_reaches_the_uninterrupted_answer() {
     let d = scratch("restart");
-    let scene = format!("{}/configs/soft_cylinder.toml", repo().display());
+    let scene = soft_scene_file();
     let common = [
         "--set",
         "domain.cells_x=24",
@@ -370,7 +375,7 @@ fn a_restarted_run_reaches_the_uninterrupted_answer() {
 #[test]
 fn sigint_leaves_a_checkpoint_to_restart_from() {
     let d = scratch("sigint");
-    let scene = format!("{}/configs/soft_cylinder.toml", repo().display());
+    let scene = soft_scene_file();
     let child = std::process::Command::new(env!("CARGO_BIN_EXE_softbed"))
         .args([
             "run",
@@ -446,7 +451,7 @@ fn figure3_of_a_rigid_bed() {
 #[test]
 fn a_soft_run_whose_solves_fail_retries_then_stops_with_a_checkpoint() {
     let d = scratch("softfail");
-    let scene = format!("{}/configs/soft_cylinder.toml", repo().display());
+    let scene = soft_scene_file();
     let o = softbed(
         &[
             "run",
@@ -483,7 +488,7 @@ fn a_soft_run_whose_solves_fail_retries_then_stops_with_a_checkpoint() {
 #[test]
 fn a_soft_run_with_inertia() {
     let d = scratch("inertia");
-    let scene = format!("{}/configs/soft_cylinder.toml", repo().display());
+    let scene = soft_scene_file();
     let o = softbed(
         &[
             "run",

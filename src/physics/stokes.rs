@@ -106,6 +106,18 @@ pub struct Flow {
     pub p: Array2<f64>,
 }
 
+impl Flow {
+    /// Velocity at the centre of cell (i, j): the mean of its two faces in each direction (the
+    /// top wall face, not stored, is zero).
+    pub fn centre_velocity(&self, grid: &MacGrid, i: usize, j: usize) -> (f64, f64) {
+        let vn = grid.north(j).map_or(0.0, |jn| self.v[[i, jn]]);
+        (
+            0.5 * (self.u[[i, j]] + self.u[[grid.east(i), j]]),
+            0.5 * (self.v[[i, j]] + vn),
+        )
+    }
+}
+
 /// Which unknowns are fixed: wall faces, faces inside rigid bodies, and pressures of cells whose
 /// faces are all fixed.
 fn fixed_unknowns(pb: &StokesProblem, lay: &Layout) -> Vec<bool> {

@@ -225,8 +225,7 @@ pub fn advance_b(
                 b.set(i, j, Sym2::IDENTITY);
                 continue;
             }
-            let uc = 0.5 * (flow.u[[i, j]] + flow.u[[grid.east(i), j]]);
-            let vc = 0.5 * (flow.v[[i, j]] + grid.north(j).map_or(0.0, |jn| flow.v[[i, jn]]));
+            let (uc, vc) = flow.centre_velocity(grid, i, j);
             let (cx, cy) = (uc * dt / grid.dx, vc * dt / grid.dy);
             let ix = if cx >= 0.0 {
                 grid.west(i)
