@@ -36,6 +36,11 @@ PetscReal softbed_petsc_default_real(void) { return (PetscReal)PETSC_DEFAULT; }
 
 PetscErrorCode softbed_free(void *p) { return PetscFree(p); }
 
+int softbed_any_rank(int flag, int *any)
+{
+  return MPI_Allreduce(&flag, any, 1, MPI_INT, MPI_LOR, PETSC_COMM_WORLD);
+}
+
 const char *softbed_external_packages(void)
 {
   return ""
@@ -59,3 +64,5 @@ const char *softbed_external_packages(void)
 #endif
     ;
 }
+
+void softbed_abort(int code) { MPI_Abort(PETSC_COMM_WORLD, code); }

@@ -19,6 +19,12 @@ PetscReal softbed_petsc_default_real(void);
 /* External packages PETSc was configured with, space-separated (from petscconf.h). */
 const char *softbed_external_packages(void);
 
+/* Logical OR of flag over PETSC_COMM_WORLD (MPI_Allreduce; MPI_INT and MPI_LOR are macros). */
+int softbed_any_rank(int flag, int *any);
+
+/* MPI_Abort on PETSC_COMM_WORLD. */
+void softbed_abort(int code);
+
 /* PetscFree is a macro. */
 PetscErrorCode softbed_free(void *p);
 #endif

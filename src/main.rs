@@ -166,14 +166,22 @@ fn main() -> ExitCode {
                 },
         } => cmd_bench(sizes, recipes, out),
     };
-    let finalized = petsc::finalize();
-    match (result, finalized) {
-        (Ok(code), Ok(())) => code,
-        (Err(e), _) => {
-            eprintln!("error: {e}");
-            ExitCode::FAILURE
+    if let Err(e) = &result {
+        // An error on one rank leaves the others waiting in a collective call: report it, then
+        // end every rank (MPI_Abort) rather than hang.
+        match petsc::size() {
+            n if n > 1 => {
+                eprintln!("error (rank {} of {n}): {e}", petsc::rank());
+                petsc::abort(1);
+            }
+            _ => eprintln!("error: {e}"),
         }
-        (Ok(_), Err(e)) => {
+        let _ = petsc::finalize();
+        return ExitCode::FAILURE;
+    }
+    match petsc::finalize() {
+        Ok(()) => result.unwrap_or(ExitCode::FAILURE),
+        Err(e) => {
             eprintln!("error: {e}");
             ExitCode::FAILURE
         }
@@ -211,6 +219,9 @@ fn cmd_run(
         ),
     };
     let s = run::run(&loaded, &out, &petsc_args, resume)?;
+    if petsc::rank() != 0 {
+        return Ok(ExitCode::SUCCESS);
+    }
     println!("darcy_flux        {:.10e}", s.darcy_flux);
     println!("permeability      {:.10e}", s.permeability);
     println!("porosity          {:.6}", s.porosity);

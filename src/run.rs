@@ -42,6 +42,8 @@ pub struct Summary {
     pub flux_spread: f64,
     pub timings: Timings,
     pub wall_seconds: f64,
+    /// MPI ranks of the run (each holds the whole state and solves its slab's rows).
+    pub mpi_ranks: usize,
     /// Peak resident memory of the process (VmHWM), MiB; 0 where /proc is not available.
     pub peak_memory_mib: f64,
     pub unused_petsc_options: Vec<String>,
@@ -105,17 +107,28 @@ pub fn run(
     petsc::initialize(&args, Some(&opts))?;
     let session = Session::get()?;
     let s = &loaded.scene;
-    eprintln!(
-        "softbed: {} | {} x {} cells, {} cylinders ({:?}), Delta P = {} | solver {}",
-        loaded.name(),
-        s.domain.cells_x,
-        s.domain.cells_y,
-        s.cylinders.len(),
-        s.solid.model,
-        s.drive.pressure_drop,
-        shown
-    );
-    if let Some(bed) = &loaded.bed {
+    // Every rank holds the whole state; rank 0 alone prints and writes files.
+    let root = petsc::rank() == 0;
+    let ranks = petsc::size();
+    if root {
+        eprintln!(
+            "softbed: {} | {} x {} cells, {} cylinders ({:?}), Delta P = {} | solver {}",
+            loaded.name(),
+            s.domain.cells_x,
+            s.domain.cells_y,
+            s.cylinders.len(),
+            s.solid.model,
+            s.drive.pressure_drop,
+            shown
+        );
+    }
+    if ranks > 1 && root {
+        eprintln!(
+            "MPI: {ranks} ranks, each owning a slab of about {} cell rows",
+            s.domain.cells_y / ranks
+        );
+    }
+    if let (Some(bed), true) = (&loaded.bed, root) {
         eprintln!(
             "bed: {} lattice sites, {} removed, {} cylinders; porosity {:.4} (full lattice {:.4}); wall clearance {:.3} D",
             bed.sites,
@@ -137,7 +150,7 @@ pub fn run(
                 .map_err(|e| Error::io("signal handler", e))?;
         }
         let history = resume.as_ref().map(|r| r.1.clone()).unwrap_or_default();
-        let mut observer = RunObserver::new(out, loaded, history, stop);
+        let mut observer = RunObserver::new(out, loaded, history, stop, root);
         let sol = stepper::run(s, &session, &SolverSetup::default(), &mut observer, resume);
         observer.finish();
         Outcome::Soft(Box::new(sol?))
@@ -145,7 +158,7 @@ pub fn run(
     let options = session.options();
     let effective = options.effective()?;
     let unused = options.unused()?;
-    for u in &unused {
+    for u in unused.iter().filter(|_| root) {
         eprintln!(
             "warning: PETSc option {u} was set but never used (misspelt, or for another solver)"
         );
@@ -157,7 +170,9 @@ pub fn run(
         unused,
         start.elapsed().as_secs_f64(),
     );
-    write_outputs(loaded, out, &result, &summary, &effective)?;
+    if root {
+        write_outputs(loaded, out, &result, &summary, &effective)?;
+    }
     if opts.starts_with(std::env::temp_dir()) {
         let _ = std::fs::remove_file(&opts);
     }
@@ -202,6 +217,8 @@ struct RunObserver {
     stop: Arc<AtomicBool>,
     snapshots: Vec<(f64, String)>,
     bar: indicatif::ProgressBar,
+    /// Whether this rank writes files (rank 0).
+    root: bool,
 }
 
 impl RunObserver {
@@ -210,8 +227,13 @@ impl RunObserver {
         loaded: &LoadedScene,
         history: Vec<HistoryRow>,
         stop: Arc<AtomicBool>,
+        root: bool,
     ) -> Self {
-        let bar = indicatif::ProgressBar::new(1000);
+        let bar = if root {
+            indicatif::ProgressBar::new(1000)
+        } else {
+            indicatif::ProgressBar::hidden()
+        };
         bar.set_style(
             indicatif::ProgressStyle::with_template(
                 "{elapsed_precise} [{bar:30}] t/max_time {percent}% {msg}",
@@ -227,6 +249,7 @@ impl RunObserver {
             stop,
             snapshots: Vec::new(),
             bar,
+            root,
         }
     }
 
@@ -260,7 +283,7 @@ impl stepper::Observer for RunObserver {
             "step {} q {:.6e} dt {:.2e} its {}",
             row.step, row.darcy_flux, row.dt, row.ksp_iterations
         ));
-        if self.every > 0 && row.step.is_multiple_of(self.every) {
+        if self.root && self.every > 0 && row.step.is_multiple_of(self.every) {
             let name = format!("snapshots/step_{:07}.vtr", row.step);
             io::write_atomic(
                 &self.out.join(&name),
@@ -273,7 +296,8 @@ impl stepper::Observer for RunObserver {
             self.write_pvd()?;
         }
         self.history.push(row.clone());
-        if self.checkpoint_every > 0 && row.step.is_multiple_of(self.checkpoint_every) {
+        if self.root && self.checkpoint_every > 0 && row.step.is_multiple_of(self.checkpoint_every)
+        {
             write_checkpoint(
                 &self.out.join("checkpoint.json"),
                 state,
@@ -285,11 +309,15 @@ impl stepper::Observer for RunObserver {
         Ok(())
     }
 
-    fn interrupted(&self) -> bool {
-        self.stop.load(Ordering::Relaxed)
+    fn interrupted(&self) -> Result<bool> {
+        // Collective: every rank stops at the same step, whichever of them saw the signal.
+        Ok(petsc::any_rank(self.stop.load(Ordering::Relaxed))?)
     }
 
     fn failed(&mut self, state: &State, grid: &MacGrid) -> Result<()> {
+        if !self.root {
+            return Ok(());
+        }
         let path = self.out.join("checkpoint.json");
         let upto: Vec<HistoryRow> = self
             .history
@@ -526,6 +554,7 @@ fn summarise(
         flux_spread: measures.flux_spread,
         timings,
         wall_seconds: wall,
+        mpi_ranks: petsc::size(),
         peak_memory_mib: peak_memory_mib(),
         unused_petsc_options: unused,
         soft,

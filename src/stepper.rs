@@ -122,8 +122,8 @@ pub trait Observer {
         Ok(())
     }
     /// Asked after every step: true stops the run (after `failed` has kept the state).
-    fn interrupted(&self) -> bool {
-        false
+    fn interrupted(&self) -> Result<bool> {
+        Ok(false)
     }
 }
 
@@ -324,7 +324,9 @@ pub fn run(
                 Err(e) if attempt < 4 && dt / 4.0 >= MIN_DT_FRACTION * dt_max => {
                     attempt += 1;
                     retries += 1;
-                    eprintln!("warning: step {} (t = {:.4e}, dt = {:.3e}) failed: {e}; retrying with dt / 4", good.step + 1, good.t, dt);
+                    if crate::petsc::rank() == 0 {
+                        eprintln!("warning: step {} (t = {:.4e}, dt = {:.3e}) failed: {e}; retrying with dt / 4", good.step + 1, good.t, dt);
+                    }
                     state = good.clone();
                     state.dt = dt / 4.0;
                 }
@@ -379,7 +381,7 @@ pub fn run(
         timings.output += t_out.elapsed().as_secs_f64();
         history.push(row);
         last_report = Some(report.0);
-        if observer.interrupted() {
+        if observer.interrupted()? {
             observer.failed(&state, &grid)?;
             return Err(Error::Usage(format!(
                 "interrupted at step {} (t = {:.4e}); restart with --restart",

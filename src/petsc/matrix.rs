@@ -44,6 +44,19 @@ impl SparseRows {
         self.row_start.push(self.cols.len());
     }
 
+    /// Rows `range` (global column numbers kept): one rank's part of a matrix assembled in full.
+    pub fn slice(&self, range: std::ops::Range<usize>) -> SparseRows {
+        let (a, b) = (self.row_start[range.start], self.row_start[range.end]);
+        SparseRows {
+            row_start: self.row_start[range.start..=range.end]
+                .iter()
+                .map(|&s| s - a)
+                .collect(),
+            cols: self.cols[a..b].to_vec(),
+            vals: self.vals[a..b].to_vec(),
+        }
+    }
+
     pub fn row(&self, r: usize) -> (&[i32], &[f64]) {
         let (a, b) = (self.row_start[r], self.row_start[r + 1]);
         (&self.cols[a..b], &self.vals[a..b])
@@ -159,14 +172,15 @@ impl<'s> Matrix<'s> {
         call!(MatAssemblyEnd(self.raw, sys::MAT_FINAL_ASSEMBLY))
     }
 
-    /// Attaches the null space spanned by `basis` (normalised here), e.g. the constant pressure.
+    /// Attaches the null space spanned by `basis` (this process's rows of it; normalised here over
+    /// all ranks), e.g. the constant pressure.
     pub fn set_null_space(&self, session: &'s Session, basis: &[f64]) -> Result<()> {
-        let norm = basis.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let v = Vector::from_slice(session, basis)?;
+        let mut norm = 0.0;
+        call!(VecNormalize(v.raw, &mut norm))?;
         if norm == 0.0 {
             return Err(Error::Usage("null-space vector is zero".into()));
         }
-        let scaled: Vec<f64> = basis.iter().map(|x| x / norm).collect();
-        let v = Vector::from_slice(session, &scaled)?;
         let mut ns: sys::MatNullSpace = std::ptr::null_mut();
         call!(MatNullSpaceCreate(
             comm_world(),
@@ -189,5 +203,24 @@ impl<'s> Matrix<'s> {
 impl Drop for Matrix<'_> {
     fn drop(&mut self) {
         unsafe { sys::MatDestroy(&mut self.raw) };
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::SparseRows;
+
+    #[test]
+    fn a_slice_keeps_its_rows_and_global_columns() {
+        let mut a = SparseRows::with_capacity(4, 8);
+        for r in 0..4usize {
+            a.push_row(&mut [(r, 2.0), ((r + 1) % 4, -1.0), ((r + 3) % 4, -1.0)]);
+        }
+        let s = a.slice(1..3);
+        assert_eq!(s.rows(), 2);
+        for k in 0..2 {
+            assert_eq!(s.row(k), a.row(k + 1));
+        }
+        assert_eq!(a.slice(0..4).row_start, a.row_start);
     }
 }

@@ -9,6 +9,7 @@ mod error;
 mod ksp;
 mod matrix;
 mod options;
+mod partition;
 mod saddle;
 mod vector;
 
@@ -16,8 +17,9 @@ pub use error::{Error, Result};
 pub use ksp::{Ksp, SolveReport};
 pub use matrix::{Matrix, SparseRows};
 pub use options::Options;
+pub use partition::Partition;
 pub use saddle::{SaddlePointSolver, SaddlePointSystem, SolverSetup};
-pub use vector::Vector;
+pub use vector::{Gather, Vector};
 
 use petsc_sys as sys;
 use std::cell::RefCell;
@@ -111,6 +113,17 @@ pub fn initialize(args: &[String], options_file: Option<&Path>) -> Result<()> {
         unsafe { sys::PetscPushErrorHandler(Some(error_handler), std::ptr::null_mut()) },
         "PetscPushErrorHandler",
     )?;
+    let mut r: c_int = 0;
+    check(
+        unsafe { sys::MPI_Comm_rank(comm_world(), &mut r) },
+        "MPI_Comm_rank",
+    )?;
+    RANK.store(r as usize, std::sync::atomic::Ordering::Relaxed);
+    check(
+        unsafe { sys::MPI_Comm_size(comm_world(), &mut r) },
+        "MPI_Comm_size",
+    )?;
+    SIZE.store(r as usize, std::sync::atomic::Ordering::Relaxed);
     *state = State::Running;
     Ok(())
 }
@@ -150,7 +163,48 @@ impl Session {
         )?;
         Ok(n as usize)
     }
+
+    /// This process's rank in PETSC_COMM_WORLD.
+    pub fn rank(&self) -> Result<usize> {
+        let mut r: c_int = 0;
+        check(
+            unsafe { sys::MPI_Comm_rank(comm_world(), &mut r) },
+            "MPI_Comm_rank",
+        )?;
+        Ok(r as usize)
+    }
 }
+
+/// This process's rank in PETSC_COMM_WORLD (0 before initialisation): the rank that prints and
+/// writes files. Set once by [`initialize`]; reading it takes no lock.
+pub fn rank() -> usize {
+    RANK.load(std::sync::atomic::Ordering::Relaxed)
+}
+
+/// Whether `flag` is true on any rank (collective: every rank must call it, in the same order).
+pub fn any_rank(flag: bool) -> Result<bool> {
+    let mut any: c_int = 0;
+    check(
+        unsafe { sys::softbed_any_rank(c_int::from(flag), &mut any) },
+        "MPI_Allreduce",
+    )?;
+    Ok(any != 0)
+}
+
+/// The number of ranks in PETSC_COMM_WORLD (1 before initialisation).
+pub fn size() -> usize {
+    SIZE.load(std::sync::atomic::Ordering::Relaxed)
+}
+
+/// Ends every rank of the job with `code` (MPI_Abort): the way out of an error met on one rank
+/// while the others wait in a collective call.
+pub fn abort(code: i32) -> ! {
+    unsafe { sys::softbed_abort(code) };
+    std::process::exit(code)
+}
+
+static RANK: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+static SIZE: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(1);
 
 /// Finalises PETSc (once, at the end of `main`). Later sessions fail.
 pub fn finalize() -> Result<()> {

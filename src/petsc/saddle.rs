@@ -2,11 +2,16 @@
 //! pressure null space, and a Schur-complement preconditioner matrix, all handed to one KSP whose
 //! policy comes from the options database only.
 
-use super::{Error, Ksp, Matrix, Result, Session, SolveReport, SparseRows, Vector};
+use super::{
+    Error, Gather, Ksp, Matrix, Partition, Result, Session, SolveReport, SparseRows, Vector,
+};
+use std::borrow::Cow;
 use std::path::PathBuf;
 use std::time::Instant;
 
-/// A saddle-point system assembled in Rust (this process's rows, which are all rows on one rank).
+/// A saddle-point system assembled in Rust, every row of it on every rank; the solver hands each
+/// rank's share of the rows (a [`Partition`] in whole `row_block`s) to PETSc and gives every rank
+/// the whole solution back.
 #[derive(Debug, Clone, Default)]
 pub struct SaddlePointSystem {
     pub matrix: SparseRows,
@@ -22,6 +27,9 @@ pub struct SaddlePointSystem {
     pub schur_diagonal: Vec<f64>,
     /// A basis vector of the operator's null space, if it has one (constant pressure).
     pub null_space: Option<Vec<f64>>,
+    /// Rows are owned by ranks in whole blocks of this many (0 or 1: any row may start a rank's
+    /// share). The Stokes system uses one row of cells, so that each rank owns a slab.
+    pub row_block: usize,
 }
 
 /// Where the solver's options come from.
@@ -38,6 +46,10 @@ pub struct SolverSetup {
 /// A KSP set up for one saddle-point pattern; values may change between solves.
 pub struct SaddlePointSolver<'s> {
     session: &'s Session,
+    partition: Partition,
+    /// The range of `pressure_rows` (and of the Schur diagonal) this process owns.
+    schur_rows: std::ops::Range<usize>,
+    gather: Gather<'s>,
     matrix: Matrix<'s>,
     _schur: Option<Matrix<'s>>,
     pmat: Option<Matrix<'s>>,
@@ -65,9 +77,26 @@ impl<'s> SaddlePointSolver<'s> {
             let prefix = (!setup.prefix.is_empty()).then_some(setup.prefix.as_str());
             session.options().insert_file(file, prefix)?;
         }
-        let matrix = Matrix::from_rows(session, &system.matrix, 0)?;
+        if !system.pressure_rows.is_sorted() || !system.velocity_rows.is_sorted() {
+            return Err(Error::Usage(
+                "split rows must be in increasing order".into(),
+            ));
+        }
+        let partition = Partition::new(session, n, system.row_block)?;
+        let owned = |rows: &[i32]| -> Vec<i32> {
+            rows.iter()
+                .copied()
+                .filter(|&r| partition.owns(r as usize))
+                .collect()
+        };
+        let schur_rows = owned_range(&system.pressure_rows, &partition);
+        let matrix = Matrix::from_rows(
+            session,
+            &local_rows(&system.matrix, &partition),
+            partition.rows.start,
+        )?;
         if let Some(basis) = &system.null_space {
-            matrix.set_null_space(session, basis)?;
+            matrix.set_null_space(session, partition.local(basis))?;
         }
         let ksp = Ksp::new(session, &setup.prefix)?;
         ksp.set_operators(&matrix, &matrix)?;
@@ -76,14 +105,19 @@ impl<'s> SaddlePointSolver<'s> {
         let mut pmat = None;
         if ksp.pc_type()? == "fieldsplit" {
             if let Some(p) = &system.preconditioner {
-                let p = Matrix::from_rows(session, p, 0)?;
+                let p =
+                    Matrix::from_rows(session, &local_rows(p, &partition), partition.rows.start)?;
                 ksp.set_operators(&matrix, &p)?;
                 pmat = Some(p);
             }
-            ksp.set_split("u", &system.velocity_rows)?;
-            ksp.set_split("p", &system.pressure_rows)?;
+            ksp.set_split("u", &owned(&system.velocity_rows))?;
+            ksp.set_split("p", &owned(&system.pressure_rows))?;
             if ksp.is_schur_fieldsplit()? {
-                let m = diagonal_matrix(session, &system.schur_diagonal)?;
+                let m = Matrix::from_rows(
+                    session,
+                    &diagonal_rows(&system.schur_diagonal, schur_rows.clone()),
+                    schur_rows.start,
+                )?;
                 ksp.set_schur_matrix(&m)?;
                 schur = Some(m);
             }
@@ -91,10 +125,14 @@ impl<'s> SaddlePointSolver<'s> {
         let t = Instant::now();
         ksp.set_up()?;
         let setup_seconds = t.elapsed().as_secs_f64();
-        let rhs = Vector::new(session, n)?;
-        let solution = Vector::new(session, n)?;
+        let rhs = Vector::new(session, partition.len())?;
+        let solution = Vector::new(session, partition.len())?;
+        let gather = Gather::new(session, &solution)?;
         Ok(SaddlePointSolver {
             session,
+            partition,
+            schur_rows,
+            gather,
             matrix,
             _schur: schur,
             pmat,
@@ -108,12 +146,16 @@ impl<'s> SaddlePointSolver<'s> {
     /// Replaces the matrix values (same pattern) and rebuilds the preconditioner (KSPSetUp), whose
     /// time becomes `setup_seconds`.
     pub fn update(&mut self, system: &SaddlePointSystem) -> Result<()> {
-        self.matrix.set_values(&system.matrix)?;
+        self.matrix
+            .set_values(&local_rows(&system.matrix, &self.partition))?;
         if let (Some(m), Some(p)) = (&self.pmat, &system.preconditioner) {
-            m.set_values(p)?;
+            m.set_values(&local_rows(p, &self.partition))?;
         }
         if let Some(m) = &self._schur {
-            m.set_values(&diagonal_rows(&system.schur_diagonal))?;
+            m.set_values(&diagonal_rows(
+                &system.schur_diagonal,
+                self.schur_rows.clone(),
+            ))?;
         }
         let t = Instant::now();
         self.ksp.set_up()?;
@@ -121,43 +163,53 @@ impl<'s> SaddlePointSolver<'s> {
         Ok(())
     }
 
-    /// Solves for the right-hand side `rhs`, from `guess` when given (the previous step's solution).
+    /// Solves for the right-hand side `rhs` (every row), from `guess` when given (the previous
+    /// step's solution); every rank gets the whole solution.
     pub fn solve(&mut self, rhs: &[f64], guess: Option<&[f64]>) -> Result<(Vec<f64>, SolveReport)> {
-        self.rhs.copy_from(rhs)?;
+        self.rhs.copy_from(self.partition.local(rhs))?;
         match guess {
             Some(g) => {
-                self.solution.copy_from(g)?;
+                self.solution.copy_from(self.partition.local(g))?;
                 self.ksp.set_initial_guess_nonzero(true)?;
             }
             None => self.ksp.set_initial_guess_nonzero(false)?,
         }
         let report = self.ksp.solve(&self.rhs, &mut self.solution)?;
-        Ok((self.solution.to_vec()?, report))
+        Ok((self.gather.all(&self.solution)?, report))
     }
 
     /// The true residual norm ||b - A x|| of `x`, computed by PETSc's own MatMult.
     pub fn residual_norm(&self, x: &[f64], rhs: &[f64]) -> Result<f64> {
-        let xv = Vector::from_slice(self.session, x)?;
-        let mut ax = Vector::new(self.session, x.len())?;
-        self.matrix.mult(&xv, &mut ax)?;
-        let ax = ax.to_vec()?;
-        Ok(ax
-            .iter()
-            .zip(rhs)
-            .map(|(a, b)| (b - a) * (b - a))
-            .sum::<f64>()
-            .sqrt())
+        let xv = Vector::from_slice(self.session, self.partition.local(x))?;
+        let b = Vector::from_slice(self.session, self.partition.local(rhs))?;
+        let mut r = Vector::new(self.session, self.partition.len())?;
+        self.matrix.mult(&xv, &mut r)?;
+        r.aypx(-1.0, &b)?;
+        r.norm2()
     }
 }
 
-fn diagonal_rows(diag: &[f64]) -> SparseRows {
-    let mut rows = SparseRows::with_capacity(diag.len(), diag.len());
-    for (k, &d) in diag.iter().enumerate() {
-        rows.push_row(&mut [(k, d)]);
+/// This process's rows of `rows`: borrowed when it owns them all.
+fn local_rows<'a>(rows: &'a SparseRows, partition: &Partition) -> Cow<'a, SparseRows> {
+    if partition.is_whole() {
+        Cow::Borrowed(rows)
+    } else {
+        Cow::Owned(rows.slice(partition.rows.clone()))
+    }
+}
+
+/// The positions in `rows` (sorted) of the rows `partition` owns: a contiguous range.
+fn owned_range(rows: &[i32], partition: &Partition) -> std::ops::Range<usize> {
+    let first = rows.partition_point(|&r| (r as usize) < partition.rows.start);
+    let end = rows.partition_point(|&r| (r as usize) < partition.rows.end);
+    first..end
+}
+
+/// Rows `range` of the diagonal matrix `diag(d)`, with global column numbers.
+fn diagonal_rows(diag: &[f64], range: std::ops::Range<usize>) -> SparseRows {
+    let mut rows = SparseRows::with_capacity(range.len(), range.len());
+    for k in range {
+        rows.push_row(&mut [(k, diag[k])]);
     }
     rows
-}
-
-fn diagonal_matrix<'s>(session: &'s Session, diag: &[f64]) -> Result<Matrix<'s>> {
-    Matrix::from_rows(session, &diagonal_rows(diag), 0)
 }

@@ -62,10 +62,70 @@ impl<'s> Vector<'s> {
         Ok(out)
     }
 
+    /// `self = alpha self + x` (VecAYPX).
+    pub fn aypx(&mut self, alpha: f64, x: &Vector<'s>) -> Result<()> {
+        call!(VecAYPX(self.raw, alpha, x.raw))
+    }
+
     pub fn norm2(&self) -> Result<f64> {
         let mut n = 0.0;
         call!(VecNorm(self.raw, sys::NORM_2, &mut n))?;
         Ok(n)
+    }
+}
+
+/// Gathers a distributed vector into a full copy on every rank (PETSc's scatter to all), so that
+/// the fields, which every rank holds whole, see the whole solution.
+pub struct Gather<'s> {
+    scatter: sys::VecScatter,
+    full: sys::Vec,
+    _session: PhantomData<&'s Session>,
+}
+
+impl<'s> Gather<'s> {
+    /// A gather for vectors laid out like `like`.
+    pub fn new(_session: &'s Session, like: &Vector<'s>) -> Result<Self> {
+        let mut g = Gather {
+            scatter: std::ptr::null_mut(),
+            full: std::ptr::null_mut(),
+            _session: PhantomData,
+        };
+        call!(VecScatterCreateToAll(like.raw, &mut g.scatter, &mut g.full))?;
+        Ok(g)
+    }
+
+    /// Every row of `v`, on every rank (collective).
+    pub fn all(&self, v: &Vector<'s>) -> Result<Vec<f64>> {
+        call!(VecScatterBegin(
+            self.scatter,
+            v.raw,
+            self.full,
+            sys::INSERT_VALUES,
+            sys::SCATTER_FORWARD
+        ))?;
+        call!(VecScatterEnd(
+            self.scatter,
+            v.raw,
+            self.full,
+            sys::INSERT_VALUES,
+            sys::SCATTER_FORWARD
+        ))?;
+        let mut n: sys::PetscInt = 0;
+        call!(VecGetLocalSize(self.full, &mut n))?;
+        let mut ptr: *const f64 = std::ptr::null();
+        call!(VecGetArrayRead(self.full, &mut ptr))?;
+        let out = unsafe { std::slice::from_raw_parts(ptr, n as usize) }.to_vec();
+        call!(VecRestoreArrayRead(self.full, &mut ptr))?;
+        Ok(out)
+    }
+}
+
+impl Drop for Gather<'_> {
+    fn drop(&mut self) {
+        unsafe {
+            sys::VecScatterDestroy(&mut self.scatter);
+            sys::VecDestroy(&mut self.full);
+        }
     }
 }
 

@@ -427,6 +427,8 @@ fn assemble_form(pb: &StokesProblem, form: ViscousForm, preconditioner: bool) ->
             pressure_rows,
             schur_diagonal,
             null_space: Some(null_space),
+            // One row of cells: each rank owns a slab of the grid in y.
+            row_block: 3 * g.nx,
         },
         pressure_scale: kc,
         pinned_pressure: (0..g.cells()).map(|c| asm.fixed[3 * c + 2]).collect(),

@@ -12,7 +12,7 @@
 //!
 //! gamma is the effective conductance of the network in units of one bond's conductance.
 
-use crate::petsc::{Ksp, Matrix, Result, Session, SparseRows, Vector};
+use crate::petsc::{Gather, Ksp, Matrix, Partition, Result, Session, SparseRows, Vector};
 use serde::Serialize;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -189,15 +189,17 @@ pub fn conductance(session: &Session, graph: &Graph) -> Result<f64> {
         for e in entries.iter_mut() {
             rows.push_row(e);
         }
-        let a = Matrix::from_rows(session, &rows, 0)?;
+        // Every rank holds the whole network and solves its share of the rows.
+        let part = Partition::new(session, free, 1)?;
+        let a = Matrix::from_rows(session, &rows.slice(part.rows.clone()), part.rows.start)?;
         let ksp = Ksp::new(session, "network_")?;
         ksp.set_operators(&a, &a)?;
         session.options().insert_string("-network_ksp_type cg -network_pc_type jacobi -network_ksp_rtol 1e-12 -network_ksp_max_it 100000")?;
         ksp.set_from_options()?;
-        let b = Vector::from_slice(session, &rhs)?;
-        let mut x = Vector::new(session, free)?;
+        let b = Vector::from_slice(session, part.local(&rhs))?;
+        let mut x = Vector::new(session, part.len())?;
         ksp.solve(&b, &mut x)?;
-        let x = x.to_vec()?;
+        let x = Gather::new(session, &x)?.all(&x)?;
         for n in 0..graph.nodes {
             let r = roots[n];
             potential[n] = fixed[r].unwrap_or_else(|| x[index[r]]);

@@ -1,0 +1,116 @@
+//! `mpiexec -n 2 softbed run`: the same answers as one process, and checkpoints that move between
+//! rank counts.
+
+mod common;
+use common::{repo, scratch, stderr};
+use std::path::Path;
+use std::process::{Command, Output};
+
+/// `softbed ARGS` on `ranks` MPI ranks in `dir`.
+fn mpi(ranks: usize, args: &[&str], dir: &Path) -> Output {
+    Command::new("mpiexec")
+        .args(["-n", &ranks.to_string(), "--oversubscribe"])
+        .arg(env!("CARGO_BIN_EXE_softbed"))
+        .args(args)
+        .current_dir(dir)
+        // Open MPI refuses root without these (CI runs as root); containers often forbid the
+        // cross-memory attach of its shared-memory transport.
+        .env("OMPI_ALLOW_RUN_AS_ROOT", "1")
+        .env("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
+        .env("OMPI_MCA_btl_vader_single_copy_mechanism", "none")
+        .output()
+        .expect("mpiexec runs (Open MPI comes with petsc-dev)")
+}
+
+fn summary(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
+}
+
+fn flux(dir: &Path) -> f64 {
+    summary(dir)["darcy_flux"].as_f64().unwrap()
+}
+
+/// Runs `args` on 1 and on 2 ranks (outputs in `one` and `two`) and returns both fluxes.
+fn one_and_two(d: &Path, args: &[&str]) -> (f64, f64) {
+    for (n, out) in [(1, "one"), (2, "two")] {
+        let mut a = args.to_vec();
+        a.extend(["--out", out]);
+        let o = mpi(n, &a, d);
+        assert!(o.status.success(), "{n} ranks: {}", stderr(&o));
+        assert_eq!(summary(&d.join(out))["mpi_ranks"], n);
+    }
+    (flux(&d.join("one")), flux(&d.join("two")))
+}
+
+/// A small soft bed: the default scene's 8 x 9 bed with neo-Hookean cylinders, 20 cells per D.
+const SOFT_BED: [&str; 8] = [
+    "--set",
+    "solid.model=\"neo-hookean\"",
+    "--set",
+    "solid.shear_modulus=1",
+    "--set",
+    "solver.options_file=\"schur_hypre.opts\"",
+    "--set",
+    "output.vtk=false",
+];
+
+#[test]
+fn two_ranks_give_the_one_rank_flux_of_a_rigid_bed() {
+    let d = scratch("mpi-rigid");
+    let (q1, q2) = one_and_two(&d, &["run"]);
+    // Each solve stops at relative residual 1e-9; 1e-8 allows a factor 10 from residual to q
+    // (the allowance of verify rigid-cylinder between recipes).
+    assert!((q1 - q2).abs() <= 1e-8 * q1.abs(), "{q1} vs {q2}");
+}
+
+#[test]
+fn two_ranks_give_the_one_rank_flux_of_a_soft_bed_point() {
+    let d = scratch("mpi-soft-bed");
+    let steps = 6;
+    let max_steps = format!("time.max_steps={steps}");
+    let mut args = vec!["run"];
+    args.extend(SOFT_BED);
+    args.extend(["--set", &max_steps]);
+    let (q1, q2) = one_and_two(&d, &args);
+    assert_eq!(summary(&d.join("two"))["steps"], steps);
+    // Every step's solve may differ by one solve's allowance (1e-8, as above); they add up at most.
+    let tol = steps as f64 * 1e-8;
+    assert!((q1 - q2).abs() <= tol * q1.abs(), "{q1} vs {q2}");
+}
+
+#[test]
+fn a_checkpoint_written_on_two_ranks_continues_on_one() {
+    let d = scratch("mpi-restart");
+    let scene = format!("{}/configs/soft_cylinder.toml", repo().display());
+    let base = [
+        "run",
+        scene.as_str(),
+        "--set",
+        "domain.cells_x=24",
+        "--set",
+        "domain.cells_y=24",
+        "--set",
+        "time.max_time=4",
+    ];
+    let run = |n: usize, extra: &[&str]| {
+        let mut a = base.to_vec();
+        a.extend(extra);
+        let o = mpi(n, &a, &d);
+        assert!(o.status.success(), "{n} ranks: {}", stderr(&o));
+    };
+    run(1, &["--out", "whole"]);
+    run(2, &["--set", "time.max_steps=15", "--out", "split"]);
+    let o = mpi(
+        1,
+        &["run", "--restart", "split", "--set", "time.max_steps=0"],
+        &d,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (a, b) = (summary(&d.join("whole")), summary(&d.join("split")));
+    assert_eq!(a["steps"], b["steps"]);
+    assert_eq!(b["mpi_ranks"], 1);
+    // 15 steps on 2 ranks, the rest on 1: each step within one solve's allowance (1e-8).
+    let steps = a["steps"].as_u64().unwrap() as f64;
+    let (qa, qb) = (flux(&d.join("whole")), flux(&d.join("split")));
+    assert!((qa - qb).abs() <= steps * 1e-8 * qa.abs(), "{qa} vs {qb}");
+}
