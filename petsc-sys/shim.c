@@ -66,3 +66,8 @@ const char *softbed_external_packages(void)
 }
 
 void softbed_abort(int code) { MPI_Abort(PETSC_COMM_WORLD, code); }
+
+int softbed_max_over_ranks(double x, double *max)
+{
+  return MPI_Allreduce(&x, max, 1, MPI_DOUBLE, MPI_MAX, PETSC_COMM_WORLD);
+}

@@ -22,6 +22,9 @@ const char *softbed_external_packages(void);
 /* Logical OR of flag over PETSC_COMM_WORLD (MPI_Allreduce; MPI_INT and MPI_LOR are macros). */
 int softbed_any_rank(int flag, int *any);
 
+/* Largest x over PETSC_COMM_WORLD (MPI_Allreduce, MPI_DOUBLE, MPI_MAX). */
+int softbed_max_over_ranks(double x, double *max);
+
 /* MPI_Abort on PETSC_COMM_WORLD. */
 void softbed_abort(int code);
 

@@ -124,6 +124,22 @@ enum BenchKind {
         #[arg(long, default_value = "out/bench")]
         out: PathBuf,
     },
+    /// Rigid and soft beds on 1, 2, ... MPI ranks side by side: speed-up, memory per rank,
+    /// message volume, and an estimate for the 32 x 36 bed at 68 cells per D on 64 ranks.
+    Mpi {
+        /// Rank counts; the first should be 1 (the reference of the speed-up).
+        #[arg(long, value_delimiter = ',', default_value = "1,2")]
+        ranks: Vec<usize>,
+        /// The MPI launcher and its arguments (split at spaces), given `-n P` after them.
+        #[arg(long, default_value = "mpiexec")]
+        launcher: String,
+        /// Time steps of the soft case.
+        #[arg(long, default_value_t = 3)]
+        steps: usize,
+        /// Folder for the runs and bench_mpi.md / bench_mpi.json.
+        #[arg(long, default_value = "out/bench-mpi")]
+        out: PathBuf,
+    },
 }
 
 fn main() -> ExitCode {
@@ -165,6 +181,15 @@ fn main() -> ExitCode {
                     out,
                 },
         } => cmd_bench(sizes, recipes, out),
+        Command::Bench {
+            what:
+                BenchKind::Mpi {
+                    ranks,
+                    launcher,
+                    steps,
+                    out,
+                },
+        } => cmd_bench_mpi(ranks, launcher, steps, out),
     };
     if let Err(e) = &result {
         // An error on one rank leaves the others waiting in a collective call: report it, then
@@ -331,6 +356,41 @@ fn cmd_bench(sizes: Vec<usize>, recipes: Vec<String>, out: PathBuf) -> softbed::
     println!("{text}");
     softbed::io::write_atomic(&out.join("bench.md"), text.as_bytes())?;
     softbed::io::write_json(&out.join("bench.json"), &rows)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+fn cmd_bench_mpi(
+    ranks: Vec<usize>,
+    launcher: String,
+    steps: usize,
+    out: PathBuf,
+) -> softbed::Result<ExitCode> {
+    use softbed::bench::mpi;
+    if ranks.is_empty() || ranks.iter().any(|&n| !(1..=4096).contains(&n)) {
+        return Err(softbed::Error::Usage(format!(
+            "--ranks {ranks:?}: each from 1 to 4096"
+        )));
+    }
+    if !(1..=1000).contains(&steps) {
+        return Err(softbed::Error::Usage(format!(
+            "--steps {steps}: must be from 1 to 1000"
+        )));
+    }
+    let opts = mpi::MpiOptions {
+        ranks,
+        launcher: launcher.split_whitespace().map(String::from).collect(),
+        steps,
+        out: out.clone(),
+    };
+    let rows = mpi::mpi(&opts)?;
+    let text = format!(
+        "# MPI benchmark\n\nsoftbed {}.\n\n{}",
+        softbed::version(),
+        mpi::report(&rows, &opts)
+    );
+    println!("{text}");
+    softbed::io::write_atomic(&out.join("bench_mpi.md"), text.as_bytes())?;
+    softbed::io::write_json(&out.join("bench_mpi.json"), &rows)?;
     Ok(ExitCode::SUCCESS)
 }
 

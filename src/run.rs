@@ -44,7 +44,7 @@ pub struct Summary {
     pub wall_seconds: f64,
     /// MPI ranks of the run (each holds the whole state and solves its slab's rows).
     pub mpi_ranks: usize,
-    /// Peak resident memory of the process (VmHWM), MiB; 0 where /proc is not available.
+    /// Peak resident memory (VmHWM) of the largest rank, MiB; 0 where /proc is not available.
     pub peak_memory_mib: f64,
     pub unused_petsc_options: Vec<String>,
     /// Time-stepping results of a soft scene.
@@ -163,12 +163,14 @@ pub fn run(
             "warning: PETSc option {u} was set but never used (misspelt, or for another solver)"
         );
     }
+    let peak_memory = petsc::max_over_ranks(peak_memory_mib())?;
     let summary = summarise(
         loaded,
         &shown,
         &result,
         unused,
         start.elapsed().as_secs_f64(),
+        peak_memory,
     );
     if root {
         write_outputs(loaded, out, &result, &summary, &effective)?;
@@ -480,6 +482,7 @@ fn summarise(
     result: &Outcome,
     unused: Vec<String>,
     wall: f64,
+    peak_memory_mib: f64,
 ) -> Summary {
     let s = &loaded.scene;
     let grid = result.grid();
@@ -555,7 +558,7 @@ fn summarise(
         timings,
         wall_seconds: wall,
         mpi_ranks: petsc::size(),
-        peak_memory_mib: peak_memory_mib(),
+        peak_memory_mib,
         unused_petsc_options: unused,
         soft,
     }

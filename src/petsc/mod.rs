@@ -191,6 +191,16 @@ pub fn any_rank(flag: bool) -> Result<bool> {
     Ok(any != 0)
 }
 
+/// The largest `x` over the ranks (collective).
+pub fn max_over_ranks(x: f64) -> Result<f64> {
+    let mut max = x;
+    check(
+        unsafe { sys::softbed_max_over_ranks(x, &mut max) },
+        "MPI_Allreduce",
+    )?;
+    Ok(max)
+}
+
 /// The number of ranks in PETSC_COMM_WORLD (1 before initialisation).
 pub fn size() -> usize {
     SIZE.load(std::sync::atomic::Ordering::Relaxed)

@@ -3,6 +3,8 @@
 //! ex4 (variable-viscosity Stokes on a staggered grid) and KSP ex2 (5-point Poisson, CG + BoomerAMG),
 //! both built from the examples that come with PETSc, on the same number of cells in the same run.
 
+pub mod mpi;
+
 use crate::error::{Error, Result};
 use crate::io;
 use crate::scene::SHIPPED_OPTIONS;
@@ -10,7 +12,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;
 
-pub const BENCH_SCENE: &str = include_str!("../configs/bench.toml");
+pub const BENCH_SCENE: &str = include_str!("../../configs/bench.toml");
 
 /// ex4 option sets from its TEST block (isoviscous, nondimensional, multigrid on the faces), run
 /// with the tolerance of softbed's iterative recipes; the faster one is the reference.

@@ -1,0 +1,357 @@
+//! `softbed bench mpi`: the same bed runs on 1, 2, ... MPI ranks side by side (each a whole
+//! `mpiexec -n P softbed run` process), the speed-up over one rank, memory per rank, PETSc's message
+//! volume per Krylov iteration, and from them an estimate for the paper's largest bed on many ranks.
+
+use super::{machine, timed};
+use crate::error::{Error, Result};
+use crate::io;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const BED_8X9: &str = include_str!("../../configs/bed_8x9.toml");
+const BED_16X18: &str = include_str!("../../configs/bed_16x18.toml");
+
+pub struct MpiOptions {
+    pub ranks: Vec<usize>,
+    /// The launcher and its own arguments, e.g. `mpiexec` or `mpiexec --oversubscribe`.
+    pub launcher: Vec<String>,
+    /// Time steps of the soft case.
+    pub steps: usize,
+    pub out: PathBuf,
+}
+
+/// One bench case: a shipped bed scene with overrides.
+struct Case {
+    name: &'static str,
+    scene: &'static str,
+    file: &'static str,
+    sets: Vec<String>,
+}
+
+fn rigid(cpd: usize) -> Vec<String> {
+    vec![
+        "solid.model=\"rigid\"".into(),
+        "solver.options_file=\"bed_schur.opts\"".into(),
+        format!("lattice.cells_per_diameter={cpd}"),
+        "output.vtk=false".into(),
+    ]
+}
+
+fn cases(steps: usize) -> Vec<Case> {
+    let mut soft = vec![
+        "lattice.cells_per_diameter=34".to_string(),
+        format!("time.max_steps={steps}"),
+        "output.vtk=false".into(),
+    ];
+    soft.push("time.checkpoint_every=0".into());
+    vec![
+        Case {
+            name: "rigid 8 x 9, 34 cells/D",
+            scene: BED_8X9,
+            file: "bed_8x9.toml",
+            sets: rigid(34),
+        },
+        Case {
+            name: "rigid 8 x 9, 68 cells/D",
+            scene: BED_8X9,
+            file: "bed_8x9.toml",
+            sets: rigid(68),
+        },
+        Case {
+            name: "rigid 16 x 18, 34 cells/D",
+            scene: BED_16X18,
+            file: "bed_16x18.toml",
+            sets: rigid(34),
+        },
+        Case {
+            name: "soft 16 x 18, 34 cells/D (G = 1, Delta P = 5)",
+            scene: BED_16X18,
+            file: "bed_16x18.toml",
+            sets: soft,
+        },
+    ]
+}
+
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct MpiRow {
+    pub case: String,
+    pub unknowns: usize,
+    /// Cells across the periodic direction: the width of each rank's slab.
+    pub cells_x: usize,
+    pub ranks: usize,
+    pub process_seconds: f64,
+    /// KSPSolve seconds, summed over the run's solves.
+    pub solve_seconds: Option<f64>,
+    /// Krylov iterations, summed over the run's solves.
+    pub iterations: Option<usize>,
+    pub darcy_flux: Option<f64>,
+    /// |q - q(1 rank)| / q(1 rank).
+    pub flux_difference: Option<f64>,
+    /// Peak resident memory of the largest rank, MiB.
+    pub peak_memory_per_rank_mib: Option<f64>,
+    /// PETSc's point-to-point messages and bytes per rank per Krylov iteration (-log_view; the
+    /// messages hypre sends itself are not counted there).
+    pub messages_per_iteration: Option<f64>,
+    pub bytes_per_iteration: Option<f64>,
+    pub status: String,
+}
+
+/// The total over ranks of a `-log_view` summary line `LABEL max max/min avg total` (for message
+/// lengths "avg" is bytes per message, so the total is the column to use).
+fn log_view_total(text: &str, label: &str) -> Option<f64> {
+    text.lines()
+        .find(|l| l.starts_with(label))
+        .and_then(|l| l[label.len()..].split_whitespace().nth(3))
+        .and_then(|v| v.parse().ok())
+}
+
+fn run_case(opts: &MpiOptions, case: &Case, ranks: usize, dir: &Path) -> Result<MpiRow> {
+    let me = std::env::current_exe().map_err(|e| Error::io("softbed executable", e))?;
+    let scene = opts.out.join(case.file);
+    io::write_atomic(&scene, case.scene.as_bytes())?;
+    let (launcher, launcher_args) = opts
+        .launcher
+        .split_first()
+        .ok_or_else(|| Error::Usage("--launcher is empty".into()))?;
+    let mut cmd = Command::new(launcher);
+    cmd.args(launcher_args)
+        .args(["-n", &ranks.to_string()])
+        .arg(&me)
+        .arg("run")
+        .arg(&scene);
+    for s in &case.sets {
+        cmd.args(["--set", s]);
+    }
+    cmd.arg("--out").arg(dir).args(["--", "-log_view"]);
+    let (secs, text, ok) = timed(&mut cmd)?;
+    let summary: Option<serde_json::Value> = ok
+        .then(|| {
+            std::fs::read_to_string(dir.join("summary.json"))
+                .ok()
+                .and_then(|s| serde_json::from_str(&s).ok())
+        })
+        .flatten();
+    let s = summary.as_ref();
+    let soft = s.is_some_and(|s| s.get("steps").is_some());
+    let iterations = s
+        .and_then(|s| {
+            if soft {
+                s["total_ksp_iterations"].as_u64()
+            } else {
+                s["ksp_iterations"].as_u64()
+            }
+        })
+        .map(|v| v as usize);
+    let solve_seconds = s.and_then(|s| {
+        if soft {
+            s["step_timings"]["solve"].as_f64()
+        } else {
+            s["timings"]["solve"].as_f64()
+        }
+    });
+    let per_iteration = |label: &str| {
+        let its = iterations? as f64;
+        (ranks > 1)
+            .then(|| log_view_total(&text, label))
+            .flatten()
+            .map(|v| v / ranks as f64 / its.max(1.0))
+    };
+    Ok(MpiRow {
+        case: case.name.into(),
+        unknowns: s.and_then(|s| s["unknowns"].as_u64()).unwrap_or(0) as usize,
+        cells_x: s.and_then(|s| s["cells_x"].as_u64()).unwrap_or(0) as usize,
+        ranks,
+        process_seconds: secs,
+        solve_seconds,
+        iterations,
+        darcy_flux: s.and_then(|s| s["darcy_flux"].as_f64()),
+        flux_difference: None,
+        peak_memory_per_rank_mib: s.and_then(|s| s["peak_memory_mib"].as_f64()),
+        messages_per_iteration: per_iteration("MPI Msg Count:"),
+        bytes_per_iteration: per_iteration("MPI Msg Len (bytes):"),
+        status: if ok {
+            "ok".into()
+        } else {
+            text.lines()
+                .rev()
+                .find(|l| l.starts_with("error"))
+                .unwrap_or("failed")
+                .to_string()
+        },
+    })
+}
+
+/// Runs every case on every rank count of `opts`.
+pub fn mpi(opts: &MpiOptions) -> Result<Vec<MpiRow>> {
+    std::fs::create_dir_all(&opts.out).map_err(|e| Error::io(&opts.out, e))?;
+    let mut rows = Vec::new();
+    for (k, case) in cases(opts.steps).iter().enumerate() {
+        let mut first: Option<f64> = None;
+        for &p in &opts.ranks {
+            eprintln!("{} on {p} rank(s) ...", case.name);
+            let mut row = run_case(opts, case, p, &opts.out.join(format!("case{k}-n{p}")))?;
+            if p == 1 {
+                first = row.darcy_flux;
+            }
+            if let (Some(q1), Some(q)) = (first, row.darcy_flux) {
+                row.flux_difference = Some((q - q1).abs() / q1.abs());
+            }
+            rows.push(row);
+        }
+    }
+    Ok(rows)
+}
+
+fn cell<T>(v: Option<T>, f: impl Fn(T) -> String) -> String {
+    v.map_or_else(|| "-".to_string(), f)
+}
+
+/// Assumed interconnect of a cluster for the estimate (not measured here): per-message latency (s)
+/// and bandwidth per rank (bytes/s).
+const LATENCY: f64 = 2e-6;
+const BANDWIDTH: f64 = 5e9;
+
+/// hypre's messages are not in PETSc's log; they are modelled (assumptions, stated in the report):
+/// BoomerAMG V-cycles per outer iteration (velocity block, pressure block), levels, halo exchanges
+/// per level (two smoothing sweeps, residual, restriction, interpolation), neighbours per exchange
+/// (2 for slabs on the fine levels, more on coarse ones), and all-reductions per iteration.
+const V_CYCLES: f64 = 2.0;
+const LEVELS: f64 = 12.0;
+const EXCHANGES_PER_LEVEL: f64 = 5.0;
+const NEIGHBOURS: f64 = 4.0;
+const ALLREDUCES: f64 = 3.0;
+
+/// The paper's largest bed: 32 x 36 at 68 cells per D.
+const BIG_CELLS: (usize, usize) = (32 * 68, 36 * 68);
+const BIG_RANKS: usize = 64;
+
+/// The table, and the estimate of one steady rigid solve of the 32 x 36 bed at 68 cells per D on
+/// 64 ranks, built from the measured rows.
+pub fn report(rows: &[MpiRow], opts: &MpiOptions) -> String {
+    let mut t = format!(
+        "Machine: {}. Each run is one `{} -n P softbed run` process; speed-up against the 1-rank run of the same case.\n\n",
+        machine(),
+        opts.launcher.join(" ")
+    );
+    t.push_str("| case | ranks | unknowns | process s | solve s | speed-up (process, solve) | iterations | q | rel. diff. to 1 rank | MiB per rank | PETSc msgs / it | PETSc KB / it | status |\n");
+    t.push_str("|---|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---|\n");
+    for r in rows {
+        let one = rows.iter().find(|o| o.case == r.case && o.ranks == 1);
+        let speed = one.map_or("-".into(), |o| {
+            let solve = match (o.solve_seconds, r.solve_seconds) {
+                (Some(a), Some(b)) if b > 0.0 => format!("{:.2}x", a / b),
+                _ => "-".into(),
+            };
+            format!("{:.2}x, {solve}", o.process_seconds / r.process_seconds)
+        });
+        t.push_str(&format!(
+            "| {} | {} | {} | {:.2} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            r.case,
+            r.ranks,
+            r.unknowns,
+            r.process_seconds,
+            cell(r.solve_seconds, |v| format!("{v:.2}")),
+            speed,
+            cell(r.iterations, |v| v.to_string()),
+            cell(r.darcy_flux, |v| format!("{v:.6e}")),
+            cell(r.flux_difference, |v| format!("{v:.1e}")),
+            cell(r.peak_memory_per_rank_mib, |v| format!("{v:.0}")),
+            cell(r.messages_per_iteration, |v| format!("{v:.0}")),
+            cell(r.bytes_per_iteration, |v| format!("{:.0}", v / 1024.0)),
+            r.status
+        ));
+    }
+    t.push_str(&estimate(rows));
+    t
+}
+
+fn estimate(rows: &[MpiRow]) -> String {
+    let find = |case: &str, p: usize| {
+        rows.iter()
+            .find(|r| r.case.starts_with(case) && r.ranks == p)
+    };
+    let top = rows.iter().map(|r| r.ranks).max().unwrap_or(1);
+    let (Some(a), Some(h), Some(l1), Some(lp)) = (
+        find("rigid 8 x 9, 34", 1).or_else(|| find("rigid 8 x 9, 34", top)),
+        find("rigid 8 x 9, 68", 1).or_else(|| find("rigid 8 x 9, 68", top)),
+        find("rigid 16 x 18", 1),
+        find("rigid 16 x 18", top),
+    ) else {
+        return "\nNo estimate: the rigid cases did not all run.\n".into();
+    };
+    let (Some(ia), Some(ih), Some(il), Some(solve), Some(m1), Some(mp)) = (
+        a.iterations,
+        h.iterations,
+        lp.iterations,
+        lp.solve_seconds,
+        l1.peak_memory_per_rank_mib,
+        lp.peak_memory_per_rank_mib,
+    ) else {
+        return "\nNo estimate: a rigid case did not report its iterations, times or memory.\n"
+            .into();
+    };
+    let (ia, ih, il) = (ia as f64, ih as f64, il as f64);
+    let n = lp.unknowns as f64;
+    let p = top as f64;
+    // Per rank and per iteration, one unknown costs c seconds (measured on `top` ranks).
+    let c = solve * p / (il * n);
+    // Iterations: x g_L per doubling of the bed (16 x 18 against 8 x 9), x g_h per doubling of
+    // the resolution (68 against 34 cells per D); 32 x 36 at 68 is two bed doublings and one
+    // resolution doubling from 8 x 9 at 34.
+    let (gl, gh) = (il / ia, ih / ia);
+    let iterations = ia * gl * gl * gh;
+    let big_n = 3.0 * (BIG_CELLS.0 * BIG_CELLS.1) as f64;
+    let per_rank = big_n / BIG_RANKS as f64;
+    let compute = c * per_rank;
+    // PETSc's own messages (measured): their halos grow with the slab's width (cells in x), their
+    // number does not.
+    let width_ratio = BIG_CELLS.0 as f64 / lp.cells_x.max(1) as f64;
+    let petsc_msgs = lp.messages_per_iteration.unwrap_or(0.0);
+    let petsc_bytes = lp.bytes_per_iteration.unwrap_or(0.0) * width_ratio;
+    // hypre's (modelled): the finest halo is one row of two velocity components each side; in 2-D
+    // each coarser level halves it, so a V-cycle moves about twice the finest level's volume.
+    let finest = 2.0 * BIG_CELLS.0 as f64 * 2.0 * 8.0;
+    let hypre_msgs = V_CYCLES * LEVELS * EXCHANGES_PER_LEVEL * NEIGHBOURS;
+    let hypre_bytes = V_CYCLES * EXCHANGES_PER_LEVEL * 2.0 * finest;
+    let reductions = ALLREDUCES * (BIG_RANKS as f64).log2() * LATENCY;
+    let msgs = petsc_msgs + hypre_msgs;
+    let bytes = petsc_bytes + hypre_bytes;
+    let comm = msgs * LATENCY + bytes / BANDWIDTH + reductions;
+    let total = iterations * (compute + comm);
+    // Memory: M(P) = R + D / P from the 1- and top-rank runs (R: held whole on every rank, D:
+    // shared out), both scaled with the unknowns.
+    let d = (m1 - mp) * p / (p - 1.0);
+    let r = m1 - d;
+    let scale = big_n / n;
+    let mem = scale * (r + d / BIG_RANKS as f64);
+    format!(
+        "\n## Estimate: one steady rigid solve of the 32 x 36 bed at 68 cells per D on {BIG_RANKS} ranks\n\n\
+         - Unknowns {big_n:.3e}, {per_rank:.3e} per rank (slabs of {:.0} cell rows).\n\
+         - Cost per unknown per iteration per rank, measured on {top} ranks (16 x 18 bed): c = {c:.3e} s.\n\
+         - Iterations: {ia:.0} (8 x 9, 34 cells/D) x g_L^2 x g_h with g_L = {gl:.3} per bed doubling and g_h = {gh:.3} per resolution doubling (measured above) = {iterations:.0}.\n\
+         - Communication per iteration per rank: PETSc's own {petsc_msgs:.1} messages and {:.1} KB (measured on {top} ranks, bytes scaled by the slab width, {width_ratio:.1}x) plus hypre's, modelled as {V_CYCLES} V-cycles x {LEVELS} levels x {EXCHANGES_PER_LEVEL} halo exchanges x {NEIGHBOURS} neighbours = {hypre_msgs:.0} messages and {:.0} KB, plus {ALLREDUCES} all-reductions of log2({BIG_RANKS}) latencies; at an assumed {:.0} us latency and {:.0} GB/s per rank: {:.2e} s, against {compute:.2e} s of computation.\n\
+         - Estimate: {iterations:.0} x ({compute:.2e} + {comm:.2e}) s = **{total:.0} s** per steady solve (a soft step costs about as much as a steady solve at the start of a run and less later, from the previous solution).\n\
+         - Memory per rank: M(P) = R + D/P fitted to the 1- and {top}-rank runs of the 16 x 18 bed (R = {r:.0} MiB held whole on every rank: the fields and the full assembly; D = {d:.0} MiB shared out: PETSc's matrices, hypre, Krylov vectors), scaled by {scale:.1}x in unknowns: about {mem:.0} MiB per rank on {BIG_RANKS} ranks.\n",
+        BIG_CELLS.1 as f64 / BIG_RANKS as f64,
+        petsc_bytes / 1024.0,
+        hypre_bytes / 1024.0,
+        LATENCY * 1e6,
+        BANDWIDTH / 1e9,
+        comm,
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::log_view_total;
+
+    #[test]
+    fn log_view_totals_are_read_from_the_last_column() {
+        let text = "                         Max       Max/Min     Avg       Total\n\
+                    MPI Msg Count:        1.285e+02     1.000   1.285e+02  2.570e+02\n\
+                    MPI Msg Len (bytes):  6.087e+05     1.000   4.737e+03  1.217e+06\n";
+        assert_eq!(log_view_total(text, "MPI Msg Count:"), Some(257.0));
+        assert_eq!(log_view_total(text, "MPI Msg Len (bytes):"), Some(1.217e6));
+        assert_eq!(log_view_total(text, "MPI Reductions:"), None);
+    }
+}
