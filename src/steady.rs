@@ -45,9 +45,10 @@ pub fn solve(
     let viscosity = grid.filled(mu);
     let bodies = rigid::RigidBodies::new(&grid, &scene.cylinders);
     let body_force = [scene.drive.pressure_drop / scene.domain.length, 0.0];
-    let assembled = stokes::assemble(
+    let assembled = stokes::assemble_part(
         &bodies.stokes_problem(&viscosity, 0.0, body_force, None, None, mu),
         true,
+        &stokes::partition(session, &grid)?,
     );
     let assembly = t0.elapsed().as_secs_f64();
 

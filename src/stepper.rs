@@ -20,7 +20,9 @@ use crate::analysis::{self, FlowMeasures};
 use crate::error::{Error, Result};
 use crate::geometry::{solid_fraction, Cylinder, Stagger};
 use crate::grid::MacGrid;
-use crate::petsc::{SaddlePointSolver, Session, SolveReport, SolverSetup, SparseRows};
+use crate::petsc::{
+    Partition, SaddlePointSolver, SaddlePointSystem, Session, SolveReport, SolverSetup, SparseRows,
+};
 use crate::physics::refmap::{self, ReferenceMap};
 use crate::physics::rigid::RigidBodies;
 use crate::physics::solid::{elastic_force, BField, Constitutive};
@@ -178,10 +180,16 @@ fn solid_speeds(grid: &MacGrid, flow: &Flow, solid: &Array2<f64>) -> (f64, f64) 
 }
 
 /// Velocity rows of A x for x = (u, v, p = 0).
-fn apply_velocity(rows: &SparseRows, grid: &MacGrid, flow: &Flow) -> Vec<f64> {
+/// `A u` for the rows `rows` holds (from global row `first_row`), zero elsewhere, in unknown order.
+fn apply_velocity(rows: &SparseRows, first_row: usize, grid: &MacGrid, flow: &Flow) -> Vec<f64> {
     let mut zero_p = flow.clone();
     zero_p.p.fill(0.0);
-    rows.mul(&stokes::pack(grid, &zero_p, 1.0))
+    let x = stokes::pack(grid, &zero_p, 1.0);
+    let mut out = vec![0.0; x.len()];
+    for (k, v) in rows.mul(&x).into_iter().enumerate() {
+        out[first_row + k] = v;
+    }
+    out
 }
 
 /// Runs from rest, or from `resume`: a checkpointed state and the history up to it.
@@ -221,14 +229,12 @@ pub fn run(
     // A_mu: the viscous operator of the fluid alone, for the explicit half of the stabilisation.
     let op = Operator {
         grid: &grid,
+        part: stokes::partition(session, &grid)?,
         bodies: &bodies,
         body_force,
         mu,
     };
-    let a_mu = op
-        .assemble(&grid.filled(mu), 0.0, None, None, false)
-        .system
-        .matrix;
+    let a_mu = op.assemble(&grid.filled(mu), 0.0, None, None, false).system;
 
     let rest = refmap::Bodies {
         cylinders: &scene.cylinders,
@@ -442,9 +448,11 @@ pub fn run(
     })
 }
 
-/// The Stokes-type operator of a soft scene: grid, rigid cores and drive fixed, coefficients per step.
+/// The Stokes-type operator of a soft scene: grid, rigid cores and drive fixed, coefficients per step;
+/// assembled for this rank's rows.
 struct Operator<'a> {
     grid: &'a MacGrid,
+    part: Partition,
     bodies: &'a RigidBodies<'a>,
     body_force: [f64; 2],
     mu: f64,
@@ -459,11 +467,12 @@ impl Operator<'_> {
         fv: Option<&Array2<f64>>,
         with_pc: bool,
     ) -> stokes::AssembledStokes {
-        stokes::assemble(
+        stokes::assemble_part(
             &self
                 .bodies
                 .stokes_problem(viscosity, mass, self.body_force, fu, fv, self.mu),
             with_pc,
+            &self.part,
         )
     }
 }
@@ -475,7 +484,7 @@ fn advance<'s>(
     op: &Operator,
     lay: &Layout,
     model: &Constitutive,
-    a_mu: &SparseRows,
+    a_mu: &SaddlePointSystem,
     solver: &mut Option<SaddlePointSolver<'s>>,
     session: &'s Session,
     setup: &SolverSetup,
@@ -504,8 +513,10 @@ fn advance<'s>(
     // Right-hand side: body force and elastic force, plus (A_main - A_mu) u^n, which is the
     // explicit half of the elastic viscosity and, with inertia, the old-time mass term.
     let assembled = op.assemble(&viscosity, mass, Some(&fu), Some(&fv), true);
-    let main_u = apply_velocity(&assembled.system.matrix, grid, &state.flow);
-    let fluid_u = apply_velocity(a_mu, grid, &state.flow);
+    // Only this rank's rows of the right-hand side are read, so only they are formed.
+    let sys = &assembled.system;
+    let main_u = apply_velocity(&sys.matrix, sys.first_row, grid, &state.flow);
+    let fluid_u = apply_velocity(&a_mu.matrix, a_mu.first_row, grid, &state.flow);
     for j in 0..grid.ny {
         for i in 0..grid.nx {
             fu[[i, j]] += main_u[lay.u(i, j)] - fluid_u[lay.u(i, j)];

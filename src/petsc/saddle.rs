@@ -9,9 +9,10 @@ use std::borrow::Cow;
 use std::path::PathBuf;
 use std::time::Instant;
 
-/// A saddle-point system assembled in Rust, every row of it on every rank; the solver hands each
-/// rank's share of the rows (a [`Partition`] in whole `row_block`s) to PETSc and gives every rank
-/// the whole solution back.
+/// A saddle-point system assembled in Rust. Each rank owns a share of the rows (a [`Partition`] in
+/// whole `row_block`s); `matrix` and `preconditioner` hold either every row or exactly that share
+/// (from `first_row`), while the right-hand side and the split lists are whole on every rank (only
+/// the owned rows of `rhs` are read). Every rank gets the whole solution back.
 #[derive(Debug, Clone, Default)]
 pub struct SaddlePointSystem {
     pub matrix: SparseRows,
@@ -30,6 +31,8 @@ pub struct SaddlePointSystem {
     /// Rows are owned by ranks in whole blocks of this many (0 or 1: any row may start a rank's
     /// share). The Stokes system uses one row of cells, so that each rank owns a slab.
     pub row_block: usize,
+    /// Global row of `matrix`'s first row (0 when it holds every row).
+    pub first_row: usize,
 }
 
 /// Where the solver's options come from.
@@ -67,12 +70,6 @@ impl<'s> SaddlePointSolver<'s> {
         setup: &SolverSetup,
     ) -> Result<Self> {
         let n = system.rhs.len();
-        if system.matrix.rows() != n {
-            return Err(Error::Usage(format!(
-                "matrix has {} rows, right-hand side {n}",
-                system.matrix.rows()
-            )));
-        }
         if let Some(file) = &setup.options_file {
             let prefix = (!setup.prefix.is_empty()).then_some(setup.prefix.as_str());
             session.options().insert_file(file, prefix)?;
@@ -83,6 +80,7 @@ impl<'s> SaddlePointSolver<'s> {
             ));
         }
         let partition = Partition::new(session, n, system.row_block)?;
+        check_rows(system, &partition)?;
         let owned = |rows: &[i32]| -> Vec<i32> {
             rows.iter()
                 .copied()
@@ -146,6 +144,7 @@ impl<'s> SaddlePointSolver<'s> {
     /// Replaces the matrix values (same pattern) and rebuilds the preconditioner (KSPSetUp), whose
     /// time becomes `setup_seconds`.
     pub fn update(&mut self, system: &SaddlePointSystem) -> Result<()> {
+        check_rows(system, &self.partition)?;
         self.matrix
             .set_values(&local_rows(&system.matrix, &self.partition))?;
         if let (Some(m), Some(p)) = (&self.pmat, &system.preconditioner) {
@@ -189,9 +188,30 @@ impl<'s> SaddlePointSolver<'s> {
     }
 }
 
-/// This process's rows of `rows`: borrowed when it owns them all.
+/// The matrices hold every row, or exactly this rank's.
+fn check_rows(system: &SaddlePointSystem, partition: &Partition) -> Result<()> {
+    let fits = |m: &SparseRows| {
+        (system.first_row == 0 && m.rows() == partition.global)
+            || (system.first_row == partition.rows.start && m.rows() == partition.len())
+    };
+    let pc_fits = system.preconditioner.as_ref().is_none_or(fits);
+    if fits(&system.matrix) && pc_fits && system.rhs.len() == partition.global {
+        return Ok(());
+    }
+    Err(Error::Usage(format!(
+        "the system holds {} rows from row {} and a right-hand side of {}; this rank owns rows {}..{} of {}",
+        system.matrix.rows(),
+        system.first_row,
+        system.rhs.len(),
+        partition.rows.start,
+        partition.rows.end,
+        partition.global
+    )))
+}
+
+/// This process's rows of `rows`: borrowed when it holds only those.
 fn local_rows<'a>(rows: &'a SparseRows, partition: &Partition) -> Cow<'a, SparseRows> {
-    if partition.is_whole() {
+    if rows.rows() == partition.len() {
         Cow::Borrowed(rows)
     } else {
         Cow::Owned(rows.slice(partition.rows.clone()))

@@ -22,8 +22,9 @@
 //! Unknowns are numbered per cell, (u, v, p) of cell (i, j) at 3 (j nx + i) + {0, 1, 2}.
 
 use crate::grid::MacGrid;
-use crate::petsc::{SaddlePointSystem, SparseRows};
+use crate::petsc::{Partition, SaddlePointSystem, Session, SparseRows};
 use ndarray::Array2;
+use std::ops::Range;
 
 /// Coefficients of one Stokes-type solve.
 pub struct StokesProblem<'a> {
@@ -299,15 +300,18 @@ impl Assembler<'_> {
         e.retain(|&(c, _)| c == row || !fixed[c]);
     }
 
-    /// The whole matrix with velocity rows of the given form, and the diagonal of every row.
-    fn matrix(&self, form: ViscousForm) -> (SparseRows, Vec<f64>) {
+    /// The rows of the cell rows `cells` (all their unknowns), with velocity rows of the given
+    /// form, and the diagonal of those rows and of the next cell row (which the Schur estimate of
+    /// the last row needs); other diagonal entries are zero.
+    fn matrix(&self, form: ViscousForm, cells: Range<usize>) -> (SparseRows, Vec<f64>) {
         let g = self.pb.grid;
         let lay = self.lay;
         let n = 3 * g.cells();
-        let mut rows = SparseRows::with_capacity(n, 17 * n);
+        let local = 3 * g.nx * cells.len();
+        let mut rows = SparseRows::with_capacity(local, 17 * local);
         let mut diagonal = vec![0.0; n];
         let mut e: Vec<(usize, f64)> = Vec::with_capacity(16);
-        for j in 0..g.ny {
+        for j in cells.start..(cells.end + 1).min(g.ny) {
             for i in 0..g.nx {
                 for row in [lay.u(i, j), lay.v(i, j), lay.p(i, j)] {
                     e.clear();
@@ -322,9 +326,10 @@ impl Assembler<'_> {
                         }
                     }
                     self.close_row(row, &mut e);
-                    rows.push_row(&mut e);
-                    let (cols, vals) = rows.row(row);
-                    diagonal[row] = cols.binary_search(&(row as i32)).map_or(0.0, |k| vals[k]);
+                    diagonal[row] = e.iter().filter(|c| c.0 == row).map(|c| c.1).sum();
+                    if j < cells.end {
+                        rows.push_row(&mut e);
+                    }
                 }
             }
         }
@@ -336,14 +341,16 @@ impl Assembler<'_> {
     /// rows, it is smaller: there the diagonal of B diag(A)^-1 B^T says by how much. The estimate is
     /// -K_c^2 / mu times the ratio of that diagonal to its value for the cell's unobstructed viscous
     /// stencil, so it is exactly the mass matrix in the open fluid.
-    fn schur_diagonal(&self, diagonal: &[f64]) -> Vec<f64> {
+    /// One entry per cell, in unknown order; set for the cell rows `cells`, zero elsewhere.
+    fn schur_diagonal(&self, diagonal: &[f64], cells: Range<usize>) -> Vec<f64> {
         let (g, lay, mu, kc) = (self.pb.grid, self.lay, self.pb.viscosity, self.kc);
         let (dx, dy) = (g.dx, g.dy);
-        let mut out = Vec::with_capacity(g.cells());
-        for j in 0..g.ny {
+        let mut out = vec![0.0; g.cells()];
+        for j in cells {
             for i in 0..g.nx {
+                let out = &mut out[j * g.nx + i];
                 if self.fixed[lay.p(i, j)] {
-                    out.push(-self.kb);
+                    *out = -self.kb;
                     continue;
                 }
                 let m = mu[[i, j]];
@@ -364,7 +371,7 @@ impl Assembler<'_> {
                         actual += b * b / diagonal[f];
                     }
                 }
-                out.push(-kc * kc / m * (actual / reference).max(1e-12));
+                *out = -kc * kc / m * (actual / reference).max(1e-12);
             }
         }
         out
@@ -374,12 +381,39 @@ impl Assembler<'_> {
 /// Assembles the system; with `preconditioner`, also the Laplacian-form matrix from which the
 /// velocity-block preconditioner is built (used by fieldsplit recipes only).
 pub fn assemble(pb: &StokesProblem, preconditioner: bool) -> AssembledStokes {
-    assemble_form(pb, viscous_form(pb.viscosity), preconditioner)
+    assemble_form(
+        pb,
+        viscous_form(pb.viscosity),
+        preconditioner,
+        0..pb.grid.ny,
+    )
+}
+
+/// The rows of the system that one rank owns, in whole cell rows (see [`partition`]); the right-hand
+/// side and the split lists stay whole. `assemble` is the one-rank case.
+pub fn assemble_part(
+    pb: &StokesProblem,
+    preconditioner: bool,
+    part: &Partition,
+) -> AssembledStokes {
+    let block = 3 * pb.grid.nx;
+    let cells = part.rows.start / block..part.rows.end / block;
+    assemble_form(pb, viscous_form(pb.viscosity), preconditioner, cells)
+}
+
+/// How the Stokes unknowns of `grid` are shared among the ranks: slabs of whole cell rows.
+pub fn partition(session: &Session, grid: &MacGrid) -> crate::petsc::Result<Partition> {
+    Partition::new(session, 3 * grid.cells(), 3 * grid.nx)
 }
 
 /// Assembles the system with the given operator form; the Laplacian-form preconditioner matrix is
 /// built only when the operator is the full form.
-fn assemble_form(pb: &StokesProblem, form: ViscousForm, preconditioner: bool) -> AssembledStokes {
+fn assemble_form(
+    pb: &StokesProblem,
+    form: ViscousForm,
+    preconditioner: bool,
+    cells: Range<usize>,
+) -> AssembledStokes {
     let g = pb.grid;
     let lay = Layout::new(g);
     let kc = pb.viscosity_scale * 2.0 / (g.dx + g.dy);
@@ -390,8 +424,9 @@ fn assemble_form(pb: &StokesProblem, form: ViscousForm, preconditioner: bool) ->
         kc,
         kb: kc * 2.0 / (g.dx + g.dy),
     };
-    let (matrix, diagonal) = asm.matrix(form);
-    let schur_diagonal = asm.schur_diagonal(&diagonal);
+    let (matrix, diagonal) = asm.matrix(form, cells.clone());
+    let schur_diagonal = asm.schur_diagonal(&diagonal, cells.clone());
+    let first_row = 3 * g.nx * cells.start;
     let n = 3 * g.cells();
     let (mut rhs, mut null_space) = (vec![0.0; n], vec![0.0; n]);
     let (mut velocity_rows, mut pressure_rows) = (
@@ -416,8 +451,8 @@ fn assemble_form(pb: &StokesProblem, form: ViscousForm, preconditioner: bool) ->
         }
     }
     // With the Laplacian form as the operator, the preconditioner's matrix is the operator itself.
-    let preconditioner =
-        (preconditioner && form == ViscousForm::Full).then(|| asm.matrix(ViscousForm::Laplacian).0);
+    let preconditioner = (preconditioner && form == ViscousForm::Full)
+        .then(|| asm.matrix(ViscousForm::Laplacian, cells).0);
     AssembledStokes {
         system: SaddlePointSystem {
             matrix,
@@ -429,6 +464,7 @@ fn assemble_form(pb: &StokesProblem, form: ViscousForm, preconditioner: bool) ->
             null_space: Some(null_space),
             // One row of cells: each rank owns a slab of the grid in y.
             row_block: 3 * g.nx,
+            first_row,
         },
         pressure_scale: kc,
         pinned_pressure: (0..g.cells()).map(|c| asm.fixed[3 * c + 2]).collect(),
@@ -599,6 +635,7 @@ mod tests {
             &bodies.stokes_problem(&mu, 0.0, [1.0, 0.0], None, None, 1.5),
             ViscousForm::Full,
             true,
+            0..g.ny,
         );
         assert!(a.pinned_pressure.iter().any(|&p| p));
         assert!(
@@ -615,7 +652,7 @@ mod tests {
         // divergence-free; for constant mu the two forms then give the same velocity rows.
         let g = MacGrid::new(12, 10, 1.0, 0.8, YBoundary::Periodic);
         let mu = g.filled(0.7);
-        let a = assemble_form(&unforced(&g, &mu), ViscousForm::Full, true);
+        let a = assemble_form(&unforced(&g, &mu), ViscousForm::Full, true, 0..g.ny);
         let psi = |i: usize, j: usize| {
             let (x, y) = (i as f64 * g.dx, j as f64 * g.dy);
             (2.0 * std::f64::consts::PI * x).sin() * (2.0 * std::f64::consts::PI * y / 0.8).cos()
@@ -669,5 +706,39 @@ mod tests {
             .system
             .preconditioner
             .is_some());
+    }
+
+    #[test]
+    fn slabs_assembled_apart_make_the_whole_system() {
+        let g = MacGrid::new(10, 9, 1.0, 0.9, YBoundary::Walls);
+        let mut mu = g.filled(1.0);
+        for ((i, j), m) in mu.indexed_iter_mut() {
+            *m += 0.3 * (i as f64 * 0.7 + j as f64 * 0.4).sin().abs();
+        }
+        let pb = unforced(&g, &mu);
+        let whole = assemble(&pb, true);
+        for ranks in [2, 3, 4] {
+            let (mut rows, mut pc, mut schur) = (0, 0, vec![0.0; g.cells()]);
+            for r in 0..ranks {
+                let part = Partition::for_rank(3 * g.cells(), 3 * g.nx, r, ranks).unwrap();
+                let a = assemble_part(&pb, true, &part);
+                assert_eq!(a.system.first_row, part.rows.start);
+                assert_eq!(a.system.matrix.rows(), part.len());
+                for k in 0..part.len() {
+                    assert_eq!(a.system.matrix.row(k), whole.system.matrix.row(rows + k));
+                    let p = a.system.preconditioner.as_ref().unwrap();
+                    assert_eq!(p.row(k), whole.system.preconditioner.as_ref().unwrap().row(pc + k));
+                }
+                rows += part.len();
+                pc += part.len();
+                for (c, &d) in a.system.schur_diagonal.iter().enumerate() {
+                    if part.owns(3 * c + 2) {
+                        schur[c] = d;
+                    }
+                }
+            }
+            assert_eq!(rows, 3 * g.cells());
+            assert_eq!(schur, whole.system.schur_diagonal, "{ranks} ranks");
+        }
     }
 }
