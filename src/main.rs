@@ -75,6 +75,10 @@ enum Command {
         /// Points run at once (each a separate process).
         #[arg(long, default_value_t = 1)]
         jobs: usize,
+        /// Run each point through this launcher (split at spaces), e.g. "mpiexec -n 2" to spread
+        /// one large point over MPI ranks.
+        #[arg(long)]
+        launcher: Option<String>,
     },
     /// Figure 2 of a sweep folder (figure2.csv, figure2_q.png, figure2_k.png, collapse.json), or
     /// figure 3 of a run folder (figure3.csv/.json/.png, porosity_map.png).
@@ -154,7 +158,12 @@ fn main() -> ExitCode {
         } => cmd_run(scene, set, out, restart, petsc),
         Command::Verify { cases, json, fast } => cmd_verify(cases, json, fast),
         Command::Info => cmd_info(),
-        Command::Sweep { sweep, out, jobs } => cmd_sweep(sweep, out, jobs),
+        Command::Sweep {
+            sweep,
+            out,
+            jobs,
+            launcher,
+        } => cmd_sweep(sweep, out, jobs, launcher),
         Command::Analyze { dir, r#box } => {
             if dir.join("results.csv").is_file() {
                 cmd_analyze(&dir)
@@ -572,7 +581,12 @@ fn cmd_theory(json: bool, csv: Option<PathBuf>, png: Option<PathBuf>) -> softbed
     Ok(ExitCode::SUCCESS)
 }
 
-fn cmd_sweep(file: PathBuf, out: PathBuf, jobs: usize) -> softbed::Result<ExitCode> {
+fn cmd_sweep(
+    file: PathBuf,
+    out: PathBuf,
+    jobs: usize,
+    launcher: Option<String>,
+) -> softbed::Result<ExitCode> {
     if !(1..=256).contains(&jobs) {
         return Err(softbed::Error::Usage(format!(
             "--jobs {jobs}: must be from 1 to 256"
@@ -586,7 +600,11 @@ fn cmd_sweep(file: PathBuf, out: PathBuf, jobs: usize) -> softbed::Result<ExitCo
         sweep.scene.display(),
         out.display()
     );
-    let (ran, skipped, failed) = softbed::sweep::run(&sweep, &out, jobs)?;
+    let launcher: Vec<String> = launcher
+        .iter()
+        .flat_map(|l| l.split_whitespace().map(String::from))
+        .collect();
+    let (ran, skipped, failed) = softbed::sweep::run(&sweep, &out, jobs, &launcher)?;
     println!(
         "{ran} points run, {skipped} already done, {failed} failed; results in {}",
         out.join("results.csv").display()

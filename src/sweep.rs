@@ -221,9 +221,17 @@ fn existing(path: &Path) -> BTreeMap<String, ResultRow> {
         .collect()
 }
 
-fn run_point(exe: &Path, sweep: &Sweep, p: &Point, out: &Path) -> ResultRow {
+/// Runs one point as `LAUNCHER... softbed run` (no launcher: softbed itself).
+fn run_point(exe: &Path, launcher: &[String], sweep: &Sweep, p: &Point, out: &Path) -> ResultRow {
     let dir = out.join("points").join(p.dir_name());
-    let mut cmd = Command::new(exe);
+    let mut cmd = match launcher.split_first() {
+        Some((program, args)) => {
+            let mut c = Command::new(program);
+            c.args(args).arg(exe);
+            c
+        }
+        None => Command::new(exe),
+    };
     cmd.arg("run").arg(&sweep.scene);
     for s in point_overrides(&sweep.spec, p) {
         cmd.arg("--set").arg(s);
@@ -291,7 +299,14 @@ fn write_results(path: &Path, order: &[Point], rows: &BTreeMap<String, ResultRow
 }
 
 /// Runs the sweep into `out`; returns (points run now, points skipped as already done, failures).
-pub fn run(sweep: &Sweep, out: &Path, jobs: usize) -> Result<(usize, usize, usize)> {
+/// Runs the points not yet in `out/results.csv`, `jobs` at a time, each through `launcher` (e.g.
+/// `mpiexec -n 2`; empty: one process per point). Returns (run, skipped, failed).
+pub fn run(
+    sweep: &Sweep,
+    out: &Path,
+    jobs: usize,
+    launcher: &[String],
+) -> Result<(usize, usize, usize)> {
     std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
     let exe = std::env::current_exe().map_err(|e| Error::io("softbed executable", e))?;
     let results = out.join("results.csv");
@@ -320,11 +335,12 @@ pub fn run(sweep: &Sweep, out: &Path, jobs: usize) -> Result<(usize, usize, usiz
     let (tx, rx) = mpsc::channel::<(Point, ResultRow)>();
     let mut workers = Vec::new();
     for _ in 0..jobs.max(1).min(total.max(1)) {
-        let (queue, tx, exe, out) = (
+        let (queue, tx, exe, out, launcher) = (
             Arc::clone(&queue),
             tx.clone(),
             exe.clone(),
             out.to_path_buf(),
+            launcher.to_vec(),
         );
         let sweep = Sweep {
             file: sweep.file.clone(),
@@ -336,7 +352,7 @@ pub fn run(sweep: &Sweep, out: &Path, jobs: usize) -> Result<(usize, usize, usiz
         workers.push(std::thread::spawn(move || loop {
             let next = queue.lock().map(|mut q| q.pop_front()).unwrap_or(None);
             let Some(p) = next else { break };
-            let row = run_point(&exe, &sweep, &p, &out);
+            let row = run_point(&exe, &launcher, &sweep, &p, &out);
             if tx.send((p, row)).is_err() {
                 break;
             }

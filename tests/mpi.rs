@@ -114,3 +114,38 @@ fn a_checkpoint_written_on_two_ranks_continues_on_one() {
     let (qa, qb) = (flux(&d.join("whole")), flux(&d.join("split")));
     assert!((qa - qb).abs() <= steps * 1e-8 * qa.abs(), "{qa} vs {qb}");
 }
+
+#[test]
+fn a_sweep_runs_each_point_through_the_launcher() {
+    let d = scratch("mpi-sweep");
+    let sweep = format!(
+        "scene = \"{}/configs/quick.toml\"\nshear_modulus = [1.0]\npressure_drop = [1.0, 2.0]\nset = [\"lattice.cells_per_diameter=14\"]\n",
+        repo().display()
+    );
+    std::fs::write(d.join("s.toml"), sweep).unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_softbed"))
+        .args(["sweep", "s.toml", "--out", "o", "--launcher"])
+        .arg("mpiexec -n 2 --oversubscribe")
+        .current_dir(&d)
+        .env("OMPI_ALLOW_RUN_AS_ROOT", "1")
+        .env("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
+        .env("OMPI_MCA_btl_vader_single_copy_mechanism", "none")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let rows = softbed::sweep::read_results(&d.join("o/results.csv")).unwrap();
+    assert_eq!(rows.len(), 2);
+    assert!(rows.iter().all(|r| r.status == "ok"));
+    let points: Vec<_> = std::fs::read_dir(d.join("o/points"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert_eq!(points.len(), 2);
+    for p in &points {
+        assert_eq!(summary(p)["mpi_ranks"], 2, "{}", p.display());
+    }
+    // A rigid bed obeys Darcy's law: the same k at both drops, to the solver tolerance (1e-9;
+    // 1e-8 allows a factor 10 from residual to k).
+    let k: Vec<f64> = rows.iter().map(|r| r.permeability.unwrap()).collect();
+    assert!((k[0] - k[1]).abs() <= 1e-8 * k[0], "{k:?}");
+}

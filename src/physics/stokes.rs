@@ -727,7 +727,10 @@ mod tests {
                 for k in 0..part.len() {
                     assert_eq!(a.system.matrix.row(k), whole.system.matrix.row(rows + k));
                     let p = a.system.preconditioner.as_ref().unwrap();
-                    assert_eq!(p.row(k), whole.system.preconditioner.as_ref().unwrap().row(pc + k));
+                    assert_eq!(
+                        p.row(k),
+                        whole.system.preconditioner.as_ref().unwrap().row(pc + k)
+                    );
                 }
                 rows += part.len();
                 pc += part.len();
