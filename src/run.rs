@@ -342,8 +342,44 @@ impl stepper::Observer for RunObserver {
 pub const HISTORY_COLUMNS: &str =
     "step,t,dt,darcy_flux,max_solid_speed,min_eig_b,det_b_min,det_b_max,elastic_energy,ksp_iterations";
 
+/// A field in unknown order (i fastest), serialised as it is read, without a copy.
+struct Flat<'a>(&'a Array2<f64>);
+
+impl serde::Serialize for Flat<'_> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        // Non-finite values (undefined displacements far in the fluid are NaN) become null.
+        s.collect_seq(self.0.t().iter())
+    }
+}
+
+/// What a checkpoint holds; see `write_checkpoint`.
+#[derive(serde::Serialize)]
+struct CheckpointDoc<'a> {
+    scene: &'a str,
+    t: f64,
+    step: usize,
+    dt: f64,
+    cells_x: usize,
+    cells_y: usize,
+    u: Flat<'a>,
+    v: Flat<'a>,
+    p: Flat<'a>,
+    phi: Flat<'a>,
+    b_xx: Flat<'a>,
+    b_xy: Flat<'a>,
+    b_yy: Flat<'a>,
+    history: &'a [HistoryRow],
+    #[serde(skip_serializing_if = "Option::is_none")]
+    map_dx: Option<Flat<'a>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    map_dy: Option<Flat<'a>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    map_solid: Option<Flat<'a>>,
+}
+
 /// The full state as JSON: the scene as run (TOML), time, step, dt, grid size, every field in
 /// unknown order (i fastest), and the history so far; `softbed run --restart DIR` continues from it.
+/// Streamed to the file (atomically), so writing it costs no copy of the state.
 pub fn write_checkpoint(
     path: &Path,
     state: &State,
@@ -351,21 +387,33 @@ pub fn write_checkpoint(
     scene_toml: &str,
     history: &[HistoryRow],
 ) -> Result<()> {
-    let flat = |a: &Array2<f64>| a.t().iter().copied().collect::<Vec<f64>>();
-    let doc = serde_json::json!({
-        "scene": scene_toml, "t": state.t, "step": state.step, "dt": state.dt, "cells_x": grid.nx, "cells_y": grid.ny,
-        "u": flat(&state.flow.u), "v": flat(&state.flow.v), "p": flat(&state.flow.p), "phi": flat(&state.phi),
-        "b_xx": flat(&state.b.xx), "b_xy": flat(&state.b.xy), "b_yy": flat(&state.b.yy),
-        "history": history,
-    });
-    let mut doc = doc;
-    if let Some(m) = &state.map {
-        // Undefined displacements (far in the fluid) are NaN, written as null.
-        doc["map_dx"] = flat(&m.dx).into();
-        doc["map_dy"] = flat(&m.dy).into();
-        doc["map_solid"] = flat(&m.solid.mapv(|s| if s { 1.0 } else { 0.0 })).into();
-    }
-    io::write_json(path, &doc)
+    let solid = state
+        .map
+        .as_ref()
+        .map(|m| m.solid.mapv(|s| if s { 1.0 } else { 0.0 }));
+    let doc = CheckpointDoc {
+        scene: scene_toml,
+        t: state.t,
+        step: state.step,
+        dt: state.dt,
+        cells_x: grid.nx,
+        cells_y: grid.ny,
+        u: Flat(&state.flow.u),
+        v: Flat(&state.flow.v),
+        p: Flat(&state.flow.p),
+        phi: Flat(&state.phi),
+        b_xx: Flat(&state.b.xx),
+        b_xy: Flat(&state.b.xy),
+        b_yy: Flat(&state.b.yy),
+        history,
+        map_dx: state.map.as_ref().map(|m| Flat(&m.dx)),
+        map_dy: state.map.as_ref().map(|m| Flat(&m.dy)),
+        map_solid: solid.as_ref().map(Flat),
+    };
+    io::write_atomic_with(path, |w| {
+        serde_json::to_writer(&mut *w, &doc).map_err(std::io::Error::other)?;
+        w.write_all(b"\n")
+    })
 }
 
 /// A checkpoint written by `write_checkpoint`: the scene text, the state and the history.

@@ -331,7 +331,7 @@ fn estimate(rows: &[MpiRow]) -> String {
          - Iterations: {ia:.0} (8 x 9, 34 cells/D) x g_L^2 x g_h with g_L = {gl:.3} per bed doubling and g_h = {gh:.3} per resolution doubling (measured above) = {iterations:.0}.\n\
          - Communication per iteration per rank: PETSc's own {petsc_msgs:.1} messages and {:.1} KB (measured on {top} ranks, bytes scaled by the slab width, {width_ratio:.1}x) plus hypre's, modelled as {V_CYCLES} V-cycles x {LEVELS} levels x {EXCHANGES_PER_LEVEL} halo exchanges x {NEIGHBOURS} neighbours = {hypre_msgs:.0} messages and {:.0} KB, plus {ALLREDUCES} all-reductions of log2({BIG_RANKS}) latencies; at an assumed {:.0} us latency and {:.0} GB/s per rank: {:.2e} s, against {compute:.2e} s of computation.\n\
          - Estimate: {iterations:.0} x ({compute:.2e} + {comm:.2e}) s = **{total:.0} s** per steady solve (a soft step costs about as much as a steady solve at the start of a run and less later, from the previous solution).\n\
-         - Memory per rank: M(P) = R + D/P fitted to the 1- and {top}-rank runs of the 16 x 18 bed (R = {r:.0} MiB held whole on every rank: the fields and the full assembly; D = {d:.0} MiB shared out: PETSc's matrices, hypre, Krylov vectors), scaled by {scale:.1}x in unknowns: about {mem:.0} MiB per rank on {BIG_RANKS} ranks.\n",
+         - Memory per rank: M(P) = R + D/P fitted to the 1- and {top}-rank runs of the 16 x 18 bed (R = {r:.0} MiB held whole on every rank: the fields, the gathered solution, the outputs of rank 0; D = {d:.0} MiB shared out: PETSc's matrices, hypre, Krylov vectors), scaled by {scale:.1}x in unknowns: about {mem:.0} MiB per rank on {BIG_RANKS} ranks.\n",
         BIG_CELLS.1 as f64 / BIG_RANKS as f64,
         petsc_bytes / 1024.0,
         hypre_bytes / 1024.0,
