@@ -192,6 +192,16 @@ fn apply_velocity(rows: &SparseRows, first_row: usize, grid: &MacGrid, flow: &Fl
     out
 }
 
+/// `now + ratio (now - before)`: the flow one step of `ratio` times the last step's length ahead.
+fn extrapolate(now: &Flow, before: &Flow, ratio: f64) -> Flow {
+    let ahead = |a: &Array2<f64>, b: &Array2<f64>| a + &((a - b) * ratio);
+    Flow {
+        u: ahead(&now.u, &before.u),
+        v: ahead(&now.v, &before.v),
+        p: ahead(&now.p, &before.p),
+    }
+}
+
 /// Runs from rest, or from `resume`: a checkpointed state and the history up to it.
 pub fn run(
     scene: &Scene,
@@ -288,6 +298,9 @@ pub fn run(
     let (mut retries, mut total_its) = (0usize, 0usize);
     let mut timings = StepTimings::default();
     let window = 2.0 * relax;
+    // The flow before the last step and that step's length: the next solve starts from the linear
+    // extrapolation in time of the last two solutions.
+    let mut previous: Option<(f64, Flow)> = None;
     let (steady, reason) = loop {
         if scene.time.max_steps > 0 && state.step >= scene.time.max_steps {
             break (
@@ -311,6 +324,9 @@ pub fn run(
         let mut attempt = 0;
         let report = loop {
             let dt = state.dt.min(scene.time.max_time - state.t);
+            let guess = previous
+                .as_ref()
+                .map(|(dt0, f0): &(f64, Flow)| extrapolate(&state.flow, f0, dt / dt0));
             match advance(
                 scene,
                 &op,
@@ -324,8 +340,13 @@ pub fn run(
                 dt,
                 g_mod,
                 &rest,
+                guess.as_ref(),
             ) {
-                Ok(r) => break r,
+                Ok(r) => {
+                    // Not across the first step: the start from rest is no straight line.
+                    previous = (good.step > 0).then(|| (dt, good.flow.clone()));
+                    break r;
+                }
                 // A step that keeps failing at ever smaller dt is not an accuracy problem.
                 Err(e) if attempt < 4 && dt / 4.0 >= MIN_DT_FRACTION * dt_max => {
                     attempt += 1;
@@ -492,6 +513,7 @@ fn advance<'s>(
     dt: f64,
     g_mod: f64,
     rest: &refmap::Bodies,
+    guess: Option<&Flow>,
 ) -> Result<(SolveReport, StepTimings)> {
     let mut times = StepTimings::default();
     let t = Instant::now();
@@ -534,7 +556,11 @@ fn advance<'s>(
     let solver = solver.as_mut().expect("solver built above");
     // Matrix creation (first step) or value transfer, plus the preconditioner.
     times.setup = t.elapsed().as_secs_f64();
-    let guess = stokes::pack(grid, &state.flow, assembled.pressure_scale);
+    let guess = stokes::pack(
+        grid,
+        guess.unwrap_or(&state.flow),
+        assembled.pressure_scale,
+    );
     let t = Instant::now();
     let (x, report) = solver.solve(&assembled.system.rhs, Some(&guess))?;
     times.solve = t.elapsed().as_secs_f64();
