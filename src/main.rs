@@ -201,14 +201,16 @@ fn main() -> ExitCode {
         } => cmd_bench_mpi(ranks, launcher, steps, out),
     };
     if let Err(e) = &result {
-        // An error on one rank leaves the others waiting in a collective call: report it, then
-        // end every rank (MPI_Abort) rather than hang.
+        // An error on one rank alone leaves the others waiting in a collective call: report it,
+        // then end every rank (MPI_Abort) rather than hang.
+        // An error every rank meets together is reported once, by rank 0.
         match petsc::size() {
-            n if n > 1 => {
+            n if n > 1 && !e.same_on_every_rank() => {
                 eprintln!("error (rank {} of {n}): {e}", petsc::rank());
                 petsc::abort(1);
             }
-            _ => eprintln!("error: {e}"),
+            _ if petsc::rank() == 0 => eprintln!("error: {e}"),
+            _ => {}
         }
         let _ = petsc::finalize();
         return ExitCode::FAILURE;

@@ -556,11 +556,7 @@ fn advance<'s>(
     let solver = solver.as_mut().expect("solver built above");
     // Matrix creation (first step) or value transfer, plus the preconditioner.
     times.setup = t.elapsed().as_secs_f64();
-    let guess = stokes::pack(
-        grid,
-        guess.unwrap_or(&state.flow),
-        assembled.pressure_scale,
-    );
+    let guess = stokes::pack(grid, guess.unwrap_or(&state.flow), assembled.pressure_scale);
     let t = Instant::now();
     let (x, report) = solver.solve(&assembled.system.rhs, Some(&guess))?;
     times.solve = t.elapsed().as_secs_f64();

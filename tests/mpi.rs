@@ -149,3 +149,36 @@ fn a_sweep_runs_each_point_through_the_launcher() {
     let k: Vec<f64> = rows.iter().map(|r| r.permeability.unwrap()).collect();
     assert!((k[0] - k[1]).abs() <= 1e-8 * k[0], "{k:?}");
 }
+
+#[test]
+fn a_failing_parallel_solve_stops_every_rank_once_with_the_checkpoint_kept() {
+    let d = scratch("mpi-fail");
+    let scene = format!("{}/configs/soft_cylinder.toml", repo().display());
+    let o = mpi(
+        2,
+        &[
+            "run",
+            &scene,
+            "--set",
+            "domain.cells_x=24",
+            "--set",
+            "domain.cells_y=24",
+            "--out",
+            "o",
+            "--",
+            "-ksp_max_it",
+            "2",
+        ],
+        &d,
+    );
+    assert!(!o.status.success());
+    let err = stderr(&o);
+    // Met by both ranks together: reported once, by rank 0, without aborting the job.
+    assert_eq!(
+        err.matches("error: the run stopped at step 0").count(),
+        1,
+        "{err}"
+    );
+    assert!(!err.contains("MPI_ABORT"), "{err}");
+    assert!(d.join("o/checkpoint.json").is_file());
+}
