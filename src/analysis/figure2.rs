@@ -95,25 +95,32 @@ pub fn collapse(points: &[(f64, f64, f64)]) -> Collapse {
     }
 }
 
+/// One line of figure2.csv.
+#[derive(serde::Serialize)]
+struct Figure2Row {
+    shear_modulus: f64,
+    pressure_drop: f64,
+    pressure_gradient: f64,
+    darcy_flux: f64,
+    beta: f64,
+    k_over_kt: f64,
+    theory_f_beta: f64,
+}
+
 /// Writes figure2.csv, figure2_q.png and figure2_k.png into `dir`; returns the collapse measure.
 pub fn analyze(dir: &Path) -> Result<Collapse> {
     let (pts, length) = read(dir)?;
-    let mut csv = String::from(
-        "shear_modulus,pressure_drop,pressure_gradient,darcy_flux,beta,k_over_kt,theory_f_beta\n",
-    );
-    for p in &pts {
-        csv.push_str(&format!(
-            "{},{},{},{},{},{},{}\n",
-            p.g,
-            p.dp,
-            p.dp / length,
-            p.q,
-            p.beta,
-            p.k_over_kt,
-            channel::f(p.beta)
-        ));
-    }
-    io::write_atomic(&dir.join("figure2.csv"), csv.as_bytes())?;
+    let rows = pts.iter().map(|p| Figure2Row {
+        shear_modulus: p.g,
+        pressure_drop: p.dp,
+        pressure_gradient: p.dp / length,
+        darcy_flux: p.q,
+        beta: p.beta,
+        k_over_kt: p.k_over_kt,
+        theory_f_beta: channel::f(p.beta),
+    });
+    let csv = io::csv_bytes(rows, &dir.join("figure2.csv"))?;
+    io::write_atomic(&dir.join("figure2.csv"), &csv)?;
     let mut gs: Vec<f64> = pts.iter().map(|p| p.g).collect();
     gs.sort_by(f64::total_cmp);
     gs.dedup();

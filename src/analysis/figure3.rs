@@ -21,6 +21,19 @@ pub struct Figure3 {
     pub k_measured: f64,
 }
 
+/// One line of figure3.csv: a box.
+#[derive(serde::Serialize)]
+struct Figure3Row {
+    box_x: usize,
+    box_y: usize,
+    porosity: f64,
+    darcy_flux: f64,
+    gradient: f64,
+    permeability: f64,
+    k_over_c_d2: f64,
+    porosity_cubed: f64,
+}
+
 /// Analyses the run in `dir` (its checkpoint.json and summary.json) with boxes of `box_d` D.
 pub fn analyze(dir: &Path, box_d: f64) -> Result<Figure3> {
     let (text, state, _) = crate::run::read_checkpoint(&dir.join("checkpoint.json"))?;
@@ -65,23 +78,18 @@ pub fn analyze(dir: &Path, box_d: f64) -> Result<Figure3> {
         sd_porosity: sd,
         boxes,
     };
-    let mut csv = String::from(
-        "box_x,box_y,porosity,darcy_flux,gradient,permeability,k_over_c_d2,porosity_cubed\n",
-    );
-    for b in &fig.boxes {
-        csv.push_str(&format!(
-            "{},{},{},{},{},{},{},{}\n",
-            b.box_x,
-            b.box_y,
-            b.porosity,
-            b.darcy_flux,
-            b.gradient,
-            b.permeability,
-            b.permeability / (c * diameter * diameter),
-            b.porosity.powi(3)
-        ));
-    }
-    io::write_atomic(&dir.join("figure3.csv"), csv.as_bytes())?;
+    let rows = fig.boxes.iter().map(|b| Figure3Row {
+        box_x: b.box_x,
+        box_y: b.box_y,
+        porosity: b.porosity,
+        darcy_flux: b.darcy_flux,
+        gradient: b.gradient,
+        permeability: b.permeability,
+        k_over_c_d2: b.permeability / (c * diameter * diameter),
+        porosity_cubed: b.porosity.powi(3),
+    });
+    let csv = io::csv_bytes(rows, &dir.join("figure3.csv"))?;
+    io::write_atomic(&dir.join("figure3.csv"), &csv)?;
     io::write_json(&dir.join("figure3.json"), &fig)?;
     let pts: Vec<(f64, f64)> = fig
         .boxes

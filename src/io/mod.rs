@@ -41,6 +41,19 @@ pub fn write_atomic_with(
     std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
 }
 
+/// Rows as CSV (header from the first row's field names), for the file `path` names in errors.
+pub fn csv_bytes<T: serde::Serialize>(
+    rows: impl IntoIterator<Item = T>,
+    path: &Path,
+) -> Result<Vec<u8>> {
+    let bad = |e: String| Error::Usage(format!("{}: {e}", path.display()));
+    let mut w = csv::Writer::from_writer(Vec::new());
+    for r in rows {
+        w.serialize(r).map_err(|e| bad(e.to_string()))?;
+    }
+    w.into_inner().map_err(|e| bad(e.to_string()))
+}
+
 /// Serialises `value` as pretty JSON and writes it atomically.
 pub fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
     let mut text = serde_json::to_string_pretty(value)
