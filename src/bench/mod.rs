@@ -104,6 +104,48 @@ fn timed(cmd: &mut Command) -> Result<(f64, String, bool)> {
     Ok((secs, text, out.status.success()))
 }
 
+/// A finished `softbed run` process of a benchmark.
+struct Finished {
+    seconds: f64,
+    /// stdout and stderr.
+    text: String,
+    /// Its summary.json, if the run succeeded.
+    summary: Option<serde_json::Value>,
+}
+
+impl Finished {
+    /// Runs `cmd` (a `softbed run` writing into `dir`), timed as a whole process.
+    fn run(cmd: &mut Command, dir: &Path) -> Result<Self> {
+        let (seconds, text, ok) = timed(cmd)?;
+        let summary = ok
+            .then(|| {
+                std::fs::read_to_string(dir.join("summary.json"))
+                    .ok()
+                    .and_then(|s| serde_json::from_str(&s).ok())
+            })
+            .flatten();
+        Ok(Finished {
+            seconds,
+            text,
+            summary,
+        })
+    }
+
+    /// `done` for a run with a summary, else the run's last error line.
+    fn status(&self, done: &str) -> String {
+        match self.summary {
+            Some(_) => done.to_string(),
+            None => self
+                .text
+                .lines()
+                .rev()
+                .find(|l| l.starts_with("error"))
+                .unwrap_or("failed")
+                .to_string(),
+        }
+    }
+}
+
 fn iterations_in(text: &str) -> Option<usize> {
     text.lines()
         .rev()
@@ -430,20 +472,15 @@ pub fn accuracy(opts: &AccuracyOptions) -> Result<Vec<AccuracyRow>> {
                 AccuracyCase::SoftBed => "soft bed",
             };
             eprintln!("{name}, {cpd} cells per D, {recipe} ...");
-            let (secs, text, ok) = timed(
+            let done = Finished::run(
                 Command::new(&me)
                     .arg("run")
                     .arg(&file)
                     .arg("--out")
                     .arg(&dir),
+                &dir,
             )?;
-            let summary: Option<serde_json::Value> = ok
-                .then(|| {
-                    std::fs::read_to_string(dir.join("summary.json"))
-                        .ok()
-                        .and_then(|s| serde_json::from_str(&s).ok())
-                })
-                .flatten();
+            let summary = &done.summary;
             rows.push(AccuracyRow {
                 cells_per_diameter: cpd,
                 cells,
@@ -454,17 +491,9 @@ pub fn accuracy(opts: &AccuracyOptions) -> Result<Vec<AccuracyRow>> {
                     .as_ref()
                     .and_then(|s| s["ksp_iterations"].as_u64())
                     .map(|v| v as usize),
-                process_seconds: secs,
+                process_seconds: done.seconds,
                 peak_memory_mib: summary.as_ref().and_then(|s| s["peak_memory_mib"].as_f64()),
-                status: if ok {
-                    "converged".into()
-                } else {
-                    text.lines()
-                        .rev()
-                        .find(|l| l.starts_with("error:"))
-                        .unwrap_or("failed")
-                        .to_string()
-                },
+                status: done.status("converged"),
             });
         }
     }

@@ -2,7 +2,7 @@
 //! `mpiexec -n P softbed run` process), the speed-up over one rank, memory per rank, PETSc's message
 //! volume per Krylov iteration, and from them an estimate for the paper's largest bed on many ranks.
 
-use super::{machine, timed};
+use super::{machine, Finished};
 use crate::error::{Error, Result};
 use crate::io;
 use std::path::{Path, PathBuf};
@@ -123,15 +123,8 @@ fn run_case(opts: &MpiOptions, case: &Case, ranks: usize, dir: &Path) -> Result<
         cmd.args(["--set", s]);
     }
     cmd.arg("--out").arg(dir).args(["--", "-log_view"]);
-    let (secs, text, ok) = timed(&mut cmd)?;
-    let summary: Option<serde_json::Value> = ok
-        .then(|| {
-            std::fs::read_to_string(dir.join("summary.json"))
-                .ok()
-                .and_then(|s| serde_json::from_str(&s).ok())
-        })
-        .flatten();
-    let s = summary.as_ref();
+    let done = Finished::run(&mut cmd, dir)?;
+    let s = done.summary.as_ref();
     let soft = s.is_some_and(|s| s.get("steps").is_some());
     let iterations = s
         .and_then(|s| {
@@ -152,7 +145,7 @@ fn run_case(opts: &MpiOptions, case: &Case, ranks: usize, dir: &Path) -> Result<
     let per_iteration = |label: &str| {
         let its = iterations? as f64;
         (ranks > 1)
-            .then(|| log_view_total(&text, label))
+            .then(|| log_view_total(&done.text, label))
             .flatten()
             .map(|v| v / ranks as f64 / its.max(1.0))
     };
@@ -161,7 +154,7 @@ fn run_case(opts: &MpiOptions, case: &Case, ranks: usize, dir: &Path) -> Result<
         unknowns: s.and_then(|s| s["unknowns"].as_u64()).unwrap_or(0) as usize,
         cells_x: s.and_then(|s| s["cells_x"].as_u64()).unwrap_or(0) as usize,
         ranks,
-        process_seconds: secs,
+        process_seconds: done.seconds,
         solve_seconds,
         iterations,
         darcy_flux: s.and_then(|s| s["darcy_flux"].as_f64()),
@@ -169,15 +162,7 @@ fn run_case(opts: &MpiOptions, case: &Case, ranks: usize, dir: &Path) -> Result<
         peak_memory_per_rank_mib: s.and_then(|s| s["peak_memory_mib"].as_f64()),
         messages_per_iteration: per_iteration("MPI Msg Count:"),
         bytes_per_iteration: per_iteration("MPI Msg Len (bytes):"),
-        status: if ok {
-            "ok".into()
-        } else {
-            text.lines()
-                .rev()
-                .find(|l| l.starts_with("error"))
-                .unwrap_or("failed")
-                .to_string()
-        },
+        status: done.status("ok"),
     })
 }
 

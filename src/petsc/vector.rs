@@ -96,20 +96,10 @@ impl<'s> Gather<'s> {
 
     /// Every row of `v`, on every rank (collective).
     pub fn all(&self, v: &Vector<'s>) -> Result<Vec<f64>> {
-        call!(VecScatterBegin(
-            self.scatter,
-            v.raw,
-            self.full,
-            sys::INSERT_VALUES,
-            sys::SCATTER_FORWARD
-        ))?;
-        call!(VecScatterEnd(
-            self.scatter,
-            v.raw,
-            self.full,
-            sys::INSERT_VALUES,
-            sys::SCATTER_FORWARD
-        ))?;
+        let (from, to) = (v.raw, self.full);
+        let (insert, forward) = (sys::INSERT_VALUES, sys::SCATTER_FORWARD);
+        call!(VecScatterBegin(self.scatter, from, to, insert, forward))?;
+        call!(VecScatterEnd(self.scatter, from, to, insert, forward))?;
         let mut n: sys::PetscInt = 0;
         call!(VecGetLocalSize(self.full, &mut n))?;
         let mut ptr: *const f64 = std::ptr::null();
