@@ -658,7 +658,8 @@ fn cmd_figure3(dir: &std::path::Path, box_d: f64) -> softbed::Result<ExitCode> {
 }
 
 fn cmd_info() -> softbed::Result<ExitCode> {
-    let session = Session::get()?;
+    // Starts PETSc and MPI, so that the versions and the rank count are known.
+    let _session = Session::get()?;
     let v = petsc::versions();
     println!("softbed   {}", softbed::version());
     println!("PETSc     {}", v.petsc);
@@ -666,8 +667,8 @@ fn cmd_info() -> softbed::Result<ExitCode> {
     println!(
         "MPI       {} ({} rank{})",
         v.mpi,
-        session.size()?,
-        if session.size()? == 1 { "" } else { "s" }
+        petsc::size(),
+        if petsc::size() == 1 { "" } else { "s" }
     );
     println!("packages  {}", petsc::external_packages());
     println!("solver recipes (configs/, also built in):");

@@ -153,26 +153,6 @@ impl Session {
     pub fn options(&self) -> Options<'_> {
         Options::new(self)
     }
-
-    /// Number of MPI ranks in PETSC_COMM_WORLD.
-    pub fn size(&self) -> Result<usize> {
-        let mut n: c_int = 0;
-        check(
-            unsafe { sys::MPI_Comm_size(comm_world(), &mut n) },
-            "MPI_Comm_size",
-        )?;
-        Ok(n as usize)
-    }
-
-    /// This process's rank in PETSC_COMM_WORLD.
-    pub fn rank(&self) -> Result<usize> {
-        let mut r: c_int = 0;
-        check(
-            unsafe { sys::MPI_Comm_rank(comm_world(), &mut r) },
-            "MPI_Comm_rank",
-        )?;
-        Ok(r as usize)
-    }
 }
 
 /// This process's rank in PETSC_COMM_WORLD (0 before initialisation): the rank that prints and

@@ -13,8 +13,9 @@ pub struct Partition {
 }
 
 impl Partition {
-    pub fn new(session: &Session, global: usize, block: usize) -> Result<Self> {
-        Self::for_rank(global, block, session.rank()?, session.size()?)
+    /// This rank's partition (the session guarantees MPI is running, so rank and size are set).
+    pub fn new(_session: &Session, global: usize, block: usize) -> Result<Self> {
+        Self::for_rank(global, block, super::rank(), super::size())
     }
 
     /// The partition of rank `rank` of `size`, without asking MPI.
@@ -45,11 +46,6 @@ impl Partition {
 
     pub fn is_empty(&self) -> bool {
         self.rows.is_empty()
-    }
-
-    /// Whether this partition is every row (one process).
-    pub fn is_whole(&self) -> bool {
-        self.len() == self.global
     }
 
     pub fn owns(&self, row: usize) -> bool {

@@ -81,12 +81,6 @@ impl<'s> SaddlePointSolver<'s> {
         }
         let partition = Partition::new(session, n, system.row_block)?;
         check_rows(system, &partition)?;
-        let owned = |rows: &[i32]| -> Vec<i32> {
-            rows.iter()
-                .copied()
-                .filter(|&r| partition.owns(r as usize))
-                .collect()
-        };
         let schur_rows = owned_range(&system.pressure_rows, &partition);
         let matrix = Matrix::from_rows(
             session,
@@ -108,8 +102,11 @@ impl<'s> SaddlePointSolver<'s> {
                 ksp.set_operators(&matrix, &p)?;
                 pmat = Some(p);
             }
-            ksp.set_split("u", &owned(&system.velocity_rows))?;
-            ksp.set_split("p", &owned(&system.pressure_rows))?;
+            ksp.set_split(
+                "u",
+                &system.velocity_rows[owned_range(&system.velocity_rows, &partition)],
+            )?;
+            ksp.set_split("p", &system.pressure_rows[schur_rows.clone()])?;
             if ksp.is_schur_fieldsplit()? {
                 let m = Matrix::from_rows(
                     session,
@@ -218,7 +215,8 @@ fn local_rows<'a>(rows: &'a SparseRows, partition: &Partition) -> Cow<'a, Sparse
     }
 }
 
-/// The positions in `rows` (sorted) of the rows `partition` owns: a contiguous range.
+/// The positions in `rows` (sorted) of the rows `partition` owns: a contiguous range; for the
+/// pressure rows, also the rows of the Schur matrix this rank owns.
 fn owned_range(rows: &[i32], partition: &Partition) -> std::ops::Range<usize> {
     let first = rows.partition_point(|&r| (r as usize) < partition.rows.start);
     let end = rows.partition_point(|&r| (r as usize) < partition.rows.end);
