@@ -158,10 +158,12 @@ pub fn run(
     let options = session.options();
     let effective = options.effective()?;
     let unused = options.unused()?;
-    for u in unused.iter().filter(|_| root) {
-        eprintln!(
-            "warning: PETSc option {u} was set but never used (misspelt, or for another solver)"
-        );
+    if root {
+        for u in &unused {
+            eprintln!(
+                "warning: PETSc option {u} was set but never used (misspelt, or for another solver)"
+            );
+        }
     }
     let peak_memory = petsc::max_over_ranks(peak_memory_mib())?;
     let summary = summarise(
@@ -627,20 +629,11 @@ fn write_outputs(
         format!("# PETSc options in force for this run\n{effective}").as_bytes(),
     )?;
     if let Outcome::Soft(sol) = result {
-        // The header is HistoryRow's field names, written by the first row (or alone if none).
         let path = out.join("history.csv");
-        let bad = |e: csv::Error| Error::Usage(format!("{}: {e}", path.display()));
-        let mut w = csv::Writer::from_writer(Vec::new());
-        if sol.history.is_empty() {
-            w.write_record(HISTORY_COLUMNS.split(',')).map_err(bad)?;
-        }
-        for r in &sol.history {
-            w.serialize(r).map_err(bad)?;
-        }
-        let csv = w
-            .into_inner()
-            .map_err(|e| Error::Usage(format!("{}: {e}", path.display())))?;
-        io::write_atomic(&path, &csv)?;
+        io::write_atomic(
+            &path,
+            &io::csv_bytes(&sol.history, Some(HISTORY_COLUMNS), &path)?,
+        )?;
         write_checkpoint(
             &out.join("checkpoint.json"),
             &sol.state,

@@ -284,21 +284,10 @@ fn run_point(exe: &Path, launcher: &[String], sweep: &Sweep, p: &Point, out: &Pa
 }
 
 fn write_results(path: &Path, order: &[Point], rows: &BTreeMap<String, ResultRow>) -> Result<()> {
-    let bad = |e: csv::Error| Error::Usage(format!("{}: {e}", path.display()));
-    let mut w = csv::WriterBuilder::new()
-        .has_headers(false)
-        .from_writer(Vec::new());
-    w.write_record(COLUMNS.split(',')).map_err(bad)?;
-    for row in order.iter().filter_map(|p| rows.get(&p.key())) {
-        w.serialize(row).map_err(bad)?;
-    }
-    let text = w
-        .into_inner()
-        .map_err(|e| Error::Usage(format!("{}: {e}", path.display())))?;
-    io::write_atomic(path, &text)
+    let rows = order.iter().filter_map(|p| rows.get(&p.key()));
+    io::write_atomic(path, &io::csv_bytes(rows, Some(COLUMNS), path)?)
 }
 
-/// Runs the sweep into `out`; returns (points run now, points skipped as already done, failures).
 /// Runs the points not yet in `out/results.csv`, `jobs` at a time, each through `launcher` (e.g.
 /// `mpiexec -n 2`; empty: one process per point). Returns (run, skipped, failed).
 pub fn run(

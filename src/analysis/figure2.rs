@@ -119,7 +119,7 @@ pub fn analyze(dir: &Path) -> Result<Collapse> {
         k_over_kt: p.k_over_kt,
         theory_f_beta: channel::f(p.beta),
     });
-    let csv = io::csv_bytes(rows, &dir.join("figure2.csv"))?;
+    let csv = io::csv_bytes(rows, None, &dir.join("figure2.csv"))?;
     io::write_atomic(&dir.join("figure2.csv"), &csv)?;
     let mut gs: Vec<f64> = pts.iter().map(|p| p.g).collect();
     gs.sort_by(f64::total_cmp);

@@ -88,7 +88,7 @@ pub fn analyze(dir: &Path, box_d: f64) -> Result<Figure3> {
         k_over_c_d2: b.permeability / (c * diameter * diameter),
         porosity_cubed: b.porosity.powi(3),
     });
-    let csv = io::csv_bytes(rows, &dir.join("figure3.csv"))?;
+    let csv = io::csv_bytes(rows, None, &dir.join("figure3.csv"))?;
     io::write_atomic(&dir.join("figure3.csv"), &csv)?;
     io::write_json(&dir.join("figure3.json"), &fig)?;
     let pts: Vec<(f64, f64)> = fig

@@ -41,13 +41,21 @@ pub fn write_atomic_with(
     std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
 }
 
-/// Rows as CSV (header from the first row's field names), for the file `path` names in errors.
+/// Rows as CSV, for the file `path` names in errors. The header is `header` when given (written
+/// even with no rows; it must list the rows' fields in order), else the first row's field names.
 pub fn csv_bytes<T: serde::Serialize>(
     rows: impl IntoIterator<Item = T>,
+    header: Option<&str>,
     path: &Path,
 ) -> Result<Vec<u8>> {
     let bad = |e: String| Error::Usage(format!("{}: {e}", path.display()));
-    let mut w = csv::Writer::from_writer(Vec::new());
+    let mut w = csv::WriterBuilder::new()
+        .has_headers(header.is_none())
+        .from_writer(Vec::new());
+    if let Some(h) = header {
+        w.write_record(h.split(','))
+            .map_err(|e| bad(e.to_string()))?;
+    }
     for r in rows {
         w.serialize(r).map_err(|e| bad(e.to_string()))?;
     }
