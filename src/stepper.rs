@@ -179,8 +179,7 @@ fn solid_speeds(grid: &MacGrid, flow: &Flow, solid: &Array2<f64>) -> (f64, f64) 
     (body, near)
 }
 
-/// Velocity rows of A x for x = (u, v, p = 0).
-/// `A u` for the rows `rows` holds (from global row `first_row`), zero elsewhere, in unknown order.
+/// Velocity rows of A x for x = (u, v, p = 0), for the rows `rows` holds (from global row `first_row`), zero elsewhere, in unknown order.
 fn apply_velocity(rows: &SparseRows, first_row: usize, grid: &MacGrid, flow: &Flow) -> Vec<f64> {
     let mut zero_p = flow.clone();
     zero_p.p.fill(0.0);
@@ -344,7 +343,7 @@ pub fn run(
             ) {
                 Ok(r) => {
                     // Not across the first step: the start from rest is no straight line.
-                    previous = (good.step > 0).then(|| (dt, good.flow.clone()));
+                    previous = (good.step > 0).then_some((dt, good.flow));
                     break r;
                 }
                 // A step that keeps failing at ever smaller dt is not an accuracy problem.
