@@ -189,7 +189,7 @@ pub fn stokes(opts: &BenchOptions) -> Result<Vec<Row>> {
         for recipe in &opts.recipes {
             let run_dir = opts.out.join(format!("run-{n}-{recipe}"));
             eprintln!("softbed {n}x{n} {recipe} ...");
-            let (secs, text, ok) = timed(
+            let done = Finished::run(
                 Command::new(&me)
                     .arg("run")
                     .arg(&scene)
@@ -203,11 +203,9 @@ pub fn stokes(opts: &BenchOptions) -> Result<Vec<Row>> {
                         "--out",
                     ])
                     .arg(&run_dir),
+                &run_dir,
             )?;
-            let summary: Option<serde_json::Value> =
-                std::fs::read_to_string(run_dir.join("summary.json"))
-                    .ok()
-                    .and_then(|s| serde_json::from_str(&s).ok());
+            let summary = &done.summary;
             rows.push(Row {
                 cells: n * n,
                 unknowns: 3 * n * n,
@@ -219,12 +217,8 @@ pub fn stokes(opts: &BenchOptions) -> Result<Vec<Row>> {
                 solve_seconds: summary
                     .as_ref()
                     .and_then(|s| s["timings"]["solve"].as_f64()),
-                process_seconds: secs,
-                status: if ok {
-                    "converged".into()
-                } else {
-                    text.lines().last().unwrap_or("failed").to_string()
-                },
+                process_seconds: done.seconds,
+                status: done.status("converged"),
             });
         }
         if let Some(ex4) = &ex4 {

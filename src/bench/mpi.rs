@@ -38,12 +38,12 @@ fn rigid(cpd: usize) -> Vec<String> {
 }
 
 fn cases(steps: usize) -> Vec<Case> {
-    let mut soft = vec![
+    let soft = vec![
         "lattice.cells_per_diameter=34".to_string(),
         format!("time.max_steps={steps}"),
         "output.vtk=false".into(),
+        "time.checkpoint_every=0".into(),
     ];
-    soft.push("time.checkpoint_every=0".into());
     vec![
         Case {
             name: "rigid 8 x 9, 34 cells/D",
@@ -105,10 +105,15 @@ fn log_view_total(text: &str, label: &str) -> Option<f64> {
         .and_then(|v| v.parse().ok())
 }
 
-fn run_case(opts: &MpiOptions, case: &Case, ranks: usize, dir: &Path) -> Result<MpiRow> {
+/// One `LAUNCHER -n RANKS softbed run SCENE` of `case` (its scene file written at `scene`).
+fn run_case(
+    opts: &MpiOptions,
+    case: &Case,
+    scene: &Path,
+    ranks: usize,
+    dir: &Path,
+) -> Result<MpiRow> {
     let me = std::env::current_exe().map_err(|e| Error::io("softbed executable", e))?;
-    let scene = opts.out.join(case.file);
-    io::write_atomic(&scene, case.scene.as_bytes())?;
     let (launcher, launcher_args) = opts
         .launcher
         .split_first()
@@ -118,7 +123,7 @@ fn run_case(opts: &MpiOptions, case: &Case, ranks: usize, dir: &Path) -> Result<
         .args(["-n", &ranks.to_string()])
         .arg(&me)
         .arg("run")
-        .arg(&scene);
+        .arg(scene);
     for s in &case.sets {
         cmd.args(["--set", s]);
     }
@@ -171,10 +176,13 @@ pub fn mpi(opts: &MpiOptions) -> Result<Vec<MpiRow>> {
     std::fs::create_dir_all(&opts.out).map_err(|e| Error::io(&opts.out, e))?;
     let mut rows = Vec::new();
     for (k, case) in cases(opts.steps).iter().enumerate() {
+        let scene = opts.out.join(case.file);
+        io::write_atomic(&scene, case.scene.as_bytes())?;
         let mut first: Option<f64> = None;
         for &p in &opts.ranks {
             eprintln!("{} on {p} rank(s) ...", case.name);
-            let mut row = run_case(opts, case, p, &opts.out.join(format!("case{k}-n{p}")))?;
+            let dir = opts.out.join(format!("case{k}-n{p}"));
+            let mut row = run_case(opts, case, &scene, p, &dir)?;
             if p == 1 {
                 first = row.darcy_flux;
             }
