@@ -6,20 +6,26 @@ use common::{repo, scratch, stderr};
 use std::path::Path;
 use std::process::{Command, Output};
 
-/// `softbed ARGS` on `ranks` MPI ranks in `dir`.
-fn mpi(ranks: usize, args: &[&str], dir: &Path) -> Output {
-    Command::new("mpiexec")
-        .args(["-n", &ranks.to_string(), "--oversubscribe"])
-        .arg(env!("CARGO_BIN_EXE_softbed"))
-        .args(args)
-        .current_dir(dir)
-        // Open MPI refuses root without these (CI runs as root); containers often forbid the
-        // cross-memory attach of its shared-memory transport.
+/// `cmd` in `dir` with the environment Open MPI needs here: it refuses root without the first two
+/// (CI runs as root), and containers often forbid the cross-memory attach of its shared-memory
+/// transport.
+fn in_mpi_env<'a>(cmd: &'a mut Command, dir: &Path) -> &'a mut Command {
+    cmd.current_dir(dir)
         .env("OMPI_ALLOW_RUN_AS_ROOT", "1")
         .env("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
         .env("OMPI_MCA_btl_vader_single_copy_mechanism", "none")
-        .output()
-        .expect("mpiexec runs (Open MPI comes with petsc-dev)")
+}
+
+/// `softbed ARGS` on `ranks` MPI ranks in `dir`.
+fn mpi(ranks: usize, args: &[&str], dir: &Path) -> Output {
+    in_mpi_env(
+        Command::new("mpiexec").args(["-n", &ranks.to_string(), "--oversubscribe"]),
+        dir,
+    )
+    .arg(env!("CARGO_BIN_EXE_softbed"))
+    .args(args)
+    .output()
+    .expect("mpiexec runs (Open MPI comes with petsc-dev)")
 }
 
 fn summary(dir: &Path) -> serde_json::Value {
@@ -123,13 +129,9 @@ fn a_sweep_runs_each_point_through_the_launcher() {
         repo().display()
     );
     std::fs::write(d.join("s.toml"), sweep).unwrap();
-    let o = Command::new(env!("CARGO_BIN_EXE_softbed"))
+    let o = in_mpi_env(&mut Command::new(env!("CARGO_BIN_EXE_softbed")), &d)
         .args(["sweep", "s.toml", "--out", "o", "--launcher"])
         .arg("mpiexec -n 2 --oversubscribe")
-        .current_dir(&d)
-        .env("OMPI_ALLOW_RUN_AS_ROOT", "1")
-        .env("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
-        .env("OMPI_MCA_btl_vader_single_copy_mechanism", "none")
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
