@@ -58,6 +58,8 @@ pub struct SoftSummary {
     pub stop_reason: String,
     pub steps: usize,
     pub sim_time: f64,
+    /// |q(t) - q(t - 2 mu/G)| / |q(t)| at the end (null before one window): how far from steady.
+    pub q_change: Option<f64>,
     pub shear_modulus: f64,
     /// beta = Delta P / G.
     pub beta: f64,
@@ -563,6 +565,7 @@ fn summarise(
             stop_reason: r.reason.clone(),
             steps: r.state.step,
             sim_time: r.state.t,
+            q_change: r.q_change,
             shear_modulus: r.shear_modulus,
             beta: s.drive.pressure_drop / r.shear_modulus,
             min_eig_b: r.min_eig_b,

@@ -77,6 +77,8 @@ pub struct SoftSolution {
     pub min_eig_b: f64,
     pub max_det_b_error: f64,
     pub retries: usize,
+    /// |q(t) - q(t - 2 mu/G)| / |q(t)| at the end: how far from steady (None before one window).
+    pub q_change: Option<f64>,
     pub wall_seconds: f64,
     /// Where the time went, summed over all steps.
     pub timings: StepTimings,
@@ -201,6 +203,16 @@ fn extrapolate(now: &Flow, before: &Flow, ratio: f64) -> Flow {
     }
 }
 
+/// The relative change of q over the last `window` of the history (None if it is shorter).
+fn last_window_change(history: &[HistoryRow], window: f64) -> Option<f64> {
+    let last = history.last()?;
+    let then = history
+        .iter()
+        .rev()
+        .find(|r| r.t <= last.t - window + 1e-12)?;
+    Some((last.darcy_flux - then.darcy_flux).abs() / last.darcy_flux.abs().max(f64::MIN_POSITIVE))
+}
+
 /// Runs from rest, or from `resume`: a checkpointed state and the history up to it.
 pub fn run(
     scene: &Scene,
@@ -228,6 +240,7 @@ pub fn run(
         .collect();
     let bodies = RigidBodies::new(&grid, &cores);
     let relax = mu / g_mod;
+    let max_time = scene.time.max_time.at(relax);
     let dt_max = match scene.time.dt {
         TimeStep::Fixed(dt) => dt,
         TimeStep::Auto => relax,
@@ -310,11 +323,11 @@ pub fn run(
                 ),
             );
         }
-        if state.t >= scene.time.max_time * (1.0 - 1e-12) {
+        if state.t >= max_time * (1.0 - 1e-12) {
             break (
                 false,
                 format!(
-                    "not steady: reached time.max_time = {}",
+                    "not steady: reached time.max_time = {} (t = {max_time:.6e})",
                     scene.time.max_time
                 ),
             );
@@ -322,7 +335,7 @@ pub fn run(
         let good = state.clone();
         let mut attempt = 0;
         let report = loop {
-            let dt = state.dt.min(scene.time.max_time - state.t);
+            let dt = state.dt.min(max_time - state.t);
             let guess = previous
                 .as_ref()
                 .map(|(dt0, f0): &(f64, Flow)| extrapolate(&state.flow, f0, dt / dt0));
@@ -403,7 +416,7 @@ pub fn run(
                 .min(0.45 * h / near_speed.max(f64::MIN_POSITIVE))
                 .min(if attempt > 0 { state.dt * 2.0 } else { dt_max });
         }
-        observer.step(&row, &state, &grid, scene.time.max_time)?;
+        observer.step(&row, &state, &grid, max_time)?;
         timings.output += t_out.elapsed().as_secs_f64();
         history.push(row);
         last_report = Some(report.0);
@@ -440,6 +453,7 @@ pub fn run(
             }
         }
     };
+    let q_change = last_window_change(&history, window);
     let solid = state.phi.mapv(|p| 1.0 - p);
     let (min_eig, dmin, dmax, _) = b_diagnostics(&state.b, &solid, &model, grid.dx * grid.dy);
     let measures = analysis::measure(&grid, &state.flow, &state.phi);
@@ -462,6 +476,7 @@ pub fn run(
         min_eig_b: min_eig,
         max_det_b_error: (dmax - 1.0).abs().max((1.0 - dmin).abs()),
         retries,
+        q_change,
         wall_seconds: start.elapsed().as_secs_f64(),
         timings,
         total_ksp_iterations: total_its,

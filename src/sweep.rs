@@ -52,7 +52,7 @@ impl Point {
     }
 }
 
-pub const COLUMNS: &str = "shear_modulus,pressure_drop,beta,darcy_flux,permeability,k_over_kt,porosity,steps,steady,wall_seconds,ksp_iterations,seed,status";
+pub const COLUMNS: &str = "shear_modulus,pressure_drop,beta,darcy_flux,permeability,k_over_kt,porosity,steps,steady,sim_time,q_change,wall_seconds,ksp_iterations,seed,status";
 
 /// One line of results.csv (the columns of `COLUMNS`, in order); empty fields for a failed point.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -66,6 +66,11 @@ pub struct ResultRow {
     pub porosity: Option<f64>,
     pub steps: Option<u64>,
     pub steady: Option<bool>,
+    /// The time reached, and the relative change of q over its last 2 mu/G (soft points).
+    #[serde(default)]
+    pub sim_time: Option<f64>,
+    #[serde(default)]
+    pub q_change: Option<f64>,
     pub wall_seconds: Option<f64>,
     pub ksp_iterations: Option<u64>,
     pub seed: Option<u64>,
@@ -86,6 +91,8 @@ impl ResultRow {
             porosity: None,
             steps: None,
             steady: None,
+            sim_time: None,
+            q_change: None,
             wall_seconds: None,
             ksp_iterations: None,
             seed: p.seed,
@@ -276,6 +283,8 @@ fn run_point(exe: &Path, launcher: &[String], sweep: &Sweep, p: &Point, out: &Pa
         porosity: Some(phi),
         steps: Some(steps),
         steady: Some(steady),
+        sim_time: summary["sim_time"].as_f64(),
+        q_change: summary["q_change"].as_f64(),
         wall_seconds: Some(num("wall_seconds")),
         ksp_iterations: Some(its),
         status: if steady { "ok" } else { "not steady" }.into(),
@@ -390,7 +399,7 @@ mod tests {
         assert_eq!(lines.next(), Some(COLUMNS));
         assert_eq!(
             lines.next(),
-            Some("0.5,50.0,100.0,,,,,,,,,2,failed: the reason")
+            Some("0.5,50.0,100.0,,,,,,,,,,,2,failed: the reason")
         );
         let back: ResultRow = csv::Reader::from_reader(text.as_bytes())
             .deserialize()

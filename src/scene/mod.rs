@@ -151,14 +151,85 @@ impl<'de> Deserialize<'de> for TimeStep {
     }
 }
 
+/// The hard stop of a soft run: a time, or a number of relaxation times mu / G (written
+/// `"40 mu/G"`), so that one sweep stops every G at the same G t / mu.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum MaxTime {
+    Absolute(f64),
+    Relaxations(f64),
+}
+
+impl MaxTime {
+    /// The stop as a time, for a solid whose relaxation time is `relax` = mu / G.
+    pub fn at(self, relax: f64) -> f64 {
+        match self {
+            MaxTime::Absolute(t) => t,
+            MaxTime::Relaxations(n) => n * relax,
+        }
+    }
+
+    fn value(self) -> f64 {
+        match self {
+            MaxTime::Absolute(v) | MaxTime::Relaxations(v) => v,
+        }
+    }
+}
+
+impl std::fmt::Display for MaxTime {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            MaxTime::Absolute(t) => write!(f, "{t}"),
+            MaxTime::Relaxations(n) => write!(f, "{n} mu/G"),
+        }
+    }
+}
+
+impl Serialize for MaxTime {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self {
+            MaxTime::Absolute(t) => s.serialize_f64(*t),
+            MaxTime::Relaxations(_) => s.serialize_str(&self.to_string()),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for MaxTime {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        #[derive(Deserialize)]
+        #[serde(untagged)]
+        enum Raw {
+            Number(f64),
+            Text(String),
+        }
+        let bad = |t: &str| {
+            serde::de::Error::custom(format!(
+                "max_time = {t:?}: a time, or a number of relaxation times such as \"40 mu/G\""
+            ))
+        };
+        match Raw::deserialize(d)? {
+            Raw::Number(v) => Ok(MaxTime::Absolute(v)),
+            Raw::Text(t) => {
+                let n = t
+                    .trim()
+                    .strip_suffix("mu/G")
+                    .ok_or_else(|| bad(&t))?
+                    .trim()
+                    .parse::<f64>()
+                    .map_err(|_| bad(&t))?;
+                Ok(MaxTime::Relaxations(n))
+            }
+        }
+    }
+}
+
 /// Time stepping of soft scenes.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct Time {
     /// "auto": dt = min(mu / G, cfl dx / (solid speed)), growing by at most 1.5 per step.
     pub dt: TimeStep,
-    /// Hard stop; a run that reaches it is reported as not steady.
-    pub max_time: f64,
+    /// Hard stop (a time, or "N mu/G"); a run that reaches it is reported as not steady.
+    pub max_time: MaxTime,
     /// Hard stop after this many steps in all (0: none); reported as not steady.
     pub max_steps: usize,
     /// Relative change of q over a window of 2 mu / G (twice in a row) that counts as steady.
@@ -227,7 +298,7 @@ impl Default for Time {
     fn default() -> Self {
         Time {
             dt: TimeStep::Auto,
-            max_time: 200.0,
+            max_time: MaxTime::Absolute(200.0),
             max_steps: 0,
             steady_tol: 1e-4,
             cfl: 0.25,
@@ -535,7 +606,7 @@ pub fn validate(s: &Scene) -> Result<(), (String, String)> {
         if let TimeStep::Fixed(dt) = s.time.dt {
             positive("time.dt", dt)?;
         }
-        positive("time.max_time", s.time.max_time)?;
+        positive("time.max_time", s.time.max_time.value())?;
         if !(s.time.steady_tol.is_finite() && s.time.steady_tol > 0.0 && s.time.steady_tol < 1.0) {
             return Err((
                 "time.steady_tol".into(),
@@ -715,6 +786,20 @@ mod tests {
         assert_eq!(e.key.as_deref(), Some("cylinders[0].x"));
         let e = load_str("[[cylinders]]\nx = 0.5\ny = 0.95\nradius = 0.1\n", &[]).unwrap_err();
         assert_eq!(e.key.as_deref(), Some("cylinders[0].y"));
+    }
+
+    #[test]
+    fn max_time_in_relaxation_times() {
+        let soft = "[solid]\nmodel = \"neo-hookean\"\nshear_modulus = 4.0\n\n\
+                    [[cylinders]]\nx = 0.5\ny = 0.5\nradius = 0.2\n";
+        let s = load_str(soft, &["time.max_time=40 mu/G"]).unwrap();
+        assert_eq!(s.time.max_time, MaxTime::Relaxations(40.0));
+        assert_eq!(s.time.max_time.at(0.25), 10.0);
+        assert_eq!(s.time.max_time.to_string(), "40 mu/G");
+        let e = load_str(soft, &["time.max_time=40 G/mu"]).unwrap_err();
+        assert!(e.to_string().contains("\"40 mu/G\""), "{e}");
+        let e = load_str(soft, &["time.max_time=-1 mu/G"]).unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("time.max_time"), "{e}");
     }
 
     #[test]
