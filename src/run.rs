@@ -75,18 +75,30 @@ pub struct SoftSummary {
 }
 
 /// The options file a scene names, as a path PETSc can read (a shipped file compiled into softbed is
-/// written to a temporary file first). Returns the path and how to name it in reports.
-pub fn options_path(loaded: &LoadedScene) -> Result<(PathBuf, String)> {
-    match scene::resolve_options_file(loaded)? {
-        OptionsSource::File(p) => {
-            let shown = p.display().to_string();
-            Ok((p, shown))
-        }
-        OptionsSource::Shipped { name, text } => {
-            let p = std::env::temp_dir().join(format!("softbed-{}-{name}", std::process::id()));
-            io::write_atomic(&p, text.as_bytes())?;
-            Ok((p, format!("configs/{name} (built in)")))
-        }
+/// written to a temporary file first, removed when this is dropped), and how to name it in reports.
+pub struct OptionsFile {
+    pub path: PathBuf,
+    pub shown: String,
+    pub temp: Option<io::TempFile>,
+}
+
+impl OptionsFile {
+    pub fn of(loaded: &LoadedScene) -> Result<Self> {
+        Ok(match scene::resolve_options_file(loaded)? {
+            OptionsSource::File(p) => OptionsFile {
+                shown: p.display().to_string(),
+                path: p,
+                temp: None,
+            },
+            OptionsSource::Shipped { name, text } => {
+                let temp = io::TempFile::write(name, text.as_bytes())?;
+                OptionsFile {
+                    path: temp.path().to_path_buf(),
+                    shown: format!("configs/{name} (built in)"),
+                    temp: Some(temp),
+                }
+            }
+        })
     }
 }
 
@@ -100,13 +112,15 @@ pub fn run(
     resume: Option<(State, Vec<HistoryRow>)>,
 ) -> Result<Summary> {
     let start = Instant::now();
-    let (opts, shown) = options_path(loaded)?;
+    let OptionsFile { path, shown, temp } = OptionsFile::of(loaded)?;
     // Soft runs catch SIGINT/SIGTERM themselves (to checkpoint), so PETSc must not abort on them.
     let mut args = petsc_args.to_vec();
     if loaded.scene.solid.model != SolidModel::Rigid {
         args.insert(0, "-no_signal_handler".into());
     }
-    petsc::initialize(&args, Some(&opts))?;
+    petsc::initialize(&args, Some(&path))?;
+    // PETSc has read it.
+    drop(temp);
     let session = Session::get()?;
     let s = &loaded.scene;
     // Every rank holds the whole state; rank 0 alone prints and writes files.
@@ -178,9 +192,6 @@ pub fn run(
     );
     if root {
         write_outputs(loaded, out, &result, &summary, &effective)?;
-    }
-    if opts.starts_with(std::env::temp_dir()) {
-        let _ = std::fs::remove_file(&opts);
     }
     Ok(summary)
 }
@@ -678,19 +689,20 @@ fn write_outputs(
     io::write_json(&out.join("summary.json"), summary)
 }
 
-/// A solver set up from one of the shipped options files, read under the prefix `STEM_` (e.g.
-/// `lu_`), so that several recipes can be used side by side in one process.
-pub fn shipped_solver(file_name: &str) -> Result<SolverSetup> {
+/// A solver set up from one of the shipped options files, inserted now into PETSc's options under
+/// the prefix `STEM_` (e.g. `lu_`), so that several recipes can be used side by side in one process.
+pub fn shipped_solver(session: &Session, file_name: &str) -> Result<SolverSetup> {
     let (name, text) = scene::SHIPPED_OPTIONS
         .iter()
         .find(|(n, _)| *n == file_name)
         .ok_or_else(|| Error::Usage(format!("no shipped options file {file_name}")))?;
-    let p = std::env::temp_dir().join(format!("softbed-{}-{name}", std::process::id()));
-    io::write_atomic(&p, text.as_bytes())?;
     let stem = name.trim_end_matches(".opts");
+    let prefix = format!("{stem}_");
+    let file = io::TempFile::write(name, text.as_bytes())?;
+    session.options().insert_file(file.path(), Some(&prefix))?;
     Ok(SolverSetup {
-        prefix: format!("{stem}_"),
-        options_file: Some(p),
+        prefix,
+        options_file: None,
     })
 }
 

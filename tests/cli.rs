@@ -111,6 +111,34 @@ fn options_after_the_double_dash_win_and_unused_ones_are_reported() {
         .any(|v| v.as_str().unwrap().contains("no_such_option")));
 }
 
+#[test]
+fn a_users_options_file_in_the_temporary_folder_is_read_and_kept() {
+    // The scratch folder is under the system's temporary folder, where softbed writes (and then
+    // removes) its shipped options files: a file of the user's there must be left alone.
+    let d = scratch("user-opts");
+    let opts = d.join("mine.opts");
+    let lu = fs::read_to_string(repo().join("configs/lu.opts")).unwrap();
+    fs::write(&opts, format!("{lu}\n-ksp_type gmres\n")).unwrap();
+    let o = softbed(
+        &[
+            "run",
+            &default_scene_file(),
+            "--set",
+            "domain.cells_x=32",
+            "--set",
+            "domain.cells_y=16",
+            "--set",
+            &format!("solver.options_file={:?}", opts.display().to_string()),
+            "--out",
+            "o",
+        ],
+        &d,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(summary(&d.join("o"))["ksp_type"], "gmres");
+    assert!(opts.is_file(), "the user's options file was removed");
+}
+
 /// Writes `scene` into a scratch folder that already holds a good run in `out/`, runs it, and checks
 /// that it fails with `expect` in its message and leaves the good outputs untouched.
 fn fails_cleanly(name: &str, scene: &str, extra: &[&str], expect: &[&str]) {

@@ -35,7 +35,7 @@ fn run_soft(scene: &Scene) -> stepper::SoftSolution {
     stepper::run(
         scene,
         &session,
-        &shipped_solver("schur_hypre.opts").unwrap(),
+        &shipped_solver(&session, "schur_hypre.opts").unwrap(),
         &mut (),
         None,
     )
@@ -123,7 +123,7 @@ fn stiff_solid_approaches_the_rigid_cylinder() {
         softbed::steady::solve(
             &soft_cylinder(&["solid.model=rigid", "drive.pressure_drop=1"]),
             &session,
-            &shipped_solver("schur_hypre.opts").unwrap(),
+            &shipped_solver(&session, "schur_hypre.opts").unwrap(),
         )
         .unwrap()
     };

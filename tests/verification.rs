@@ -64,7 +64,7 @@ fn rigid_bed_same_permeability_with_the_bed_recipe_and_lu() {
         softbed::steady::solve(
             &bed.scene,
             &session,
-            &softbed::run::shipped_solver(recipe).unwrap(),
+            &softbed::run::shipped_solver(&session, recipe).unwrap(),
         )
         .unwrap()
         .permeability
@@ -88,7 +88,7 @@ fn a_bed_shifted_by_one_lattice_period_has_the_same_permeability() {
     for c in shifted.cylinders.iter_mut() {
         c.x = (c.x + d).rem_euclid(lx);
     }
-    let setup = softbed::run::shipped_solver("bed_schur.opts").unwrap();
+    let setup = softbed::run::shipped_solver(&session, "bed_schur.opts").unwrap();
     let k0 = softbed::steady::solve(&bed.scene, &session, &setup)
         .unwrap()
         .permeability;

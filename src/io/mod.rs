@@ -6,7 +6,31 @@ pub mod vtk;
 
 use crate::error::{Error, Result};
 use std::io::Write;
-use std::path::Path;
+use std::path::{Path, PathBuf};
+
+/// A file in the system's temporary folder that is removed when this is dropped (for the shipped
+/// options files, which PETSc reads from a path).
+#[derive(Debug)]
+pub struct TempFile(PathBuf);
+
+impl TempFile {
+    /// Writes `bytes` to `softbed-PID-NAME` in the temporary folder.
+    pub fn write(name: &str, bytes: &[u8]) -> Result<Self> {
+        let p = std::env::temp_dir().join(format!("softbed-{}-{name}", std::process::id()));
+        write_atomic(&p, bytes)?;
+        Ok(TempFile(p))
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for TempFile {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
+    }
+}
 
 /// Writes `bytes` to `path` atomically (temporary file in the same folder, then rename).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {

@@ -41,8 +41,11 @@ fn flux_error(
         &bodies.stokes_problem(&viscosity, 0.0, [dp / lambda, 0.0], None, None, mu),
         true,
     );
-    let mut solver =
-        SaddlePointSolver::new(session, &assembled.system, &run::shipped_solver("lu.opts")?)?;
+    let mut solver = SaddlePointSolver::new(
+        session,
+        &assembled.system,
+        &run::shipped_solver(session, "lu.opts")?,
+    )?;
     let (x, _) = solver.solve(&assembled.system.rhs, None)?;
     let flow = stokes::unpack(&grid, &x, &assembled);
     let fluxes = analysis::section_fluxes(&grid, &flow.u);

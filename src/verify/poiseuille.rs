@@ -26,7 +26,7 @@ fn channel(cells_y: usize) -> Scene {
 }
 
 pub fn run(session: &Session, level: Level) -> Result<Vec<Check>> {
-    let lu = run::shipped_solver("lu.opts")?;
+    let lu = run::shipped_solver(session, "lu.opts")?;
     let sizes: &[usize] = match level {
         Level::Fast => &[8, 16, 32],
         Level::Full => &[8, 16, 32, 64, 128],

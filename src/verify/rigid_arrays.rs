@@ -145,7 +145,7 @@ pub fn run(session: &Session, level: Level) -> Result<Vec<Check>> {
         Level::Fast => &[34],
         Level::Full => &[17, 34, 68],
     };
-    let solver = run::shipped_solver("schur_hypre.opts")?;
+    let solver = run::shipped_solver(session, "schur_hypre.opts")?;
     let mut checks = Vec::new();
     for r in references() {
         let mut ks = Vec::new();

@@ -37,12 +37,12 @@ pub fn run(session: &Session, level: Level) -> Result<Vec<Check>> {
     };
     let scene = cell(cells);
     let t = Instant::now();
-    let direct = steady::solve(&scene, session, &run::shipped_solver("lu.opts")?)?;
+    let direct = steady::solve(&scene, session, &run::shipped_solver(session, "lu.opts")?)?;
     let direct_wall = t.elapsed().as_secs_f64();
     let mut checks = Vec::new();
     for (name, _) in SHIPPED_OPTIONS.iter().filter(|(n, _)| *n != "lu.opts") {
         let t = Instant::now();
-        let sol = steady::solve(&scene, session, &run::shipped_solver(name)?)?;
+        let sol = steady::solve(&scene, session, &run::shipped_solver(session, name)?)?;
         checks.push(Check::new(
             CASE,
             format!("permeability k with {name} ({} its)", sol.report.iterations),

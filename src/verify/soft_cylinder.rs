@@ -44,7 +44,7 @@ fn scene(cells: usize, dt: f64, t_end: f64, pressure_drop: f64, band: &str) -> R
 /// Darcy flux at the end time, and the wall time.
 fn flux(session: &Session, scene: &Scene) -> Result<(f64, f64)> {
     let t = Instant::now();
-    let setup = crate::run::shipped_solver("schur_hypre.opts")?;
+    let setup = crate::run::shipped_solver(session, "schur_hypre.opts")?;
     let sol = stepper::run(scene, session, &setup, &mut (), None)?;
     Ok((sol.measures.darcy_flux, t.elapsed().as_secs_f64()))
 }

@@ -85,8 +85,8 @@ pub fn run(session: &Session, level: Level) -> Result<Vec<Check>> {
         Level::Fast => 0.5,
         Level::Full => 1.0,
     };
-    let soft = crate::run::shipped_solver("schur_hypre.opts")?;
-    let bed_solver = crate::run::shipped_solver("bed_schur.opts")?;
+    let soft = crate::run::shipped_solver(session, "schur_hypre.opts")?;
+    let bed_solver = crate::run::shipped_solver(session, "bed_schur.opts")?;
     let bed = format!(
         "[lattice]\nkind = \"hexagonal\"\ndiameter = 0.22\ncolumns = 3\nrows = 3\ngap = 0.05\n\
          porosity = 0.42\nseed = 1\ncells_per_diameter = 34\n\n[drive]\npressure_drop = 50.0\n\n\
@@ -169,7 +169,6 @@ pub fn run(session: &Session, level: Level) -> Result<Vec<Check>> {
 
     // A solve that cannot converge: the run must stop with that reason and keep its last state.
     let start = Instant::now();
-    let opts = std::env::temp_dir().join(format!("softbed-{}-max-it-2.opts", std::process::id()));
     let text = format!(
         "{}\n-ksp_max_it 2\n",
         scene::SHIPPED_OPTIONS
@@ -178,10 +177,10 @@ pub fn run(session: &Session, level: Level) -> Result<Vec<Check>> {
             .map(|(_, t)| *t)
             .unwrap_or_default()
     );
-    crate::io::write_atomic(&opts, text.as_bytes())?;
+    let opts = crate::io::TempFile::write("max-it-2.opts", text.as_bytes())?;
     let failing = SolverSetup {
         prefix: "stability_fail_".into(),
-        options_file: Some(opts.clone()),
+        options_file: Some(opts.path().to_path_buf()),
     };
     let scene = parse(
         SOFT_CYLINDER,
@@ -194,7 +193,7 @@ pub fn run(session: &Session, level: Level) -> Result<Vec<Check>> {
     )?;
     let mut keep = Keep::default();
     let result = stepper::run(&scene, session, &failing, &mut keep, None);
-    let _ = std::fs::remove_file(&opts);
+    drop(opts);
     let (ok, how) = match (result, keep.failed, keep.grid) {
         (Err(e), Some(state), Some(grid)) if e.to_string().contains("did not converge") => {
             // The kept state must survive a checkpoint round trip unchanged.
