@@ -620,11 +620,18 @@ fn cmd_sweep(
 }
 
 fn cmd_analyze(dir: &std::path::Path) -> softbed::Result<ExitCode> {
-    let c = softbed::analysis::figure2::analyze(dir)?;
+    let f = softbed::analysis::figure2::analyze(dir)?;
+    let c = &f.collapse;
     println!(
-        "figure 2: {}/figure2.csv, figure2_q.png, figure2_k.png",
+        "figure 2: {}/figure2.csv, figure2_q.png, figure2_k.png, figure2.json",
         dir.display()
     );
+    for d in &f.darcy {
+        println!(
+            "Darcy fit at G = {}: q ~ Delta P^{:.4} over {} points, k(largest Delta P) / k(smallest) = {:.4}",
+            d.shear_modulus, d.exponent, d.points, d.k_ratio
+        );
+    }
     if c.groups.is_empty() {
         println!("collapse: no beta is reached by two values of G");
     } else {

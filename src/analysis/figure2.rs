@@ -17,6 +17,60 @@ pub struct Collapse {
     pub max_spread: f64,
 }
 
+/// Darcy's law at one G: the least-squares slope n of ln q against ln Delta P (n = 1: Darcy; n > 1:
+/// the flux grows faster than the drive, the bed opens), and k at the largest Delta P over k at the
+/// smallest.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct DarcyFit {
+    pub shear_modulus: f64,
+    pub points: usize,
+    pub exponent: f64,
+    pub k_ratio: f64,
+}
+
+/// What `analyze` measures from a sweep (written to figure2.json).
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Figure2 {
+    pub collapse: Collapse,
+    pub darcy: Vec<DarcyFit>,
+}
+
+/// The Darcy fit of each G with two or more values of Delta P; `points` are (G, Delta P, q).
+pub fn darcy_fits(points: &[(f64, f64, f64)]) -> Vec<DarcyFit> {
+    let mut gs: Vec<f64> = points.iter().map(|p| p.0).collect();
+    gs.sort_by(f64::total_cmp);
+    gs.dedup();
+    gs.into_iter()
+        .filter_map(|g| {
+            let mut v: Vec<(f64, f64)> = points
+                .iter()
+                .filter(|p| p.0 == g && p.1 > 0.0 && p.2 > 0.0)
+                .map(|p| (p.1, p.2))
+                .collect();
+            v.sort_by(|a, b| a.0.total_cmp(&b.0));
+            v.dedup_by(|a, b| a.0 == b.0);
+            if v.len() < 2 {
+                return None;
+            }
+            let n = v.len() as f64;
+            let (mx, my) = v.iter().fold((0.0, 0.0), |(a, b), &(x, y)| {
+                (a + x.ln() / n, b + y.ln() / n)
+            });
+            let (sxy, sxx) = v.iter().fold((0.0, 0.0), |(a, b), &(x, y)| {
+                let dx = x.ln() - mx;
+                (a + dx * (y.ln() - my), b + dx * dx)
+            });
+            let (first, last) = (v[0], v[v.len() - 1]);
+            Some(DarcyFit {
+                shear_modulus: g,
+                points: v.len(),
+                exponent: sxy / sxx,
+                k_ratio: (last.1 / last.0) / (first.1 / first.0),
+            })
+        })
+        .collect()
+}
+
 struct Pt {
     g: f64,
     dp: f64,
@@ -107,8 +161,9 @@ struct Figure2Row {
     theory_f_beta: f64,
 }
 
-/// Writes figure2.csv, figure2_q.png and figure2_k.png into `dir`; returns the collapse measure.
-pub fn analyze(dir: &Path) -> Result<Collapse> {
+/// Writes figure2.csv, figure2_q.png, figure2_k.png and figure2.json (the collapse measure and the
+/// Darcy fit of each G) into `dir`.
+pub fn analyze(dir: &Path) -> Result<Figure2> {
     let (pts, length) = read(dir)?;
     let rows = pts.iter().map(|p| Figure2Row {
         shear_modulus: p.g,
@@ -193,8 +248,10 @@ pub fn analyze(dir: &Path) -> Result<Collapse> {
             .map(|p| (p.g, p.beta, p.k_over_kt))
             .collect::<Vec<_>>(),
     );
-    io::write_json(&dir.join("collapse.json"), &c)?;
-    Ok(c)
+    let darcy = darcy_fits(&pts.iter().map(|p| (p.g, p.dp, p.q)).collect::<Vec<_>>());
+    let f = Figure2 { collapse: c, darcy };
+    io::write_json(&dir.join("figure2.json"), &f)?;
+    Ok(f)
 }
 
 #[cfg(test)]
@@ -207,5 +264,20 @@ mod tests {
         let c = collapse(&[(0.5, 2.0, 1.0), (1.0, 2.0, 1.2), (1.0, 1.0, 0.9)]);
         assert_eq!(c.groups.len(), 1);
         assert!((c.groups[0].2 - 0.2 / 1.1).abs() < 1e-12);
+    }
+
+    #[test]
+    fn darcy_fit_recovers_a_power_law() {
+        // q = 3 dP^1.5 at G = 1 (k grows by 4^0.5 = 2 from dP 1 to 4); q = 2 dP at G = 50.
+        let mut pts = Vec::new();
+        for dp in [1.0, 2.0, 4.0] {
+            pts.push((1.0, dp, 3.0 * f64::powf(dp, 1.5)));
+            pts.push((50.0, dp, 2.0 * dp));
+        }
+        pts.push((6.0, 1.0, 1.0));
+        let f = darcy_fits(&pts);
+        assert_eq!(f.len(), 2, "G = 6 has one point only");
+        assert!((f[0].exponent - 1.5).abs() < 1e-12 && (f[0].k_ratio - 2.0).abs() < 1e-12);
+        assert!((f[1].exponent - 1.0).abs() < 1e-12 && (f[1].k_ratio - 1.0).abs() < 1e-12);
     }
 }
