@@ -20,7 +20,8 @@ pub type Result<T> = std::result::Result<T, Error>;
 
 impl Error {
     /// Whether every rank of a parallel run meets this error at the same point, so that all can
-    /// stop together: bad input, a solve that did not converge (the KSP is collective), and the
+    /// stop together: bad input, a solve that did not converge or whose answer failed the residual
+    /// check (the KSP and the norms are collective), and the
     /// stepper's own stops (decided from the state every rank holds whole, or agreed on, as an
     /// interrupt is). File errors (rank 0 writes) and other PETSc errors may be one rank's alone.
     pub fn same_on_every_rank(&self) -> bool {
@@ -29,6 +30,7 @@ impl Error {
             Error::Scene(_)
                 | Error::Usage(_)
                 | Error::Petsc(crate::petsc::Error::NotConverged { .. })
+                | Error::Petsc(crate::petsc::Error::Inaccurate { .. })
         )
     }
 

@@ -566,7 +566,10 @@ fn summarise(
                 setup: r.timings.setup,
                 solve: r.timings.solve,
             },
-            f64::NAN,
+            // Of the last step's solve.
+            r.last_report
+                .as_ref()
+                .map_or(f64::NAN, |l| l.true_relative_residual),
         ),
     };
     let soft = match result {
@@ -597,6 +600,7 @@ fn summarise(
         ksp_type: String::new(),
         pc_type: String::new(),
         inner: Vec::new(),
+        true_relative_residual: f64::NAN,
     });
     Summary {
         softbed: crate::version(),

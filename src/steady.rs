@@ -59,15 +59,7 @@ pub fn solve(
     let (x, report) = solver.solve(&assembled.system.rhs, None)?;
     let solve_time = t2.elapsed().as_secs_f64();
 
-    let bnorm = assembled
-        .system
-        .rhs
-        .iter()
-        .map(|b| b * b)
-        .sum::<f64>()
-        .sqrt();
-    let true_relative_residual =
-        solver.residual_norm(&x, &assembled.system.rhs)? / bnorm.max(f64::MIN_POSITIVE);
+    let true_relative_residual = report.true_relative_residual;
     let flow = stokes::unpack(&grid, &x, &assembled);
     let measures = analysis::measure(&grid, &flow, &phi);
     let permeability = analysis::permeability(

@@ -259,6 +259,28 @@ fn a_solve_that_does_not_converge() {
 }
 
 #[test]
+fn a_solve_that_claims_convergence_is_checked_against_its_true_residual() {
+    // Richardson without a norm stops after max_it with CONVERGED_ITS, whatever its answer.
+    fails_cleanly(
+        "unchecked",
+        "[domain]\ncells_x = 64\ncells_y = 32\n[[cylinders]]\nx = 0.5\ny = 0.5\nradius = 0.2\n",
+        &[
+            "--",
+            "-ksp_type",
+            "richardson",
+            "-ksp_norm_type",
+            "none",
+            "-ksp_max_it",
+            "3",
+        ],
+        &[
+            "reported CONVERGED_ITS after 3 iterations",
+            "true relative residual",
+        ],
+    );
+}
+
+#[test]
 fn bad_override() {
     fails_cleanly(
         "override",

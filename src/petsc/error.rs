@@ -1,5 +1,13 @@
 use std::fmt;
 
+/// A solve is accepted when ||b - A x|| / ||b|| is at most this many times max(rtol, atol / ||b||).
+/// Methods with right preconditioning (FGMRES, the shipped recipes) stop on the true residual, so
+/// the two agree to rounding; left-preconditioned ones stop on the preconditioned residual, which
+/// differs by the preconditioner's scaling (measured on the soft 8 x 9 bed at 34 cells per D with
+/// the shipped Schur recipe and BiCGStab: 1.9e-8 at rtol 1e-9, a factor 19). A recursive residual
+/// that has drifted from the true one is far beyond (BiCGStab(l) there: 2e6 with CONVERGED_RTOL).
+pub const TRUE_RESIDUAL_FACTOR: f64 = 1e3;
+
 /// An error from PETSc or from the way softbed used it.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Error {
@@ -15,6 +23,15 @@ pub enum Error {
         code: i32,
         iterations: usize,
         residual_norm: f64,
+        prefix: String,
+    },
+    /// A Krylov solve reported convergence, but the true residual of its answer is far above the
+    /// tolerance it was given.
+    Inaccurate {
+        reason: String,
+        iterations: usize,
+        true_relative_residual: f64,
+        limit: f64,
         prefix: String,
     },
     /// softbed asked for something PETSc cannot do in this state.
@@ -47,6 +64,26 @@ impl fmt::Display for Error {
                     f,
                     "{who} did not converge: {reason} ({code}) after {iterations} iterations, residual norm {residual_norm:.3e}; \
                      try another options file (configs/lu.opts is the direct reference) or raise -ksp_max_it"
+                )
+            }
+            Error::Inaccurate {
+                reason,
+                iterations,
+                true_relative_residual,
+                limit,
+                prefix,
+            } => {
+                let who = if prefix.is_empty() {
+                    "the linear solve".to_string()
+                } else {
+                    format!("the linear solve (prefix {prefix})")
+                };
+                write!(
+                    f,
+                    "{who} reported {reason} after {iterations} iterations, but its answer has the true relative residual \
+                     ||b - A x|| / ||b|| = {true_relative_residual:.3e}, above {limit:.3e} ({TRUE_RESIDUAL_FACTOR:e} x its tolerance): \
+                     its own stopping test missed this (a recursive residual that drifted, or -ksp_norm_type none); \
+                     try another options file (configs/lu.opts is the direct reference)"
                 )
             }
             Error::Usage(s) => write!(f, "{s}"),

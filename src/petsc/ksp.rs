@@ -15,6 +15,8 @@ pub struct SolveReport {
     pub pc_type: String,
     /// Reasons of the inner solves of a fieldsplit preconditioner, by split name.
     pub inner: Vec<(String, String)>,
+    /// ||b - A x|| / ||b|| of the answer, computed afresh (NaN where the caller did not).
+    pub true_relative_residual: f64,
 }
 
 /// A PETSc `KSP` on PETSC_COMM_WORLD.
@@ -160,7 +162,22 @@ impl<'s> Ksp<'s> {
             ksp_type: self.ksp_type()?,
             pc_type: self.pc_type()?,
             inner,
+            true_relative_residual: f64::NAN,
         })
+    }
+
+    /// The relative and absolute tolerances of the convergence test.
+    pub fn tolerances(&self) -> Result<(f64, f64)> {
+        let (mut rtol, mut atol, mut dtol) = (0.0, 0.0, 0.0);
+        let mut max_it: sys::PetscInt = 0;
+        call!(KSPGetTolerances(
+            self.raw,
+            &mut rtol,
+            &mut atol,
+            &mut dtol,
+            &mut max_it
+        ))?;
+        Ok((rtol, atol))
     }
 
     /// Converged reasons of the sub-solves of a fieldsplit preconditioner (empty for other PCs).

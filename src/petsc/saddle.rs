@@ -2,6 +2,7 @@
 //! pressure null space, and a Schur-complement preconditioner matrix, all handed to one KSP whose
 //! policy comes from the options database only.
 
+use super::error::TRUE_RESIDUAL_FACTOR;
 use super::{
     Error, Gather, Ksp, Matrix, Partition, Result, Session, SolveReport, SparseRows, Vector,
 };
@@ -48,7 +49,6 @@ pub struct SolverSetup {
 
 /// A KSP set up for one saddle-point pattern; values may change between solves.
 pub struct SaddlePointSolver<'s> {
-    session: &'s Session,
     partition: Partition,
     /// The range of `pressure_rows` (and of the Schur diagonal) this process owns.
     schur_rows: std::ops::Range<usize>,
@@ -59,6 +59,8 @@ pub struct SaddlePointSolver<'s> {
     ksp: Ksp<'s>,
     rhs: Vector<'s>,
     solution: Vector<'s>,
+    /// Work vector for the true residual b - A x.
+    residual: Vector<'s>,
     /// Seconds spent in KSPSetUp (preconditioner construction) at the last set-up.
     pub setup_seconds: f64,
 }
@@ -122,9 +124,9 @@ impl<'s> SaddlePointSolver<'s> {
         let setup_seconds = t.elapsed().as_secs_f64();
         let rhs = Vector::new(session, partition.len())?;
         let solution = Vector::new(session, partition.len())?;
+        let residual = Vector::new(session, partition.len())?;
         let gather = Gather::new(session, &solution)?;
         Ok(SaddlePointSolver {
-            session,
             partition,
             schur_rows,
             gather,
@@ -134,6 +136,7 @@ impl<'s> SaddlePointSolver<'s> {
             ksp,
             rhs,
             solution,
+            residual,
             setup_seconds,
         })
     }
@@ -170,18 +173,26 @@ impl<'s> SaddlePointSolver<'s> {
             }
             None => self.ksp.set_initial_guess_nonzero(false)?,
         }
-        let report = self.ksp.solve(&self.rhs, &mut self.solution)?;
+        let mut report = self.ksp.solve(&self.rhs, &mut self.solution)?;
+        // The answer is checked against the system itself, not against the method's estimate.
+        self.matrix.mult(&self.solution, &mut self.residual)?;
+        self.residual.aypx(-1.0, &self.rhs)?;
+        let bnorm = self.rhs.norm2()?;
+        let rnorm = self.residual.norm2()?;
+        let relative = if bnorm > 0.0 { rnorm / bnorm } else { rnorm };
+        report.true_relative_residual = relative;
+        let (rtol, atol) = self.ksp.tolerances()?;
+        let limit = TRUE_RESIDUAL_FACTOR * rtol.max(if bnorm > 0.0 { atol / bnorm } else { atol });
+        if relative.is_nan() || relative > limit {
+            return Err(Error::Inaccurate {
+                reason: report.reason,
+                iterations: report.iterations,
+                true_relative_residual: relative,
+                limit,
+                prefix: self.ksp.prefix().to_string(),
+            });
+        }
         Ok((self.gather.all(&self.solution)?, report))
-    }
-
-    /// The true residual norm ||b - A x|| of `x`, computed by PETSc's own MatMult.
-    pub fn residual_norm(&self, x: &[f64], rhs: &[f64]) -> Result<f64> {
-        let xv = Vector::from_slice(self.session, self.partition.local(x))?;
-        let b = Vector::from_slice(self.session, self.partition.local(rhs))?;
-        let mut r = Vector::new(self.session, self.partition.len())?;
-        self.matrix.mult(&xv, &mut r)?;
-        r.aypx(-1.0, &b)?;
-        r.norm2()
     }
 }
 
