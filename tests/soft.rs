@@ -229,3 +229,36 @@ fn cylinders_near_contact_run_and_report_merges() {
     let bodies = softbed::analysis::solid_bodies(&sol.grid, &sol.state.phi);
     assert!((1..=2).contains(&bodies), "{bodies} bodies");
 }
+
+#[test]
+fn the_soft_bed_recipe_gives_the_answer_of_the_default_one() {
+    // The soft 8 x 9 bed at 20 cells per D, four steps: BiCGStab (configs/schur_hypre_bcgs.opts,
+    // the soft bed configs' recipe) against FGMRES with the same preconditioner.
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/bed_8x9.toml");
+    let sets: Vec<String> = [
+        "lattice.cells_per_diameter=20",
+        "time.max_steps=4",
+        "output.vtk=false",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let scene = scene::load(Some(std::path::Path::new(path)), &sets)
+        .unwrap()
+        .scene;
+    let session = Session::get().unwrap();
+    let q = |recipe: &str| {
+        let setup = shipped_solver(&session, recipe).unwrap();
+        let s = stepper::run(&scene, &session, &setup, &mut (), None).unwrap();
+        assert_eq!(s.state.step, 4);
+        assert!(s.last_report.unwrap().true_relative_residual <= 1e-9);
+        s.measures.darcy_flux
+    };
+    let (fgmres, bcgs) = (q("schur_hypre.opts"), q("schur_hypre_bcgs.opts"));
+    // Each step's solve stops at relative residual 1e-9 (1e-8 on q, as in verify rigid-cylinder);
+    // four steps add up at most.
+    assert!(
+        (fgmres - bcgs).abs() <= 4e-8 * fgmres.abs(),
+        "{fgmres:e} vs {bcgs:e}"
+    );
+}

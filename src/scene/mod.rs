@@ -20,6 +20,10 @@ pub const SHIPPED_OPTIONS: &[(&str, &str)] = &[
         "schur_hypre.opts",
         include_str!("../../configs/schur_hypre.opts"),
     ),
+    (
+        "schur_hypre_bcgs.opts",
+        include_str!("../../configs/schur_hypre_bcgs.opts"),
+    ),
     ("lu.opts", include_str!("../../configs/lu.opts")),
     ("simple.opts", include_str!("../../configs/simple.opts")),
     (
