@@ -228,8 +228,35 @@ fn existing(path: &Path) -> BTreeMap<String, ResultRow> {
         .collect()
 }
 
-/// Runs one point as `LAUNCHER... softbed run` (no launcher: softbed itself).
-fn run_point(exe: &Path, launcher: &[String], sweep: &Sweep, p: &Point, out: &Path) -> ResultRow {
+/// Whether the point's folder holds the checkpoint of an unfinished run of this same point: the
+/// scene it was started with equals the point's scene now except for the time limits (which a rerun
+/// may extend) and the solver recipe (which changes the cost, not the answer; the run keeps its own).
+/// Returns the checkpoint's step.
+fn resumable(sweep: &Sweep, p: &Point, dir: &Path) -> Option<usize> {
+    let checkpoint = dir.join("checkpoint.json");
+    if !checkpoint.is_file() || dir.join("summary.json").is_file() {
+        return None;
+    }
+    let (text, state, _) = crate::run::read_checkpoint(&checkpoint).ok()?;
+    let then = crate::scene::parse(&text, Some(&checkpoint), &[]).ok()?;
+    let now = crate::scene::load(Some(&sweep.scene), &point_overrides(&sweep.spec, p)).ok()?;
+    let mut then = then.scene;
+    then.time.max_time = now.scene.time.max_time;
+    then.time.max_steps = now.scene.time.max_steps;
+    then.solver = now.scene.solver.clone();
+    (then == now.scene).then_some(state.step)
+}
+
+/// Runs one point as `LAUNCHER... softbed run` (no launcher: softbed itself), continuing from the
+/// point's checkpoint when an earlier sweep was stopped during it.
+fn run_point(
+    exe: &Path,
+    launcher: &[String],
+    sweep: &Sweep,
+    p: &Point,
+    out: &Path,
+    bar: &indicatif::ProgressBar,
+) -> ResultRow {
     let dir = out.join("points").join(p.dir_name());
     let mut cmd = match launcher.split_first() {
         Some((program, args)) => {
@@ -239,9 +266,29 @@ fn run_point(exe: &Path, launcher: &[String], sweep: &Sweep, p: &Point, out: &Pa
         }
         None => Command::new(exe),
     };
-    cmd.arg("run").arg(&sweep.scene);
-    for s in point_overrides(&sweep.spec, p) {
-        cmd.arg("--set").arg(s);
+    if let Some(step) = resumable(sweep, p, &dir) {
+        let note = format!(
+            "G {} dP {}: continuing from its checkpoint at step {step}",
+            p.shear_modulus, p.pressure_drop
+        );
+        if bar.is_hidden() {
+            eprintln!("{note}");
+        } else {
+            bar.println(note);
+        }
+        // The checkpoint holds the scene as run; only the time limits are taken from the sweep.
+        let now = crate::scene::load(Some(&sweep.scene), &point_overrides(&sweep.spec, p));
+        let time = now.map(|l| l.scene.time).unwrap_or_default();
+        cmd.arg("run").arg("--restart").arg(&dir);
+        cmd.arg("--set")
+            .arg(format!("time.max_time={}", time.max_time));
+        cmd.arg("--set")
+            .arg(format!("time.max_steps={}", time.max_steps));
+    } else {
+        cmd.arg("run").arg(&sweep.scene);
+        for s in point_overrides(&sweep.spec, p) {
+            cmd.arg("--set").arg(s);
+        }
     }
     cmd.arg("--out").arg(&dir);
     let row = ResultRow::unmeasured(p);
@@ -333,12 +380,13 @@ pub fn run(
     let (tx, rx) = mpsc::channel::<(Point, ResultRow)>();
     let mut workers = Vec::new();
     for _ in 0..jobs.max(1).min(total.max(1)) {
-        let (queue, tx, exe, out, launcher) = (
+        let (queue, tx, exe, out, launcher, bar) = (
             Arc::clone(&queue),
             tx.clone(),
             exe.clone(),
             out.to_path_buf(),
             launcher.to_vec(),
+            bar.clone(),
         );
         let sweep = Sweep {
             file: sweep.file.clone(),
@@ -350,7 +398,7 @@ pub fn run(
         workers.push(std::thread::spawn(move || loop {
             let next = queue.lock().map(|mut q| q.pop_front()).unwrap_or(None);
             let Some(p) = next else { break };
-            let row = run_point(&exe, &launcher, &sweep, &p, &out);
+            let row = run_point(&exe, &launcher, &sweep, &p, &out, &bar);
             if tx.send((p, row)).is_err() {
                 break;
             }

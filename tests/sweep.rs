@@ -82,3 +82,46 @@ fn bad_sweep_values_are_refused_before_compute() {
     );
     assert!(!d.join("o").exists(), "nothing may be computed or written");
 }
+
+#[test]
+fn a_point_stopped_partway_continues_from_its_checkpoint() {
+    // One soft point, run to 3 steps, then its summary and row removed (as if the sweep had been
+    // killed after the checkpoint): a rerun that allows 6 steps continues from step 3.
+    let d = scratch("sweep-resume");
+    let sweep = |steps: usize| {
+        format!(
+            "scene = \"{}/configs/soft_cylinder.toml\"\nshear_modulus = [1.0]\npressure_drop = [1.0]\n\
+             set = [\"domain.cells_x=24\", \"domain.cells_y=24\", \"output.vtk=false\", \"time.max_steps={steps}\"]\n",
+            repo().display()
+        )
+    };
+    fs::write(d.join("three.toml"), sweep(3)).unwrap();
+    fs::write(d.join("six.toml"), sweep(6)).unwrap();
+    let o = softbed(&["sweep", "three.toml", "--out", "o"], &d);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let point = d.join("o/points/G1_dP1_seed-");
+    fs::remove_file(point.join("summary.json")).unwrap();
+    fs::remove_file(d.join("o/results.csv")).unwrap();
+    let o = softbed(&["sweep", "six.toml", "--out", "o"], &d);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("G 1 dP 1: continuing from its checkpoint at step 3"),
+        "{}",
+        stderr(&o)
+    );
+    let fresh = softbed(&["sweep", "six.toml", "--out", "fresh"], &d);
+    assert!(fresh.status.success(), "{}", stderr(&fresh));
+    let row = |dir: &str| {
+        let rows = softbed::sweep::read_results(&d.join(dir).join("results.csv")).unwrap();
+        assert_eq!(rows.len(), 1);
+        rows[0].clone()
+    };
+    let (resumed, whole) = (row("o"), row("fresh"));
+    assert_eq!(resumed.steps, Some(6));
+    let history = fs::read_to_string(point.join("history.csv")).unwrap();
+    assert_eq!(history.lines().count(), 1 + 6, "{history}");
+    // The same six steps; each solve stops at relative residual 1e-9 (1e-8 on q, as in verify
+    // rigid-cylinder), and six steps add up at most.
+    let (q1, q2) = (resumed.darcy_flux.unwrap(), whole.darcy_flux.unwrap());
+    assert!((q1 - q2).abs() <= 6e-8 * q2.abs(), "{q1} vs {q2}");
+}
