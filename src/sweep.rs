@@ -344,7 +344,7 @@ fn write_results(path: &Path, order: &[Point], rows: &BTreeMap<String, ResultRow
     io::write_atomic(path, &io::csv_bytes(rows, Some(COLUMNS), path)?)
 }
 
-/// Runs the points not yet in `out/results.csv`, `jobs` at a time, each through `launcher` (e.g.
+/// Runs the points not yet in `out/results.csv` or recorded there as failed, `jobs` at a time, each through `launcher` (e.g.
 /// `mpiexec -n 2`; empty: one process per point). Returns (run, skipped, failed).
 pub fn run(
     sweep: &Sweep,
@@ -357,10 +357,11 @@ pub fn run(
     let results = out.join("results.csv");
     let order = points(&sweep.spec);
     let mut rows = existing(&results);
+    // A failed point (or one whose run was interrupted) is run again.
     let todo: VecDeque<Point> = order
         .iter()
         .copied()
-        .filter(|p| !rows.contains_key(&p.key()))
+        .filter(|p| rows.get(&p.key()).is_none_or(ResultRow::failed))
         .collect();
     let skipped = order.len() - todo.len();
     io::write_json(

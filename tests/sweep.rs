@@ -62,6 +62,19 @@ fn rigid_bed_sweep_is_linear_and_resumes() {
         String::from_utf8_lossy(&again.stdout)
     );
     assert_eq!(fs::read_to_string(d.join("o/results.csv")).unwrap(), csv);
+    // A point recorded as failed is run again, and its row replaced.
+    let last = csv.lines().last().unwrap();
+    let failed = last.replace(",ok", ",failed: interrupted");
+    fs::write(d.join("o/results.csv"), csv.replace(last, &failed)).unwrap();
+    let again = softbed(&["sweep", "s.toml", "--out", "o"], &d);
+    assert!(again.status.success());
+    assert!(
+        String::from_utf8_lossy(&again.stdout).starts_with("1 points run, 3 already done"),
+        "{}",
+        String::from_utf8_lossy(&again.stdout)
+    );
+    let rerun = fs::read_to_string(d.join("o/results.csv")).unwrap();
+    assert!(rerun.lines().all(|l| !l.contains("failed")), "{rerun}");
 }
 
 #[test]
