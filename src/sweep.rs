@@ -241,6 +241,8 @@ fn resumable(sweep: &Sweep, p: &Point, dir: &Path) -> Option<usize> {
     let then = crate::scene::parse(&text, Some(&checkpoint), &[]).ok()?;
     let now = crate::scene::load(Some(&sweep.scene), &point_overrides(&sweep.spec, p)).ok()?;
     let mut then = then.scene;
+    // The scene as run lists the lattice's cylinders, which are compared instead.
+    then.lattice = now.scene.lattice.clone();
     then.time.max_time = now.scene.time.max_time;
     then.time.max_steps = now.scene.time.max_steps;
     then.solver = now.scene.solver.clone();

@@ -98,13 +98,14 @@ fn bad_sweep_values_are_refused_before_compute() {
 
 #[test]
 fn a_point_stopped_partway_continues_from_its_checkpoint() {
-    // One soft point, run to 3 steps, then its summary and row removed (as if the sweep had been
-    // killed after the checkpoint): a rerun that allows 6 steps continues from step 3.
+    // One soft bed point (configs/bed_8x9.toml at 10 cells per D), run to 3 steps, then its
+    // summary and row removed (as if the sweep had been killed after the checkpoint): a rerun that
+    // allows 6 steps continues from step 3.
     let d = scratch("sweep-resume");
     let sweep = |steps: usize| {
         format!(
-            "scene = \"{}/configs/soft_cylinder.toml\"\nshear_modulus = [1.0]\npressure_drop = [1.0]\n\
-             set = [\"domain.cells_x=24\", \"domain.cells_y=24\", \"output.vtk=false\", \"time.max_steps={steps}\"]\n",
+            "scene = \"{}/configs/bed_8x9.toml\"\nshear_modulus = [1.0]\npressure_drop = [1.0]\n\
+             set = [\"lattice.cells_per_diameter=10\", \"output.vtk=false\", \"time.max_steps={steps}\"]\n",
             repo().display()
         )
     };
