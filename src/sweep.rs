@@ -304,11 +304,17 @@ fn run_point(
     };
     if !output.status.success() {
         let err = String::from_utf8_lossy(&output.stderr);
+        // softbed's own error line, else the first line with words in it (a launcher's message
+        // may come in a box of dashes).
         let last = err
             .lines()
             .rev()
             .find(|l| l.starts_with("error:"))
-            .or_else(|| err.lines().last())
+            .or_else(|| {
+                err.lines()
+                    .map(str::trim)
+                    .find(|l| l.chars().any(char::is_alphanumeric))
+            })
             .unwrap_or("failed");
         return failed(last.trim_start_matches("error: ").to_string());
     }
