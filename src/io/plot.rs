@@ -52,13 +52,15 @@ pub struct Figure<'a> {
     pub log_y: bool,
 }
 
-const COLOURS: [RGBColor; 6] = [
+const COLOURS: [RGBColor; 8] = [
     RGBColor(200, 30, 30),
     RGBColor(30, 30, 30),
     RGBColor(30, 90, 200),
     RGBColor(20, 140, 60),
     RGBColor(230, 140, 20),
     RGBColor(120, 60, 160),
+    RGBColor(0, 150, 160),
+    RGBColor(150, 100, 50),
 ];
 
 /// A short axis label: plain with up to three significant digits between 1e-2 and 1e4, else
