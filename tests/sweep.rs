@@ -139,3 +139,24 @@ fn a_point_stopped_partway_continues_from_its_checkpoint() {
     let (q1, q2) = (resumed.darcy_flux.unwrap(), whole.darcy_flux.unwrap());
     assert!((q1 - q2).abs() <= 6e-8 * q2.abs(), "{q1} vs {q2}");
 }
+
+#[test]
+fn every_shipped_scene_and_sweep_loads() {
+    // Each sweep file validates every point's scene; every other configs/*.toml is a scene.
+    let mut sweeps = 0;
+    for entry in fs::read_dir(repo().join("configs")).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_none_or(|e| e != "toml") {
+            continue;
+        }
+        let name = path.file_name().unwrap().to_string_lossy().into_owned();
+        if name.starts_with("sweep_") {
+            let s = softbed::sweep::load(&path).unwrap_or_else(|e| panic!("{name}: {e}"));
+            assert_eq!(softbed::sweep::points(&s.spec).len(), 36, "{name}");
+            sweeps += 1;
+        } else {
+            softbed::scene::load(Some(&path), &[]).unwrap_or_else(|e| panic!("{name}: {e}"));
+        }
+    }
+    assert_eq!(sweeps, 2);
+}
