@@ -231,8 +231,8 @@ fn existing(path: &Path) -> BTreeMap<String, ResultRow> {
 /// Whether the point's folder holds the checkpoint of an unfinished run of this same point: the
 /// scene it was started with equals the point's scene now except for the time limits (which a rerun
 /// may extend) and the solver recipe (which changes the cost, not the answer; the run keeps its own).
-/// Returns the checkpoint's step.
-fn resumable(sweep: &Sweep, p: &Point, dir: &Path) -> Option<usize> {
+/// Returns the checkpoint's step and the time limits of the point's scene now.
+fn resumable(sweep: &Sweep, p: &Point, dir: &Path) -> Option<(usize, crate::scene::Time)> {
     let checkpoint = dir.join("checkpoint.json");
     if !checkpoint.is_file() || dir.join("summary.json").is_file() {
         return None;
@@ -246,7 +246,7 @@ fn resumable(sweep: &Sweep, p: &Point, dir: &Path) -> Option<usize> {
     then.time.max_time = now.scene.time.max_time;
     then.time.max_steps = now.scene.time.max_steps;
     then.solver = now.scene.solver.clone();
-    (then == now.scene).then_some(state.step)
+    (then == now.scene).then_some((state.step, now.scene.time))
 }
 
 /// Runs one point as `LAUNCHER... softbed run` (no launcher: softbed itself), continuing from the
@@ -268,7 +268,7 @@ fn run_point(
         }
         None => Command::new(exe),
     };
-    if let Some(step) = resumable(sweep, p, &dir) {
+    if let Some((step, time)) = resumable(sweep, p, &dir) {
         let note = format!(
             "G {} dP {}: continuing from its checkpoint at step {step}",
             p.shear_modulus, p.pressure_drop
@@ -279,8 +279,6 @@ fn run_point(
             bar.println(note);
         }
         // The checkpoint holds the scene as run; only the time limits are taken from the sweep.
-        let now = crate::scene::load(Some(&sweep.scene), &point_overrides(&sweep.spec, p));
-        let time = now.map(|l| l.scene.time).unwrap_or_default();
         cmd.arg("run").arg("--restart").arg(&dir);
         cmd.arg("--set")
             .arg(format!("time.max_time={}", time.max_time));

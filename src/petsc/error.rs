@@ -40,6 +40,15 @@ pub enum Error {
 
 pub type Result<T> = std::result::Result<T, Error>;
 
+/// How messages name the solve with options prefix `prefix`.
+fn solve_name(prefix: &str) -> String {
+    if prefix.is_empty() {
+        "the linear solve".to_string()
+    } else {
+        format!("the linear solve (prefix {prefix})")
+    }
+}
+
 impl fmt::Display for Error {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
@@ -55,11 +64,7 @@ impl fmt::Display for Error {
                 residual_norm,
                 prefix,
             } => {
-                let who = if prefix.is_empty() {
-                    "the linear solve".to_string()
-                } else {
-                    format!("the linear solve (prefix {prefix})")
-                };
+                let who = solve_name(prefix);
                 write!(
                     f,
                     "{who} did not converge: {reason} ({code}) after {iterations} iterations, residual norm {residual_norm:.3e}; \
@@ -73,11 +78,7 @@ impl fmt::Display for Error {
                 limit,
                 prefix,
             } => {
-                let who = if prefix.is_empty() {
-                    "the linear solve".to_string()
-                } else {
-                    format!("the linear solve (prefix {prefix})")
-                };
+                let who = solve_name(prefix);
                 write!(
                     f,
                     "{who} reported {reason} after {iterations} iterations, but its answer has the true relative residual \

@@ -177,12 +177,13 @@ impl<'s> SaddlePointSolver<'s> {
         // The answer is checked against the system itself, not against the method's estimate.
         self.matrix.mult(&self.solution, &mut self.residual)?;
         self.residual.aypx(-1.0, &self.rhs)?;
+        // Relative to ||b||, or absolute for b = 0.
         let bnorm = self.rhs.norm2()?;
-        let rnorm = self.residual.norm2()?;
-        let relative = if bnorm > 0.0 { rnorm / bnorm } else { rnorm };
+        let scale = if bnorm > 0.0 { bnorm } else { 1.0 };
+        let relative = self.residual.norm2()? / scale;
         report.true_relative_residual = relative;
         let (rtol, atol) = self.ksp.tolerances()?;
-        let limit = TRUE_RESIDUAL_FACTOR * rtol.max(if bnorm > 0.0 { atol / bnorm } else { atol });
+        let limit = TRUE_RESIDUAL_FACTOR * rtol.max(atol / scale);
         if relative.is_nan() || relative > limit {
             return Err(Error::Inaccurate {
                 reason: report.reason,

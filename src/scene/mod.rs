@@ -121,6 +121,14 @@ pub enum BandTreatment {
     ReferenceMap,
 }
 
+/// A scene value written as a number or as text (`dt = "auto"`, `max_time = "40 mu/G"`).
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum NumberOrText {
+    Number(f64),
+    Text(String),
+}
+
 /// A time step: a number, or "auto".
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum TimeStep {
@@ -139,16 +147,10 @@ impl Serialize for TimeStep {
 
 impl<'de> Deserialize<'de> for TimeStep {
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        #[derive(Deserialize)]
-        #[serde(untagged)]
-        enum Raw {
-            Number(f64),
-            Text(String),
-        }
-        match Raw::deserialize(d)? {
-            Raw::Number(v) => Ok(TimeStep::Fixed(v)),
-            Raw::Text(t) if t == "auto" => Ok(TimeStep::Auto),
-            Raw::Text(t) => Err(serde::de::Error::custom(format!(
+        match NumberOrText::deserialize(d)? {
+            NumberOrText::Number(v) => Ok(TimeStep::Fixed(v)),
+            NumberOrText::Text(t) if t == "auto" => Ok(TimeStep::Auto),
+            NumberOrText::Text(t) => Err(serde::de::Error::custom(format!(
                 "dt = {t:?}: a number or \"auto\""
             ))),
         }
@@ -199,20 +201,14 @@ impl Serialize for MaxTime {
 
 impl<'de> Deserialize<'de> for MaxTime {
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        #[derive(Deserialize)]
-        #[serde(untagged)]
-        enum Raw {
-            Number(f64),
-            Text(String),
-        }
         let bad = |t: &str| {
             serde::de::Error::custom(format!(
                 "max_time = {t:?}: a time, or a number of relaxation times such as \"40 mu/G\""
             ))
         };
-        match Raw::deserialize(d)? {
-            Raw::Number(v) => Ok(MaxTime::Absolute(v)),
-            Raw::Text(t) => {
+        match NumberOrText::deserialize(d)? {
+            NumberOrText::Number(v) => Ok(MaxTime::Absolute(v)),
+            NumberOrText::Text(t) => {
                 let n = t
                     .trim()
                     .strip_suffix("mu/G")
