@@ -27,6 +27,21 @@ fn small_soft(sets: &[&str], tail: &[&str]) -> Vec<String> {
     args
 }
 
+/// `run` of the default scene on a coarse 32 x 16 grid, then `tail`, in `dir`.
+fn small_default_run(tail: &[&str], dir: &std::path::Path) -> std::process::Output {
+    let scene = default_scene_file();
+    let mut args = vec![
+        "run",
+        &scene,
+        "--set",
+        "domain.cells_x=32",
+        "--set",
+        "domain.cells_y=16",
+    ];
+    args.extend_from_slice(tail);
+    softbed(&args, dir)
+}
+
 fn summary(dir: &std::path::Path) -> serde_json::Value {
     serde_json::from_str(&fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
 }
@@ -119,21 +134,8 @@ fn a_users_options_file_in_the_temporary_folder_is_read_and_kept() {
     let opts = d.join("mine.opts");
     let lu = fs::read_to_string(repo().join("configs/lu.opts")).unwrap();
     fs::write(&opts, format!("{lu}\n-ksp_type gmres\n")).unwrap();
-    let o = softbed(
-        &[
-            "run",
-            &default_scene_file(),
-            "--set",
-            "domain.cells_x=32",
-            "--set",
-            "domain.cells_y=16",
-            "--set",
-            &format!("solver.options_file={:?}", opts.display().to_string()),
-            "--out",
-            "o",
-        ],
-        &d,
-    );
+    let file = format!("solver.options_file={:?}", opts.display().to_string());
+    let o = small_default_run(&["--set", &file, "--out", "o"], &d);
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(summary(&d.join("o"))["ksp_type"], "gmres");
     assert!(opts.is_file(), "the user's options file was removed");
@@ -143,19 +145,7 @@ fn a_users_options_file_in_the_temporary_folder_is_read_and_kept() {
 /// that it fails with `expect` in its message and leaves the good outputs untouched.
 fn fails_cleanly(name: &str, scene: &str, extra: &[&str], expect: &[&str]) {
     let d = scratch(name);
-    let good = softbed(
-        &[
-            "run",
-            &default_scene_file(),
-            "--set",
-            "domain.cells_x=32",
-            "--set",
-            "domain.cells_y=16",
-            "--out",
-            "out",
-        ],
-        &d,
-    );
+    let good = small_default_run(&["--out", "out"], &d);
     assert!(good.status.success(), "{}", stderr(&good));
     let before = fs::read(d.join("out/summary.json")).unwrap();
     fs::write(d.join("scene.toml"), scene).unwrap();

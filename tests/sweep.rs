@@ -53,26 +53,21 @@ fn rigid_bed_sweep_is_linear_and_resumes() {
         let n = d["exponent"].as_f64().unwrap();
         assert!((n - 1.0).abs() <= 1e-8, "{d}");
     }
+    // A rerun of the sweep reports, first, how many points it ran and found done.
+    let rerun_reports = |first: &str| {
+        let again = softbed(&["sweep", "s.toml", "--out", "o"], &d);
+        assert!(again.status.success(), "{}", stderr(&again));
+        let out = String::from_utf8_lossy(&again.stdout).into_owned();
+        assert!(out.starts_with(first), "{out}");
+    };
     // A rerun finds every point done and runs none.
-    let again = softbed(&["sweep", "s.toml", "--out", "o"], &d);
-    assert!(again.status.success());
-    assert!(
-        String::from_utf8_lossy(&again.stdout).starts_with("0 points run, 4 already done"),
-        "{}",
-        String::from_utf8_lossy(&again.stdout)
-    );
+    rerun_reports("0 points run, 4 already done");
     assert_eq!(fs::read_to_string(d.join("o/results.csv")).unwrap(), csv);
     // A point recorded as failed is run again, and its row replaced.
     let last = csv.lines().last().unwrap();
     let failed = last.replace(",ok", ",failed: interrupted");
     fs::write(d.join("o/results.csv"), csv.replace(last, &failed)).unwrap();
-    let again = softbed(&["sweep", "s.toml", "--out", "o"], &d);
-    assert!(again.status.success());
-    assert!(
-        String::from_utf8_lossy(&again.stdout).starts_with("1 points run, 3 already done"),
-        "{}",
-        String::from_utf8_lossy(&again.stdout)
-    );
+    rerun_reports("1 points run, 3 already done");
     let rerun = fs::read_to_string(d.join("o/results.csv")).unwrap();
     assert!(rerun.lines().all(|l| !l.contains("failed")), "{rerun}");
 }
