@@ -314,8 +314,17 @@ fn cmd_verify(cases: Vec<String>, json: bool, fast: bool) -> softbed::Result<Exi
         );
     } else {
         for c in &checks {
-            let verdict = if c.pass { "PASS" } else { "FAIL" };
-            if c.comparison == "at least" {
+            let verdict = match (c.comparison, c.pass) {
+                ("report", _) => "INFO",
+                (_, true) => "PASS",
+                (_, false) => "FAIL",
+            };
+            if c.comparison == "report" {
+                println!(
+                    "{verdict} {:<15} {:<46} value {:<13.6e} model {:<13.6e}  [{}; {:.2} s]",
+                    c.case, c.quantity, c.value, c.reference, c.cells, c.wall_seconds
+                );
+            } else if c.comparison == "at least" {
                 println!(
                     "{verdict} {:<15} {:<46} value {:<13.6e} >= bound {:<13.6e}  [{}; {:.2} s]",
                     c.case, c.quantity, c.value, c.reference, c.cells, c.wall_seconds
@@ -332,7 +341,13 @@ fn cmd_verify(cases: Vec<String>, json: bool, fast: bool) -> softbed::Result<Exi
             );
         }
         let failed = checks.iter().filter(|c| !c.pass).count();
-        println!("{} passed, {} failed", checks.len() - failed, failed);
+        let reported = checks.iter().filter(|c| c.comparison == "report").count();
+        println!(
+            "{} passed, {} failed, {} reported",
+            checks.len() - failed - reported,
+            failed,
+            reported
+        );
     }
     Ok(if checks.iter().all(|c| c.pass) {
         ExitCode::SUCCESS

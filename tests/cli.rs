@@ -222,9 +222,10 @@ fn cylinder_outside_the_domain() {
     );
     fails_cleanly(
         "wall",
-        "[[cylinders]]\nx = 0.5\ny = 0.05\nradius = 0.1\n",
+        "[solid]\nmodel = \"neo-hookean\"\ncore_radius_fraction = 0.5\n\
+         [[cylinders]]\nx = 0.5\ny = 0.08\nradius = 0.1\n",
         &[],
-        &["cylinders[0].y", "crosses a wall"],
+        &["cylinders[0].y", "crosses a wall", "rigid core"],
     );
 }
 

@@ -50,6 +50,11 @@ fn soft_cylinder_converges_in_dx_and_dt() {
 }
 
 #[test]
+fn soft_channel_has_its_rigid_limit_and_opens_with_beta() {
+    assert_all_pass("soft-channel");
+}
+
+#[test]
 fn hard_soft_cases_end_as_documented() {
     assert_all_pass("stability");
 }

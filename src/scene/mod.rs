@@ -651,12 +651,20 @@ pub fn validate(s: &Scene) -> Result<(), (String, String)> {
                 ),
             ));
         }
-        if s.domain.y_boundary == YBoundary::Walls && (c.y - c.radius < 0.0 || c.y + c.radius > ly)
-        {
+        // A cylinder may cross a wall only where it is fixed to it: a rigid one is a bump on the
+        // wall, a soft one must have its rigid core reach the wall (a soft layer anchored there).
+        let crosses = c.y - c.radius < 0.0 || c.y + c.radius > ly;
+        let core = match s.solid.model {
+            SolidModel::Rigid => c.radius,
+            _ => s.solid.core_radius_fraction * c.radius,
+        };
+        let anchored = c.y - core <= 0.0 || c.y + core >= ly;
+        if s.domain.y_boundary == YBoundary::Walls && crosses && !anchored {
             return Err((
                 key("y"),
                 format!(
-                    "= {} with radius {}: the cylinder crosses a wall (y in [0, {ly}])",
+                    "= {} with radius {}: the cylinder crosses a wall (y in [0, {ly}]) but its rigid core \
+                     (radius {core}) does not reach it; move it inside or centre it within {core} of the wall",
                     c.y, c.radius
                 ),
             ));

@@ -5,6 +5,7 @@ mod lubrication;
 mod poiseuille;
 mod rigid_arrays;
 mod rigid_cylinder;
+mod soft_channel;
 mod soft_cylinder;
 mod stability;
 
@@ -27,7 +28,8 @@ pub struct Check {
     pub cells: String,
     pub wall_seconds: f64,
     pub pass: bool,
-    /// "relative": pass when rel_error <= tolerance; "at least": pass when value >= reference.
+    /// "relative": pass when rel_error <= tolerance; "at least": pass when value >= reference;
+    /// "report": a measured figure set beside a model's value, not judged (always passes).
     pub comparison: &'static str,
 }
 
@@ -94,6 +96,39 @@ impl Check {
     }
 }
 
+impl Check {
+    /// A figure reported beside a model's value (`reference`) and not judged: the model is not a
+    /// reference solution for the case (a fitted constant, how well a law's shape fits).
+    pub fn report(
+        case: &str,
+        quantity: String,
+        value: f64,
+        reference: f64,
+        source: &str,
+        cells: String,
+        wall: f64,
+    ) -> Self {
+        Check {
+            case: case.into(),
+            quantity,
+            value,
+            reference,
+            reference_source: source.into(),
+            rel_error: if reference != 0.0 {
+                (value - reference).abs() / reference.abs()
+            } else {
+                value.abs()
+            },
+            tolerance: f64::INFINITY,
+            tolerance_reason: "reported, not judged".into(),
+            cells,
+            wall_seconds: wall,
+            pass: true,
+            comparison: "report",
+        }
+    }
+}
+
 /// How thorough a case is: `Fast` for `cargo test`, `Full` for `softbed verify`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Level {
@@ -132,6 +167,11 @@ pub const CASES: &[Case] = &[
         name: "soft-cylinder",
         about: "anchored neo-Hookean cylinder, beta = 1, q at t = 10 mu/G: convergence in dx and dt, flux rising with beta",
         run: soft_cylinder::run,
+    },
+    Case {
+        name: "soft-channel",
+        about: "throat between two wall-anchored soft half-cylinders, beta = 0.01 to 3: rigid limit, flux rising with beta, and the Winkler law's fitted stiffness and shape",
+        run: soft_channel::run,
     },
     Case {
         name: "stability",
