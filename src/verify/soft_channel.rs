@@ -4,7 +4,7 @@
 //! G t / mu = 20 for beta = Delta P / G from 0.01 to 3 (at fixed G t / mu the run depends on beta
 //! alone; the soft runs have no exact steady state, README "Soft solids").
 //!
-//! - Rigid limit: k at beta = 0.01 against the same walls held rigid. The interface is first
+//! - Rigid limit: k at beta = 0.01 and G t / mu = 100 against the same walls held rigid. The interface is first
 //!   order, so the soft run's error on the finer grid is at most its change from the coarser one:
 //!   that change is the tolerance.
 //! - The flux rises with beta: k(beta) / k(previous beta) >= 1 for each step up in beta.
@@ -24,9 +24,16 @@ use std::time::Instant;
 const CASE: &str = "soft-channel";
 const SCENE: &str = include_str!("../../configs/soft_channel.toml");
 const BETAS: [f64; 4] = [0.01, 1.0, 2.0, 3.0];
+/// G t / mu at which k(beta) is compared.
+const TIME: f64 = 20.0;
+/// G t / mu of the rigid-limit runs: at beta = 0.01 the solid creeps for long after loading (its
+/// speed falling roughly as t^-0.7), and k with it, by 1.2% from 20 to 60 and 0.4% from 60 to 120
+/// on 128 cells; by 100 the change over 2 mu/G is below 3e-4.
+const RIGID_LIMIT_TIME: f64 = 100.0;
 
-fn scene(cells: usize, beta: f64) -> Result<Scene> {
+fn scene(cells: usize, beta: f64, t_end: f64) -> Result<Scene> {
     let sets = vec![
+        format!("time.max_time={t_end}"),
         format!("domain.cells_x={cells}"),
         format!("domain.cells_y={cells}"),
         format!("drive.pressure_drop={beta}"),
@@ -40,15 +47,15 @@ fn scene(cells: usize, beta: f64) -> Result<Scene> {
 }
 
 /// Permeability of the soft channel at `beta` (G = 1), and the wall time.
-fn soft_k(session: &Session, cells: usize, beta: f64) -> Result<(f64, f64)> {
+fn soft_k(session: &Session, cells: usize, beta: f64, t_end: f64) -> Result<(f64, f64)> {
     let t = Instant::now();
     let setup = crate::run::shipped_solver(session, "schur_hypre.opts")?;
-    let sol = stepper::run(&scene(cells, beta)?, session, &setup, &mut (), None)?;
+    let sol = stepper::run(&scene(cells, beta, t_end)?, session, &setup, &mut (), None)?;
     Ok((sol.permeability, t.elapsed().as_secs_f64()))
 }
 
 fn rigid_k(session: &Session, cells: usize) -> Result<f64> {
-    let mut rigid = scene(cells, 1.0)?;
+    let mut rigid = scene(cells, 1.0, 1.0)?;
     rigid.solid.model = SolidModel::Rigid;
     let setup = crate::run::shipped_solver(session, "lu.opts")?;
     Ok(steady::solve(&rigid, session, &setup)?.permeability)
@@ -103,13 +110,13 @@ pub fn run(session: &Session, level: Level) -> Result<Vec<Check>> {
     // Rigid limit on the finest grid of the level, with the coarser grid for the error estimate.
     let t = Instant::now();
     let fine = if level == Level::Fast { 128 } else { 256 };
-    let (k_coarse, _) = soft_k(session, fine / 2, BETAS[0])?;
-    let (k_fine, _) = soft_k(session, fine, BETAS[0])?;
+    let (k_coarse, _) = soft_k(session, fine / 2, BETAS[0], RIGID_LIMIT_TIME)?;
+    let (k_fine, _) = soft_k(session, fine, BETAS[0], RIGID_LIMIT_TIME)?;
     let k_rigid = rigid_k(session, fine)?;
     checks.push(Check::new(
         CASE,
         format!(
-            "k at beta = {}, {} cells/h0, against rigid walls",
+            "k at beta = {}, G t/mu = {RIGID_LIMIT_TIME}, {} cells/h0, against rigid walls",
             BETAS[0],
             0.3 * fine as f64
         ),
@@ -129,7 +136,7 @@ pub fn run(session: &Session, level: Level) -> Result<Vec<Check>> {
     for &cells in grids {
         let (mut ks, mut wall) = (Vec::new(), Vec::new());
         for &beta in &BETAS {
-            let (k, w) = soft_k(session, cells, beta)?;
+            let (k, w) = soft_k(session, cells, beta, TIME)?;
             ks.push(k);
             wall.push(w);
         }
@@ -137,7 +144,7 @@ pub fn run(session: &Session, level: Level) -> Result<Vec<Check>> {
             checks.push(Check::at_least(
                 CASE,
                 format!(
-                    "k(beta {}) / k(beta {}) at G t/mu = 20 (k = {:.6e})",
+                    "k(beta {}) / k(beta {}) at G t/mu = {TIME} (k = {:.6e})",
                     BETAS[i],
                     BETAS[i - 1],
                     ks[i]
