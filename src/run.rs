@@ -114,7 +114,8 @@ pub fn run(
     let start = Instant::now();
     let OptionsFile { path, shown, temp } = OptionsFile::of(loaded)?;
     // Soft runs catch SIGINT/SIGTERM themselves (to checkpoint), so PETSc must not abort on them.
-    let mut args = petsc_args.to_vec();
+    let mut args = loaded.scene.petsc_options();
+    args.extend_from_slice(petsc_args);
     if loaded.scene.solid.model != SolidModel::Rigid {
         args.insert(0, "-no_signal_handler".into());
     }
@@ -135,7 +136,11 @@ pub fn run(
             s.cylinders.len(),
             s.solid.model,
             s.drive.pressure_drop,
-            shown
+            if s.solver.options.trim().is_empty() {
+                shown.clone()
+            } else {
+                format!("{shown} {}", s.solver.options.trim())
+            }
         );
     }
     if ranks > 1 && root {

@@ -127,6 +127,35 @@ fn options_after_the_double_dash_win_and_unused_ones_are_reported() {
 }
 
 #[test]
+fn the_scenes_solver_options_follow_its_file_and_yield_to_the_command_line() {
+    let d = scratch("scene-options");
+    let run = |extra: &[&str], out: &str| {
+        let mut args = vec![
+            "--set",
+            "solver.options=\"-ksp_type gmres -ksp_rtol 1e-7\"",
+            "--out",
+            out,
+        ];
+        args.extend_from_slice(extra);
+        let o = small_default_run(&args, &d);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let options = fs::read_to_string(d.join(out).join("petsc_options.txt")).unwrap();
+        (summary(&d.join(out)), options)
+    };
+    let (s, options) = run(&[], "scene");
+    assert_eq!(s["ksp_type"], "gmres");
+    assert!(options.contains("-ksp_rtol 1e-7"), "{options}");
+    let (s, _) = run(&["--", "-ksp_type", "bcgs"], "cli");
+    assert_eq!(s["ksp_type"], "bcgs");
+    fails_cleanly(
+        "scene-options-bad",
+        "[solver]\noptions = \"ksp_rtol 1e-6\"\n",
+        &[],
+        &["solver.options", "begin with '-'"],
+    );
+}
+
+#[test]
 fn a_users_options_file_in_the_temporary_folder_is_read_and_kept() {
     // The scratch folder is under the system's temporary folder, where softbed writes (and then
     // removes) its shipped options files: a file of the user's there must be left alone.

@@ -100,7 +100,8 @@ fn a_point_stopped_partway_continues_from_its_checkpoint() {
     let sweep = |steps: usize| {
         format!(
             "scene = \"{}/configs/bed_8x9.toml\"\nshear_modulus = [1.0]\npressure_drop = [1.0]\n\
-             set = [\"lattice.cells_per_diameter=10\", \"output.vtk=false\", \"time.max_steps={steps}\"]\n",
+             set = [\"lattice.cells_per_diameter=10\", \"output.vtk=false\", \"time.max_steps={steps}\", \
+             \"solver.options=\"]\n",
             repo().display()
         )
     };
@@ -129,8 +130,8 @@ fn a_point_stopped_partway_continues_from_its_checkpoint() {
     assert_eq!(resumed.steps, Some(6));
     let history = fs::read_to_string(point.join("history.csv")).unwrap();
     assert_eq!(history.lines().count(), 1 + 6, "{history}");
-    // The same six steps; each solve stops at relative residual 1e-9 (1e-8 on q, as in verify
-    // rigid-cylinder), and six steps add up at most.
+    // The same six steps; each solve stops at the recipe's relative residual 1e-9 (solver.options
+    // is cleared; 1e-8 on q, as in verify rigid-cylinder), and six steps add up at most.
     let (q1, q2) = (resumed.darcy_flux.unwrap(), whole.darcy_flux.unwrap());
     assert!((q1 - q2).abs() <= 6e-8 * q2.abs(), "{q1} vs {q2}");
 }

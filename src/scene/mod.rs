@@ -247,6 +247,9 @@ pub struct Time {
 pub struct Solver {
     /// PETSc options file with the solver recipe; see `configs/*.opts`.
     pub options_file: String,
+    /// PETSc options applied after the options file and PETSC_OPTIONS, before the command line's,
+    /// e.g. "-ksp_rtol 1e-6".
+    pub options: String,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -326,6 +329,7 @@ impl Default for Solver {
     fn default() -> Self {
         Solver {
             options_file: "configs/schur_hypre.opts".into(),
+            options: String::new(),
         }
     }
 }
@@ -694,10 +698,30 @@ pub fn validate(s: &Scene) -> Result<(), (String, String)> {
             "is empty: name a PETSc options file, e.g. configs/schur_hypre.opts".into(),
         ));
     }
+    if let Some(first) = s.solver.options.split_whitespace().next() {
+        if !first.starts_with('-') {
+            return Err((
+                "solver.options".into(),
+                format!(
+                    "= {:?}: PETSc options begin with '-', e.g. \"-ksp_rtol 1e-6 -ksp_monitor\"",
+                    s.solver.options
+                ),
+            ));
+        }
+    }
     Ok(())
 }
 
 impl Scene {
+    /// The scene's own PETSc options (`solver.options`), one argument per word.
+    pub fn petsc_options(&self) -> Vec<String> {
+        self.solver
+            .options
+            .split_whitespace()
+            .map(str::to_string)
+            .collect()
+    }
+
     pub fn grid(&self) -> MacGrid {
         MacGrid::new(
             self.domain.cells_x,
