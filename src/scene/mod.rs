@@ -816,8 +816,19 @@ mod tests {
         assert_eq!(e.key.as_deref(), Some("domain.cells_x"));
         let e = load_str("[[cylinders]]\nx = 2.0\ny = 0.5\nradius = 0.1\n", &[]).unwrap_err();
         assert_eq!(e.key.as_deref(), Some("cylinders[0].x"));
-        let e = load_str("[[cylinders]]\nx = 0.5\ny = 0.95\nradius = 0.1\n", &[]).unwrap_err();
+        // Crossing a wall: refused for a soft cylinder whose core (radius 0.05) stays clear of it,
+        // accepted for a rigid one (a bump on the wall) and for a soft one anchored by its core.
+        let soft = "[solid]\nmodel = \"neo-hookean\"\ncore_radius_fraction = 0.5\n";
+        let crossing = "[[cylinders]]\nx = 0.5\ny = 0.93\nradius = 0.1\n";
+        let e = load_str(&format!("{soft}{crossing}"), &[]).unwrap_err();
         assert_eq!(e.key.as_deref(), Some("cylinders[0].y"));
+        assert!(e.message.contains("rigid core"), "{e}");
+        load_str(crossing, &[]).unwrap();
+        load_str(
+            &format!("{soft}[[cylinders]]\nx = 0.5\ny = 0.97\nradius = 0.1\n"),
+            &[],
+        )
+        .unwrap();
     }
 
     #[test]
