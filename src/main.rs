@@ -21,7 +21,7 @@ fn softbed_version() -> &'static str {
 enum Command {
     /// Run a scene (the built-in default scene when none is given) and write its outputs.
     #[command(
-        after_help = "PETSc options after `--` override the scene's options file and PETSC_OPTIONS, e.g.\n  softbed run configs/default.toml -- -ksp_monitor -options_file configs/lu.opts"
+        after_help = "PETSc options after `--` override the scene's options file, PETSC_OPTIONS and the scene's solver.options, e.g.\n  softbed run configs/default.toml -- -ksp_monitor -options_file configs/lu.opts"
     )]
     Run {
         /// Scene file (TOML); see configs/ and the README for its keys.
