@@ -33,6 +33,23 @@ pub struct Check {
     pub comparison: &'static str,
 }
 
+/// |value - reference| / |reference|, or |value| for a zero reference.
+fn relative_error(value: f64, reference: f64) -> f64 {
+    if reference != 0.0 {
+        (value - reference).abs() / reference.abs()
+    } else {
+        value.abs()
+    }
+}
+
+/// A verification scene from its text and `--set` overrides; a bad one is a usage error.
+fn parse_scene<S: AsRef<str>>(text: &str, sets: &[S]) -> Result<crate::scene::Scene> {
+    let sets: Vec<String> = sets.iter().map(|s| s.as_ref().to_string()).collect();
+    crate::scene::parse(text, None, &sets)
+        .map(|l| l.scene)
+        .map_err(|e| Error::Usage(e.to_string()))
+}
+
 impl Check {
     #[allow(clippy::too_many_arguments)]
     pub fn new(
@@ -46,11 +63,7 @@ impl Check {
         cells: String,
         wall: f64,
     ) -> Self {
-        let rel_error = if reference != 0.0 {
-            (value - reference).abs() / reference.abs()
-        } else {
-            value.abs()
-        };
+        let rel_error = relative_error(value, reference);
         Check {
             case: case.into(),
             quantity,
@@ -94,9 +107,7 @@ impl Check {
             comparison: "at least",
         }
     }
-}
 
-impl Check {
     /// A figure reported beside a model's value (`reference`) and not judged: the model is not a
     /// reference solution for the case (a fitted constant, how well a law's shape fits).
     pub fn report(
@@ -114,11 +125,7 @@ impl Check {
             value,
             reference,
             reference_source: source.into(),
-            rel_error: if reference != 0.0 {
-                (value - reference).abs() / reference.abs()
-            } else {
-                value.abs()
-            },
+            rel_error: relative_error(value, reference),
             tolerance: f64::INFINITY,
             tolerance_reason: "reported, not judged".into(),
             cells,

@@ -14,9 +14,9 @@
 //!   channel, not a reference solution for this one.
 
 use super::{Check, Level};
-use crate::error::{Error, Result};
-use crate::petsc::Session;
-use crate::scene::{self, Scene, SolidModel};
+use crate::error::Result;
+use crate::petsc::{Session, SolverSetup};
+use crate::scene::{Scene, SolidModel};
 use crate::theory::channel;
 use crate::{steady, stepper};
 use std::time::Instant;
@@ -41,16 +41,19 @@ fn scene(cells: usize, beta: f64, t_end: f64) -> Result<Scene> {
         // Compared at the end time, not stopped earlier by the steady-state test.
         "time.steady_tol=1e-15".to_string(),
     ];
-    scene::parse(SCENE, None, &sets)
-        .map(|l| l.scene)
-        .map_err(|e| Error::Usage(e.to_string()))
+    super::parse_scene(SCENE, &sets)
 }
 
 /// Permeability of the soft channel at `beta` (G = 1), and the wall time.
-fn soft_k(session: &Session, cells: usize, beta: f64, t_end: f64) -> Result<(f64, f64)> {
+fn soft_k(
+    session: &Session,
+    setup: &SolverSetup,
+    cells: usize,
+    beta: f64,
+    t_end: f64,
+) -> Result<(f64, f64)> {
     let t = Instant::now();
-    let setup = crate::run::shipped_solver(session, "schur_hypre.opts")?;
-    let sol = stepper::run(&scene(cells, beta, t_end)?, session, &setup, &mut (), None)?;
+    let sol = stepper::run(&scene(cells, beta, t_end)?, session, setup, &mut (), None)?;
     Ok((sol.permeability, t.elapsed().as_secs_f64()))
 }
 
@@ -105,13 +108,14 @@ pub fn run(session: &Session, level: Level) -> Result<Vec<Check>> {
         Level::Fast => &[64],
         Level::Full => &[64, 128],
     };
+    let setup = crate::run::shipped_solver(session, "schur_hypre.opts")?;
     let mut checks = Vec::new();
 
     // Rigid limit on the finest grid of the level, with the coarser grid for the error estimate.
     let t = Instant::now();
     let fine = if level == Level::Fast { 128 } else { 256 };
-    let (k_coarse, _) = soft_k(session, fine / 2, BETAS[0], RIGID_LIMIT_TIME)?;
-    let (k_fine, _) = soft_k(session, fine, BETAS[0], RIGID_LIMIT_TIME)?;
+    let (k_coarse, _) = soft_k(session, &setup, fine / 2, BETAS[0], RIGID_LIMIT_TIME)?;
+    let (k_fine, _) = soft_k(session, &setup, fine, BETAS[0], RIGID_LIMIT_TIME)?;
     let k_rigid = rigid_k(session, fine)?;
     checks.push(Check::new(
         CASE,
@@ -136,7 +140,7 @@ pub fn run(session: &Session, level: Level) -> Result<Vec<Check>> {
     for &cells in grids {
         let (mut ks, mut wall) = (Vec::new(), Vec::new());
         for &beta in &BETAS {
-            let (k, w) = soft_k(session, cells, beta, TIME)?;
+            let (k, w) = soft_k(session, &setup, cells, beta, TIME)?;
             ks.push(k);
             wall.push(w);
         }

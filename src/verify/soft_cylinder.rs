@@ -15,9 +15,9 @@
 //!   error estimates (the change of each from 34 to 68 cells per D).
 
 use super::{Check, Level};
-use crate::error::{Error, Result};
-use crate::petsc::Session;
-use crate::scene::{self, Scene};
+use crate::error::Result;
+use crate::petsc::{Session, SolverSetup};
+use crate::scene::Scene;
 use crate::stepper;
 use std::time::Instant;
 
@@ -36,24 +36,25 @@ fn scene(cells: usize, dt: f64, t_end: f64, pressure_drop: f64, band: &str) -> R
         // Compared at the end time, not stopped earlier by the steady-state test.
         "time.steady_tol=1e-15".to_string(),
     ];
-    scene::parse(SCENE, None, &sets)
-        .map(|l| l.scene)
-        .map_err(|e| Error::Usage(e.to_string()))
+    super::parse_scene(SCENE, &sets)
 }
 
 /// Darcy flux at the end time, and the wall time.
-fn flux(session: &Session, scene: &Scene) -> Result<(f64, f64)> {
+fn flux(session: &Session, setup: &SolverSetup, scene: &Scene) -> Result<(f64, f64)> {
     let t = Instant::now();
-    let setup = crate::run::shipped_solver(session, "schur_hypre.opts")?;
-    let sol = stepper::run(scene, session, &setup, &mut (), None)?;
+    let sol = stepper::run(scene, session, setup, &mut (), None)?;
     Ok((sol.measures.darcy_flux, t.elapsed().as_secs_f64()))
 }
 
 /// The fluxes of three runs, and their total wall time.
-fn fluxes(session: &Session, scenes: [Result<Scene>; 3]) -> Result<([f64; 3], f64)> {
+fn fluxes(
+    session: &Session,
+    setup: &SolverSetup,
+    scenes: [Result<Scene>; 3],
+) -> Result<([f64; 3], f64)> {
     let (mut q, mut wall) = ([0.0; 3], 0.0);
     for (k, scene) in scenes.into_iter().enumerate() {
-        let (qk, w) = flux(session, &scene?)?;
+        let (qk, w) = flux(session, setup, &scene?)?;
         q[k] = qk;
         wall += w;
     }
@@ -71,11 +72,13 @@ pub fn run(session: &Session, level: Level) -> Result<Vec<Check>> {
         Level::Full => 10.0,
     };
     let band = "extrapolate";
+    let setup = crate::run::shipped_solver(session, "schur_hypre.opts")?;
     let mut checks = Vec::new();
 
     // dx: D = 0.5, so 17, 34, 68 cells per D are 34, 68, 136 cells across the unit cell.
     let (qx, wall) = fluxes(
         session,
+        &setup,
         [34, 68, 136].map(|cells| scene(cells, 0.05, t_end, 1.0, band)),
     )?;
     checks.push(Check::at_least(
@@ -95,6 +98,7 @@ pub fn run(session: &Session, level: Level) -> Result<Vec<Check>> {
     // dt at 34 cells per D.
     let (qt, wall) = fluxes(
         session,
+        &setup,
         [0.1, 0.05, 0.025].map(|dt| scene(68, dt, t_end, 1.0, band)),
     )?;
     checks.push(Check::at_least(
@@ -113,8 +117,9 @@ pub fn run(session: &Session, level: Level) -> Result<Vec<Check>> {
 
     // The flux rises with beta (at G = 1, Delta P = beta), 34 cells per D.
     let t = Instant::now();
-    let k =
-        |dp: f64| -> Result<f64> { Ok(flux(session, &scene(68, 0.05, t_end, dp, band)?)?.0 / dp) };
+    let k = |dp: f64| -> Result<f64> {
+        Ok(flux(session, &setup, &scene(68, 0.05, t_end, dp, band)?)?.0 / dp)
+    };
     let (k05, k1, k2) = (k(0.5)?, qt[1], k(2.0)?);
     let wall = t.elapsed().as_secs_f64();
     for (name, ratio) in [
@@ -135,8 +140,16 @@ pub fn run(session: &Session, level: Level) -> Result<Vec<Check>> {
 
     if level == Level::Full {
         let t = Instant::now();
-        let (q_map_34, _) = flux(session, &scene(68, 0.05, t_end, 1.0, "reference-map")?)?;
-        let (q_map_68, _) = flux(session, &scene(136, 0.05, t_end, 1.0, "reference-map")?)?;
+        let (q_map_34, _) = flux(
+            session,
+            &setup,
+            &scene(68, 0.05, t_end, 1.0, "reference-map")?,
+        )?;
+        let (q_map_68, _) = flux(
+            session,
+            &setup,
+            &scene(136, 0.05, t_end, 1.0, "reference-map")?,
+        )?;
         let allowed = (q_map_68 - q_map_34).abs() + (qx[2] - qx[1]).abs();
         checks.push(Check::new(
             CASE,

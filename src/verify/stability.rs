@@ -10,7 +10,7 @@
 //! 5. a linear solve limited to 2 iterations: the run must stop with "did not converge", after its
 //!    retries, and the last good state must round-trip through a checkpoint.
 
-use super::{Check, Level};
+use super::{parse_scene as parse, Check, Level};
 use crate::error::{Error, Result};
 use crate::grid::MacGrid;
 use crate::petsc::{Session, SolverSetup};
@@ -29,13 +29,6 @@ const NAMED_CAUSES: &[&str] = &[
     "positive definiteness",
     "reference map is inverted",
 ];
-
-fn parse(text: &str, sets: &[&str]) -> Result<Scene> {
-    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
-    scene::parse(text, None, &sets)
-        .map(|l| l.scene)
-        .map_err(|e| Error::Usage(e.to_string()))
-}
 
 /// Keeps the last good state it is handed on failure.
 #[derive(Default)]
@@ -105,7 +98,7 @@ pub fn run(session: &Session, level: Level) -> Result<Vec<Check>> {
     let cases: Vec<(&str, Scene, &SolverSetup)> = vec![
         (
             "beta = 100 (G = 0.5, Delta P = 50), 3 x 3 bed, 34 cells/D",
-            parse(&bed, &[])?,
+            parse::<&str>(&bed, &[])?,
             &bed_solver,
         ),
         (
