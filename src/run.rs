@@ -388,6 +388,9 @@ struct CheckpointDoc<'a> {
     b_xx: Flat<'a>,
     b_xy: Flat<'a>,
     b_yy: Flat<'a>,
+    /// B_xy at the nodes, cells_x x (cells_y + 1), i fastest (absent when the shear lives at the centres).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    b_xy_node: Option<Flat<'a>>,
     history: &'a [HistoryRow],
     #[serde(skip_serializing_if = "Option::is_none")]
     map_dx: Option<Flat<'a>>,
@@ -425,6 +428,7 @@ pub fn write_checkpoint(
         b_xx: Flat(&state.b.xx),
         b_xy: Flat(&state.b.xy),
         b_yy: Flat(&state.b.yy),
+        b_xy_node: state.b.node_xy.as_ref().map(Flat),
         history,
         map_dx: state.map.as_ref().map(|m| Flat(&m.dx)),
         map_dy: state.map.as_ref().map(|m| Flat(&m.dy)),
@@ -448,7 +452,7 @@ pub fn read_checkpoint(path: &Path) -> Result<(String, State, Vec<HistoryRow>)> 
     let doc: serde_json::Value = serde_json::from_str(&text).map_err(|e| bad(&e.to_string()))?;
     let nx = doc["cells_x"].as_u64().ok_or_else(|| bad("cells_x"))? as usize;
     let ny = doc["cells_y"].as_u64().ok_or_else(|| bad("cells_y"))? as usize;
-    let field = |name: &str| -> Result<Array2<f64>> {
+    let field_sized = |name: &str, nx: usize, ny: usize| -> Result<Array2<f64>> {
         let v: Vec<f64> = doc[name]
             .as_array()
             .ok_or_else(|| bad(name))?
@@ -467,6 +471,7 @@ pub fn read_checkpoint(path: &Path) -> Result<(String, State, Vec<HistoryRow>)> 
             .map_err(|e| bad(&e.to_string()))?
             .reversed_axes())
     };
+    let field = |name: &str| field_sized(name, nx, ny);
     let state = State {
         t: doc["t"].as_f64().ok_or_else(|| bad("t"))?,
         step: doc["step"].as_u64().ok_or_else(|| bad("step"))? as usize,
@@ -481,6 +486,11 @@ pub fn read_checkpoint(path: &Path) -> Result<(String, State, Vec<HistoryRow>)> 
             xx: field("b_xx")?,
             xy: field("b_xy")?,
             yy: field("b_yy")?,
+            node_xy: if doc.get("b_xy_node").is_some() {
+                Some(field_sized("b_xy_node", nx, ny + 1)?)
+            } else {
+                None
+            },
         },
         map: if doc.get("map_dx").is_some() {
             Some(ReferenceMap {

@@ -282,7 +282,13 @@ pub fn run(
             p: grid.zeros(),
         },
         phi: phi0,
-        b: BField::identity(&grid),
+        b: match map0 {
+            Some(_) => BField {
+                node_xy: None,
+                ..BField::identity(&grid)
+            },
+            None => BField::identity(&grid),
+        },
         map: map0,
     };
     let (mut state, resumed_history) = match resume {
@@ -304,6 +310,10 @@ pub fn run(
         }
         None => (fresh, Vec::new()),
     };
+    if state.map.is_none() {
+        // A checkpoint from before the shear moved to the nodes.
+        state.b.stagger(&grid);
+    }
     let mut solver: Option<SaddlePointSolver> = None;
     let mut history: Vec<HistoryRow> = resumed_history;
     let mut last_report = None;

@@ -122,20 +122,33 @@ impl Constitutive {
     }
 }
 
-/// The left Cauchy-Green tensor on the grid, at cell centres.
+/// The left Cauchy-Green tensor on the grid. The normal components live at cell centres; the
+/// shear component, where `node_xy` holds it, at the nodes (cell corners), as the shear stress and
+/// shear rate of the MAC grid do, and `xy` at a centre is then the mean of its four corners.
+///
+/// With the shear at the centres, its rate there is a mean of four node rates and its stress at a
+/// node a mean of four cells: a velocity that alternates from one row of faces to the next then
+/// strains nothing, so the solid yields to it like a fluid and creeps for as long as the run goes
+/// (measured: k of the soft channel falls 3% from G t / mu = 20 to 100 at beta = 0.01, at any dt).
+/// At the nodes, both differences are compact and the solid resists every mode.
 #[derive(Debug, Clone)]
 pub struct BField {
     pub xx: Array2<f64>,
     pub xy: Array2<f64>,
     pub yy: Array2<f64>,
+    /// B_xy at node (i, j), the corner at (i dx, j dy), j in 0..=ny (row ny repeats row 0 when y is
+    /// periodic). None: the shear lives at the centres (the reference map derives B there).
+    pub node_xy: Option<Array2<f64>>,
 }
 
 impl BField {
+    /// B = I, with the shear at the nodes.
     pub fn identity(grid: &MacGrid) -> Self {
         BField {
             xx: grid.filled(1.0),
             xy: grid.zeros(),
             yy: grid.filled(1.0),
+            node_xy: Some(Array2::zeros((grid.nx, grid.ny + 1))),
         }
     }
     pub fn at(&self, i: usize, j: usize) -> Sym2 {
@@ -150,10 +163,55 @@ impl BField {
         self.xy[[i, j]] = b.xy;
         self.yy[[i, j]] = b.yy;
     }
+
+    /// B at node (i, j): the shear stored there, the normal components averaged from the cells
+    /// around it. None when the shear lives at the centres.
+    pub fn at_node(&self, grid: &MacGrid, i: usize, j: usize) -> Option<Sym2> {
+        self.node_xy.as_ref().map(|n| Sym2 {
+            xx: grid.node_mean(&self.xx, i, j),
+            xy: n[[i, j]],
+            yy: grid.node_mean(&self.yy, i, j),
+        })
+    }
+
+    /// Moves the shear to the nodes (each the mean of the cells around it), if it is not there.
+    pub fn stagger(&mut self, grid: &MacGrid) {
+        if self.node_xy.is_none() {
+            let mut n = Array2::zeros((grid.nx, grid.ny + 1));
+            for ((i, j), v) in n.indexed_iter_mut() {
+                *v = grid.node_mean(&self.xy, i, j);
+            }
+            self.node_xy = Some(n);
+        }
+    }
+
+    /// Sets the shear at the centres to the mean of the four corners, then restores det B = 1 at
+    /// each centre by scaling its normal components (xx yy = 1 + xy^2), which keeps B symmetric
+    /// positive definite wherever xx and yy are positive.
+    pub fn sync_centres(&mut self, grid: &MacGrid) {
+        let Some(n) = &self.node_xy else { return };
+        for j in 0..grid.ny {
+            for i in 0..grid.nx {
+                let ie = grid.east(i);
+                let xy = 0.25 * (n[[i, j]] + n[[ie, j]] + n[[i, j + 1]] + n[[ie, j + 1]]);
+                let (xx, yy) = (self.xx[[i, j]], self.yy[[i, j]]);
+                let a = if xx > 0.0 && yy > 0.0 {
+                    ((1.0 + xy * xy) / (xx * yy)).sqrt()
+                } else {
+                    1.0
+                };
+                self.xx[[i, j]] = a * xx;
+                self.yy[[i, j]] = a * yy;
+                self.xy[[i, j]] = xy;
+            }
+        }
+    }
 }
 
-/// The force density div(s tau) at x-faces and y-faces. Normal stresses live at cell centres; the
-/// shear stress at nodes is the mean of the (s tau_xy) of the cells around the node (two at a wall).
+/// The force density div(s tau) at x-faces and y-faces. Normal stresses live at cell centres. The
+/// shear stress lives at nodes: s tau_xy of the node's own B when the shear is stored there (s the
+/// mean solid fraction of the cells around the node), else the mean of the (s tau_xy) of the cells
+/// around the node (two at a wall).
 pub fn elastic_force(
     grid: &MacGrid,
     model: &Constitutive,
@@ -173,16 +231,29 @@ pub fn elastic_force(
             }
         }
     }
-    let node = |i: usize, j: usize| grid.node_mean(&sxy, i, j);
+    let mut shear = Array2::zeros((nx, ny + 1));
+    for ((i, j), v) in shear.indexed_iter_mut() {
+        *v = match b.at_node(grid, i, j) {
+            Some(bn) => {
+                let s = grid.node_mean(solid, i, j);
+                if s > 0.0 {
+                    s * model.stress(bn).xy
+                } else {
+                    0.0
+                }
+            }
+            None => grid.node_mean(&sxy, i, j),
+        };
+    }
     let (mut fu, mut fv) = (grid.zeros(), grid.zeros());
     for j in 0..ny {
         for i in 0..nx {
-            fu[[i, j]] =
-                (sxx[[i, j]] - sxx[[grid.west(i), j]]) / dx + (node(i, j + 1) - node(i, j)) / dy;
+            fu[[i, j]] = (sxx[[i, j]] - sxx[[grid.west(i), j]]) / dx
+                + (shear[[i, j + 1]] - shear[[i, j]]) / dy;
             if let Some(js) = grid.south(j) {
                 if !grid.v_on_wall(j) {
                     fv[[i, j]] = (syy[[i, j]] - syy[[i, js]]) / dy
-                        + (node(grid.east(i), j) - node(i, j)) / dx;
+                        + (shear[[grid.east(i), j]] - shear[[i, j]]) / dx;
                 }
             }
         }

@@ -132,6 +132,29 @@ pub fn advect_phi(
     phi.mapv_inplace(|p| p.clamp(0.0, 1.0));
 }
 
+/// du/dy and dv/dx at node (i, j), the corner at (i dx, j dy), j in 0..=ny: compact differences of
+/// the face velocities on either side, with the no-slip ghost at walls.
+pub fn node_shear_rates(grid: &MacGrid, flow: &Flow, i: usize, j: usize) -> (f64, f64) {
+    let (dx, dy) = (grid.dx, grid.dy);
+    let above = if j < grid.ny {
+        Some(j)
+    } else {
+        grid.north(grid.ny - 1)
+    };
+    let below = if j > 0 { Some(j - 1) } else { grid.south(0) };
+    let dudy = match (above, below) {
+        (Some(a), Some(b)) => (flow.u[[i, a]] - flow.u[[i, b]]) / dy,
+        (Some(a), None) => 2.0 * flow.u[[i, a]] / dy,
+        (None, Some(b)) => -2.0 * flow.u[[i, b]] / dy,
+        (None, None) => 0.0,
+    };
+    let dvdx = match above {
+        Some(jv) if !grid.v_on_wall(jv) => (flow.v[[i, jv]] - flow.v[[grid.west(i), jv]]) / dx,
+        _ => 0.0,
+    };
+    (dudy, dvdx)
+}
+
 /// Velocity gradient L = grad u (L_ij = du_i/dx_j) at the centre of cell (i, j).
 pub fn velocity_gradient(grid: &MacGrid, flow: &Flow, i: usize, j: usize) -> [[f64; 2]; 2] {
     let (dx, dy) = (grid.dx, grid.dy);
@@ -139,38 +162,10 @@ pub fn velocity_gradient(grid: &MacGrid, flow: &Flow, i: usize, j: usize) -> [[f
     let vn = |i: usize| grid.north(j).map_or(0.0, |jn| flow.v[[i, jn]]);
     let dudx = (flow.u[[ie, j]] - flow.u[[i, j]]) / dx;
     let dvdy = (vn(i) - flow.v[[i, j]]) / dy;
-    // du/dy at node (ii, jj), jj in 0..=ny, with the no-slip ghost at walls; dv/dx likewise.
-    let dudy_node = |ii: usize, jj: usize| {
-        let above = if jj < grid.ny {
-            Some(jj)
-        } else {
-            grid.north(grid.ny - 1)
-        };
-        let below = if jj > 0 { Some(jj - 1) } else { grid.south(0) };
-        match (above, below) {
-            (Some(a), Some(b)) => (flow.u[[ii, a]] - flow.u[[ii, b]]) / dy,
-            (Some(a), None) => 2.0 * flow.u[[ii, a]] / dy,
-            (None, Some(b)) => -2.0 * flow.u[[ii, b]] / dy,
-            (None, None) => 0.0,
-        }
-    };
-    let dvdx_node = |ii: usize, jj: usize| {
-        let jv = if jj < grid.ny {
-            Some(jj)
-        } else {
-            grid.north(grid.ny - 1)
-        };
-        match jv {
-            Some(jv) if !grid.v_on_wall(jv) => {
-                (flow.v[[ii, jv]] - flow.v[[grid.west(ii), jv]]) / dx
-            }
-            _ => 0.0,
-        }
-    };
-    let dudy =
-        0.25 * (dudy_node(i, j) + dudy_node(ie, j) + dudy_node(i, j + 1) + dudy_node(ie, j + 1));
-    let dvdx =
-        0.25 * (dvdx_node(i, j) + dvdx_node(ie, j) + dvdx_node(i, j + 1) + dvdx_node(ie, j + 1));
+    let corners =
+        [(i, j), (ie, j), (i, j + 1), (ie, j + 1)].map(|(a, b)| node_shear_rates(grid, flow, a, b));
+    let dudy = 0.25 * corners.iter().map(|c| c.0).sum::<f64>();
+    let dvdx = 0.25 * corners.iter().map(|c| c.1).sum::<f64>();
     [[dudx, dudy], [dvdx, dvdy]]
 }
 
@@ -198,7 +193,9 @@ pub fn cayley(l: [[f64; 2]; 2], dt: f64) -> [[f64; 2]; 2] {
 }
 
 /// Stretches B by the Cayley step F and advects it upwind with the cell-centre velocity; where the
-/// solid fraction is below `reset_below`, B is set back to I (it carries no stress there).
+/// solid fraction is below `reset_below`, B is set back to I (it carries no stress there). Where
+/// the shear lives at the nodes, it is stretched there with the node's own shear rate and advected
+/// with the node's velocity, and the centres take the mean of their corners (`BField::sync_centres`).
 pub fn advance_b(
     grid: &MacGrid,
     flow: &Flow,
@@ -208,6 +205,10 @@ pub fn advance_b(
     reset_below: f64,
 ) {
     let (nx, ny) = (grid.nx, grid.ny);
+    let node_xy = b
+        .node_xy
+        .is_some()
+        .then(|| advance_node_shear(grid, flow, b, solid, dt, reset_below));
     let mut stretched = b.clone();
     for j in 0..ny {
         for i in 0..nx {
@@ -251,6 +252,101 @@ pub fn advance_b(
             b.set(i, j, mixed.isochoric());
         }
     }
+    if node_xy.is_some() {
+        b.node_xy = node_xy;
+        b.sync_centres(grid);
+    }
+}
+
+/// The shear component at the nodes after one step: B at each node (its own shear, the normal
+/// components of the cells around it) pushed forward by the Cayley step of the node's velocity
+/// gradient (compact shear rates, normal rates averaged from the cells), then advected upwind with
+/// the node's velocity (the mean of the faces on either side; zero on a wall) by the same convex
+/// weights as the centres. Zero where the mean solid fraction around the node is below
+/// `reset_below`.
+fn advance_node_shear(
+    grid: &MacGrid,
+    flow: &Flow,
+    b: &BField,
+    solid: &Array2<f64>,
+    dt: f64,
+    reset_below: f64,
+) -> Array2<f64> {
+    let (nx, ny) = (grid.nx, grid.ny);
+    let periodic = grid.north(ny - 1).is_some();
+    let rows = if periodic { ny } else { ny + 1 };
+    let (mut dudx, mut dvdy) = (grid.zeros(), grid.zeros());
+    for j in 0..ny {
+        for i in 0..nx {
+            let l = velocity_gradient(grid, flow, i, j);
+            dudx[[i, j]] = l[0][0];
+            dvdy[[i, j]] = l[1][1];
+        }
+    }
+    let mut stretched = Array2::zeros((nx, ny + 1));
+    let mut vel = Array2::from_elem((nx, ny + 1), (0.0, 0.0));
+    for j in 0..rows {
+        for i in 0..nx {
+            let Some(bn) = b.at_node(grid, i, j) else {
+                continue;
+            };
+            if grid.node_mean(solid, i, j) < reset_below {
+                continue;
+            }
+            let (dudy, dvdx) = node_shear_rates(grid, flow, i, j);
+            let l = [
+                [grid.node_mean(&dudx, i, j), dudy],
+                [dvdx, grid.node_mean(&dvdy, i, j)],
+            ];
+            stretched[[i, j]] = bn.push_forward(cayley(l, dt)).xy;
+            let below = if j > 0 { Some(j - 1) } else { grid.south(0) };
+            let on_wall = !periodic && (j == 0 || j == ny);
+            if !on_wall {
+                let (a, bl) = (j % ny, below.expect("an inner node has a row below"));
+                vel[[i, j]] = (
+                    0.5 * (flow.u[[i, a]] + flow.u[[i, bl]]),
+                    0.5 * (flow.v[[grid.west(i), a]] + flow.v[[i, a]]),
+                );
+            }
+        }
+    }
+    if periodic {
+        for i in 0..nx {
+            stretched[[i, ny]] = stretched[[i, 0]];
+        }
+    }
+    let mut out = Array2::zeros((nx, ny + 1));
+    for j in 0..rows {
+        for i in 0..nx {
+            if grid.node_mean(solid, i, j) < reset_below {
+                continue;
+            }
+            let (un, vn) = vel[[i, j]];
+            let (cx, cy) = (un * dt / grid.dx, vn * dt / grid.dy);
+            let ix = if cx >= 0.0 {
+                grid.west(i)
+            } else {
+                grid.east(i)
+            };
+            let jy = match (cy >= 0.0, periodic) {
+                (true, true) => (j + ny - 1) % ny,
+                (false, true) => (j + 1) % ny,
+                (true, false) => j.saturating_sub(1),
+                (false, false) => (j + 1).min(ny),
+            };
+            let (wx, wy) = (cx.abs().min(1.0), cy.abs().min(1.0));
+            let w0 = (1.0 - wx - wy).max(0.0);
+            out[[i, j]] =
+                (w0 * stretched[[i, j]] + wx * stretched[[ix, j]] + wy * stretched[[i, jy]])
+                    / (w0 + wx + wy);
+        }
+    }
+    if periodic {
+        for i in 0..nx {
+            out[[i, ny]] = out[[i, 0]];
+        }
+    }
+    out
 }
 
 /// Solid fraction from which a cell counts as solid interior, for the band treatment and the
@@ -323,6 +419,74 @@ pub fn extrapolate_band(
     for ((i, j), &k) in known.indexed_iter() {
         if !k {
             b.set(i, j, Sym2::IDENTITY);
+        }
+    }
+    if let Some(node) = b.node_xy.as_mut() {
+        extrapolate_node_band(grid, node, solid, reset_below, passes);
+        b.sync_centres(grid);
+    }
+}
+
+/// `extrapolate_band` for the shear at the nodes, by the mean solid fraction around each node.
+fn extrapolate_node_band(
+    grid: &MacGrid,
+    node: &mut Array2<f64>,
+    solid: &Array2<f64>,
+    reset_below: f64,
+    passes: usize,
+) {
+    let (nx, ny) = (grid.nx, grid.ny);
+    let periodic = grid.north(ny - 1).is_some();
+    let rows = if periodic { ny } else { ny + 1 };
+    let s = Array2::from_shape_fn((nx, ny + 1), |(i, j)| grid.node_mean(solid, i, j));
+    let mut known = s.mapv(|v| v >= INTERIOR);
+    let row = |j: usize, d: i64| -> Option<usize> {
+        let k = j as i64 + d;
+        if periodic {
+            Some(k.rem_euclid(ny as i64) as usize)
+        } else {
+            (0..=ny as i64).contains(&k).then_some(k as usize)
+        }
+    };
+    for _ in 0..passes {
+        let mut updates = Vec::new();
+        for j in 0..rows {
+            for i in 0..nx {
+                if known[[i, j]] || s[[i, j]] < reset_below {
+                    continue;
+                }
+                let (mut sum, mut n) = (0.0, 0.0);
+                for jj in [row(j, -1), Some(j), row(j, 1)].into_iter().flatten() {
+                    for ii in [grid.west(i), i, grid.east(i)] {
+                        if known[[ii, jj]] && (ii, jj) != (i, j) {
+                            sum += node[[ii, jj]];
+                            n += 1.0;
+                        }
+                    }
+                }
+                if n > 0.0 {
+                    updates.push((i, j, sum / n));
+                }
+            }
+        }
+        if updates.is_empty() {
+            break;
+        }
+        for (i, j, v) in updates {
+            node[[i, j]] = v;
+            known[[i, j]] = true;
+        }
+    }
+    for j in 0..rows {
+        for i in 0..nx {
+            if !known[[i, j]] {
+                node[[i, j]] = 0.0;
+            }
+        }
+    }
+    if periodic {
+        for i in 0..nx {
+            node[[i, ny]] = node[[i, 0]];
         }
     }
 }
@@ -424,5 +588,55 @@ mod tests {
             .zip(b.yy.iter())
             .zip(b.xy.iter())
             .all(|((a, c), x)| a * c - x * x > 0.0 && *a > 0.0));
+    }
+
+    #[test]
+    fn shear_at_the_nodes_resists_the_mode_that_the_centres_miss() {
+        // u alternating from one row of faces to the next: its du/dy averaged to the centres is
+        // zero, so B stored at the centres never strains and the solid gives no force against it.
+        let g = MacGrid::new(8, 8, 1.0, 1.0, YBoundary::Periodic);
+        let solid = g.filled(1.0);
+        let mut u = g.zeros();
+        for ((_, j), x) in u.indexed_iter_mut() {
+            *x = if j % 2 == 0 { 1e-3 } else { -1e-3 };
+        }
+        let flow = Flow {
+            u,
+            v: g.zeros(),
+            p: g.zeros(),
+        };
+        let model = crate::physics::solid::Constitutive::neo_hookean(1.0);
+        for j in 0..g.ny {
+            for i in 0..g.nx {
+                assert_eq!(velocity_gradient(&g, &flow, i, j)[0][1], 0.0);
+                assert!((node_shear_rates(&g, &flow, i, j).0.abs() - 2e-3 / g.dy).abs() < 1e-15);
+            }
+        }
+        let force_against = |b: &BField| {
+            let (fu, _) = crate::physics::solid::elastic_force(&g, &model, &solid, b);
+            (
+                fu.iter().map(|f| f.abs()).fold(0.0, f64::max),
+                (&fu * &flow.u).sum(),
+            )
+        };
+        let mut centred = BField {
+            node_xy: None,
+            ..BField::identity(&g)
+        };
+        advance_b(&g, &flow, &mut centred, &solid, 0.1, 0.01);
+        assert_eq!(force_against(&centred).0, 0.0);
+        let mut staggered = BField::identity(&g);
+        advance_b(&g, &flow, &mut staggered, &solid, 0.1, 0.01);
+        let (largest, power) = force_against(&staggered);
+        // Each node strains by dt du/dy = 0.1 x 2e-3 / dy; the force, G d(B_xy)/dy, opposes u.
+        let expected = 2.0 * 0.1 * 2e-3 / (g.dy * g.dy);
+        assert!(
+            (largest - expected).abs() < 1e-9 * expected,
+            "{largest} vs {expected}"
+        );
+        assert!(power < 0.0);
+        // Periodic in y: the last row of nodes repeats the first.
+        let n = staggered.node_xy.as_ref().unwrap();
+        assert!((0..g.nx).all(|i| n[[i, g.ny]] == n[[i, 0]]));
     }
 }
