@@ -42,7 +42,8 @@ enum Command {
     },
     /// Run verification cases against exact or published references (all when none is named).
     Verify {
-        /// Cases to run: poiseuille, lubrication, rigid-cylinder.
+        /// Cases to run: poiseuille, lubrication, rigid-cylinder, rigid-arrays, soft-cylinder,
+        /// soft-channel, stability (what each checks: `softbed info`).
         cases: Vec<String>,
         /// Print the results as JSON.
         #[arg(long)]
