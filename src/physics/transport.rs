@@ -8,7 +8,9 @@
 //! - B: dB/dt + u . grad B = L B + B L^T (upper convected), split as the push-forward
 //!   B <- F B F^T (symmetric positive definite by construction), then monotone first-order upwind
 //!   advection, a convex combination of neighbouring tensors (so SPD is kept), projected back to
-//!   det B = 1 (B / sqrt(det B)), which the incompressible solid keeps exactly. F is the Cayley
+//!   det B = 1 (B / sqrt(det B)), which the incompressible solid keeps exactly. Where B_xy lives at
+//!   the nodes (`BField::node_xy`), it gets the same two steps there, with the node's compact shear
+//!   rate and velocity, and det B = 1 is then restored at the centres by scaling B_xx and B_yy. F is the Cayley
 //!   (midpoint) step F = (I - dt L / 2)^-1 (I + dt L / 2): second order, and det F = 1 exactly when
 //!   tr L = 0, so det B stays 1 in a divergence-free cell. (F = I + dt L would multiply det B by
 //!   1 + dt^2 omega^2 per step in a rotating cell.)
