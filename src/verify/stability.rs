@@ -200,7 +200,9 @@ pub fn run(session: &Session, level: Level) -> Result<Vec<Check>> {
             let same = back.step == state.step
                 && back.phi == state.phi
                 && back.flow.u == state.flow.u
-                && back.b.xx == state.b.xx;
+                && back.b.xx == state.b.xx
+                && back.b.xy == state.b.xy
+                && back.b.node_xy == state.b.node_xy;
             (
                 same,
                 format!(
