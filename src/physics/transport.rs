@@ -16,7 +16,7 @@
 //!   1 + dt^2 omega^2 per step in a rotating cell.)
 
 use super::solid::{BField, Sym2};
-use crate::grid::MacGrid;
+use crate::grid::{MacGrid, YBoundary};
 use crate::physics::stokes::Flow;
 use ndarray::Array2;
 
@@ -275,7 +275,7 @@ fn advance_node_shear(
     reset_below: f64,
 ) -> Array2<f64> {
     let (nx, ny) = (grid.nx, grid.ny);
-    let periodic = grid.north(ny - 1).is_some();
+    let periodic = grid.y_boundary == YBoundary::Periodic;
     let rows = if periodic { ny } else { ny + 1 };
     let (mut dudx, mut dvdy) = (grid.zeros(), grid.zeros());
     for j in 0..ny {
@@ -438,7 +438,7 @@ fn extrapolate_node_band(
     passes: usize,
 ) {
     let (nx, ny) = (grid.nx, grid.ny);
-    let periodic = grid.north(ny - 1).is_some();
+    let periodic = grid.y_boundary == YBoundary::Periodic;
     let rows = if periodic { ny } else { ny + 1 };
     let s = Array2::from_shape_fn((nx, ny + 1), |(i, j)| grid.node_mean(solid, i, j));
     let mut known = s.mapv(|v| v >= INTERIOR);
