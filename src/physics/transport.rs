@@ -157,13 +157,19 @@ pub fn node_shear_rates(grid: &MacGrid, flow: &Flow, i: usize, j: usize) -> (f64
     (dudy, dvdx)
 }
 
+/// du/dx and dv/dy at the centre of cell (i, j): compact differences of its own faces.
+fn normal_rates(grid: &MacGrid, flow: &Flow, i: usize, j: usize) -> (f64, f64) {
+    let vn = grid.north(j).map_or(0.0, |jn| flow.v[[i, jn]]);
+    (
+        (flow.u[[grid.east(i), j]] - flow.u[[i, j]]) / grid.dx,
+        (vn - flow.v[[i, j]]) / grid.dy,
+    )
+}
+
 /// Velocity gradient L = grad u (L_ij = du_i/dx_j) at the centre of cell (i, j).
 pub fn velocity_gradient(grid: &MacGrid, flow: &Flow, i: usize, j: usize) -> [[f64; 2]; 2] {
-    let (dx, dy) = (grid.dx, grid.dy);
     let ie = grid.east(i);
-    let vn = |i: usize| grid.north(j).map_or(0.0, |jn| flow.v[[i, jn]]);
-    let dudx = (flow.u[[ie, j]] - flow.u[[i, j]]) / dx;
-    let dvdy = (vn(i) - flow.v[[i, j]]) / dy;
+    let (dudx, dvdy) = normal_rates(grid, flow, i, j);
     let corners =
         [(i, j), (ie, j), (i, j + 1), (ie, j + 1)].map(|(a, b)| node_shear_rates(grid, flow, a, b));
     let dudy = 0.25 * corners.iter().map(|c| c.0).sum::<f64>();
@@ -260,6 +266,24 @@ pub fn advance_b(
     }
 }
 
+/// The rows of nodes that hold their own values: 0..=ny between walls, 0..ny when y is periodic
+/// (row ny is row 0 again).
+fn node_rows(grid: &MacGrid) -> usize {
+    match grid.y_boundary {
+        YBoundary::Periodic => grid.ny,
+        YBoundary::Walls => grid.ny + 1,
+    }
+}
+
+/// Copies node row 0 to row ny when y is periodic (they are the same nodes).
+fn repeat_first_node_row(grid: &MacGrid, a: &mut Array2<f64>) {
+    if grid.y_boundary == YBoundary::Periodic {
+        for i in 0..grid.nx {
+            a[[i, grid.ny]] = a[[i, 0]];
+        }
+    }
+}
+
 /// The shear component at the nodes after one step: B at each node (its own shear, the normal
 /// components of the cells around it) pushed forward by the Cayley step of the node's velocity
 /// gradient (compact shear rates, normal rates averaged from the cells), then advected upwind with
@@ -276,25 +300,21 @@ fn advance_node_shear(
 ) -> Array2<f64> {
     let (nx, ny) = (grid.nx, grid.ny);
     let periodic = grid.y_boundary == YBoundary::Periodic;
-    let rows = if periodic { ny } else { ny + 1 };
+    let rows = node_rows(grid);
     let (mut dudx, mut dvdy) = (grid.zeros(), grid.zeros());
-    for j in 0..ny {
-        for i in 0..nx {
-            let l = velocity_gradient(grid, flow, i, j);
-            dudx[[i, j]] = l[0][0];
-            dvdy[[i, j]] = l[1][1];
-        }
+    for ((i, j), v) in dudx.indexed_iter_mut() {
+        (*v, dvdy[[i, j]]) = normal_rates(grid, flow, i, j);
     }
     let mut stretched = Array2::zeros((nx, ny + 1));
     let mut vel = Array2::from_elem((nx, ny + 1), (0.0, 0.0));
     for j in 0..rows {
         for i in 0..nx {
-            let Some(bn) = b.at_node(grid, i, j) else {
-                continue;
-            };
             if grid.node_mean(solid, i, j) < reset_below {
                 continue;
             }
+            let bn = b
+                .at_node(grid, i, j)
+                .expect("called only with the shear at the nodes");
             let (dudy, dvdx) = node_shear_rates(grid, flow, i, j);
             let l = [
                 [grid.node_mean(&dudx, i, j), dudy],
@@ -312,11 +332,7 @@ fn advance_node_shear(
             }
         }
     }
-    if periodic {
-        for i in 0..nx {
-            stretched[[i, ny]] = stretched[[i, 0]];
-        }
-    }
+    repeat_first_node_row(grid, &mut stretched);
     let mut out = Array2::zeros((nx, ny + 1));
     for j in 0..rows {
         for i in 0..nx {
@@ -343,11 +359,7 @@ fn advance_node_shear(
                     / (w0 + wx + wy);
         }
     }
-    if periodic {
-        for i in 0..nx {
-            out[[i, ny]] = out[[i, 0]];
-        }
-    }
+    repeat_first_node_row(grid, &mut out);
     out
 }
 
@@ -439,7 +451,7 @@ fn extrapolate_node_band(
 ) {
     let (nx, ny) = (grid.nx, grid.ny);
     let periodic = grid.y_boundary == YBoundary::Periodic;
-    let rows = if periodic { ny } else { ny + 1 };
+    let rows = node_rows(grid);
     let s = Array2::from_shape_fn((nx, ny + 1), |(i, j)| grid.node_mean(solid, i, j));
     let mut known = s.mapv(|v| v >= INTERIOR);
     let row = |j: usize, d: i64| -> Option<usize> {
@@ -486,11 +498,7 @@ fn extrapolate_node_band(
             }
         }
     }
-    if periodic {
-        for i in 0..nx {
-            node[[i, ny]] = node[[i, 0]];
-        }
-    }
+    repeat_first_node_row(grid, node);
 }
 
 #[cfg(test)]
