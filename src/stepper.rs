@@ -283,10 +283,7 @@ pub fn run(
         },
         phi: phi0,
         b: match map0 {
-            Some(_) => BField {
-                node_xy: None,
-                ..BField::identity(&grid)
-            },
+            Some(_) => BField::identity_centred(&grid),
             None => BField::identity(&grid),
         },
         map: map0,

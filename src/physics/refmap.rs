@@ -144,11 +144,7 @@ impl ReferenceMap {
     /// B = F F^T from F^-1 = I - grad d, scaled to det B = 1, where the solid fraction is positive;
     /// I elsewhere. Err names the cell where grad xi is singular or inverted.
     pub fn left_cauchy_green(&self, grid: &MacGrid, solid: &Array2<f64>) -> Result<BField, String> {
-        // The shear at the centres: B comes from the map's gradient there.
-        let mut b = BField {
-            node_xy: None,
-            ..BField::identity(grid)
-        };
+        let mut b = BField::identity_centred(grid);
         for ((i, j), &s) in solid.indexed_iter() {
             if s <= 0.0 || !self.defined(i, j) {
                 continue;

@@ -151,6 +151,13 @@ impl BField {
             node_xy: Some(Array2::zeros((grid.nx, grid.ny + 1))),
         }
     }
+    /// B = I, with the shear at the centres (the reference map derives B there).
+    pub fn identity_centred(grid: &MacGrid) -> Self {
+        BField {
+            node_xy: None,
+            ..BField::identity(grid)
+        }
+    }
     pub fn at(&self, i: usize, j: usize) -> Sym2 {
         Sym2 {
             xx: self.xx[[i, j]],

@@ -629,10 +629,7 @@ mod tests {
                 (&fu * &flow.u).sum(),
             )
         };
-        let mut centred = BField {
-            node_xy: None,
-            ..BField::identity(&g)
-        };
+        let mut centred = BField::identity_centred(&g);
         advance_b(&g, &flow, &mut centred, &solid, 0.1, 0.01);
         assert_eq!(force_against(&centred).0, 0.0);
         let mut staggered = BField::identity(&g);
