@@ -327,6 +327,7 @@ impl stepper::Observer for RunObserver {
                 &self.scene_toml,
                 &self.history,
             )?;
+            write_history(&self.out, &self.history)?;
         }
         Ok(())
     }
@@ -348,6 +349,7 @@ impl stepper::Observer for RunObserver {
             .cloned()
             .collect();
         write_checkpoint(&path, state, grid, &self.scene_toml, &upto)?;
+        write_history(&self.out, &upto)?;
         eprintln!(
             "the last good state (step {}, t = {:.4e}) is in {}",
             state.step,
@@ -356,6 +358,12 @@ impl stepper::Observer for RunObserver {
         );
         Ok(())
     }
+}
+
+/// Writes `out/history.csv` (atomically): at every checkpoint, on failure and at the end.
+fn write_history(out: &Path, rows: &[HistoryRow]) -> Result<()> {
+    let path = out.join("history.csv");
+    io::write_atomic(&path, &io::csv_bytes(rows, Some(HISTORY_COLUMNS), &path)?)
 }
 
 /// The columns of history.csv: HistoryRow's fields, in order.
@@ -662,11 +670,7 @@ fn write_outputs(
         format!("# PETSc options in force for this run\n{effective}").as_bytes(),
     )?;
     if let Outcome::Soft(sol) = result {
-        let path = out.join("history.csv");
-        io::write_atomic(
-            &path,
-            &io::csv_bytes(&sol.history, Some(HISTORY_COLUMNS), &path)?,
-        )?;
+        write_history(out, &sol.history)?;
         write_checkpoint(
             &out.join("checkpoint.json"),
             &sol.state,
