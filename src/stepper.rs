@@ -8,13 +8,20 @@
 //!    with `fluid.inertia` the mass term rho/dt is added the same way (rho/dt (u^{n+1} - u^n));
 //! 3. one implicit Stokes-type solve through the options-file solver, from u^n as initial guess;
 //!    each cylinder's rigid core (radius core_radius_fraction R) is held by the sharp immersed boundary;
-//! 4. B <- F B F^T with F = I + dt grad u^{n+1}, then B and phi are advected by u^{n+1}.
+//! 4. B <- F B F^T with F = I + dt grad u^{n+1}, then B is advected by u^{n+1} and phi by u^{n+1}
+//!    with the interface band moving with the solid (`solid.interface_velocity`,
+//!    src/physics/interface.rs).
 //!
-//! dt "auto" = min(mu / G, cfl min(dx, dy) / u_solid), at most 1.5 x the previous step. A failed
-//! solve, a NaN or a B that is no longer positive definite restores the step's starting state and
-//! retries with dt / 4, at most four times and never below 1e-6 of the largest step; then the run
-//! stops, keeping a checkpoint of the last good state. Steady: the relative change of q over a window of 2 mu / G below `steady_tol` in two
-//! consecutive windows, and the solid speed below steady_tol times the mean interstitial speed.
+//! dt "auto" = min(mu / G, cfl h / u_interface, h / u_trace), at most 1.5 x the previous step,
+//! where u_interface and u_trace are the largest face speeds, of the velocity that carries phi,
+//! next to cells with at least `transport::INTERFACE_SOLID` of solid and next to cells with a
+//! trace of it (down to `transport::COURANT_TRACE`): the interface moves less than cfl cells per
+//! step, where THINC is bounded, and a trace less than one. A failed solve, a NaN or a B that is
+//! no longer positive definite restores the step's starting state and retries with dt / 4, at
+//! most four times and never below 1e-6 of the largest step; then the run stops, keeping a
+//! checkpoint of the last good state. Steady: the relative change of q over a window of 2 mu / G
+//! below `steady_tol` in two consecutive windows, and the solid speed below steady_tol times the
+//! mean interstitial speed.
 
 use crate::analysis::{self, FlowMeasures};
 use crate::error::{Error, Result};
@@ -23,12 +30,13 @@ use crate::grid::MacGrid;
 use crate::petsc::{
     Partition, SaddlePointSolver, SaddlePointSystem, Session, SolveReport, SolverSetup, SparseRows,
 };
+use crate::physics::interface;
 use crate::physics::refmap::{self, ReferenceMap};
 use crate::physics::rigid::RigidBodies;
 use crate::physics::solid::{elastic_force, BField, Constitutive};
 use crate::physics::stokes::{self, Flow, Layout};
 use crate::physics::transport;
-use crate::scene::{BandTreatment, Scene, TimeStep};
+use crate::scene::{BandTreatment, InterfaceVelocity, Scene, TimeStep};
 use ndarray::Array2;
 use std::time::Instant;
 
@@ -159,26 +167,64 @@ fn b_diagnostics(
     }
 }
 
-/// Largest speed at the centres of solid-interior cells, and the largest face speed
-/// next to any cell with solid in it (it bounds the interface displacement per step).
-fn solid_speeds(grid: &MacGrid, flow: &Flow, solid: &Array2<f64>) -> (f64, f64) {
-    let (mut body, mut near) = (0.0f64, 0.0f64);
+/// The velocity that carries phi (`solid.interface_velocity`).
+fn phi_carrier(scene: &Scene, grid: &MacGrid, flow: &Flow, solid: &Array2<f64>) -> Flow {
+    match scene.solid.interface_velocity {
+        InterfaceVelocity::Solid => interface::interface_velocity(grid, flow, solid),
+        InterfaceVelocity::Mixture => flow.clone(),
+    }
+}
+
+/// The speeds that bound dt.
+struct Speeds {
+    /// Largest speed at the centres of solid-interior cells.
+    body: f64,
+    /// Largest face speed next to a cell with at least `transport::INTERFACE_SOLID` of solid.
+    interface: f64,
+    /// Largest face speed next to a cell with a trace of solid (`transport::COURANT_TRACE` up to
+    /// `INTERFACE_SOLID`).
+    trace: f64,
+}
+
+fn speeds(grid: &MacGrid, flow: &Flow, solid: &Array2<f64>) -> Speeds {
+    let mut out = Speeds {
+        body: 0.0,
+        interface: 0.0,
+        trace: 0.0,
+    };
     for j in 0..grid.ny {
         for i in 0..grid.nx {
             let s = solid[[i, j]];
-            if s <= 1e-9 {
+            if s <= transport::COURANT_TRACE {
                 continue;
             }
             let vn = grid.north(j).map_or(0.0, |jn| flow.v[[i, jn]]);
             let (ue, uw, vs) = (flow.u[[grid.east(i), j]], flow.u[[i, j]], flow.v[[i, j]]);
-            near = near.max(ue.abs()).max(uw.abs()).max(vs.abs()).max(vn.abs());
+            let face = ue.abs().max(uw.abs()).max(vs.abs()).max(vn.abs());
+            if s >= transport::INTERFACE_SOLID {
+                out.interface = out.interface.max(face);
+            } else {
+                out.trace = out.trace.max(face);
+            }
             if s >= transport::INTERIOR {
                 let (uc, vc) = flow.centre_velocity(grid, i, j);
-                body = body.max(uc.hypot(vc));
+                out.body = out.body.max(uc.hypot(vc));
             }
         }
     }
-    (body, near)
+    out
+}
+
+/// The largest dt for which the interface moves at most `courant` cells and a trace at most one.
+fn motion_limit(speeds: &Speeds, h: f64, courant: f64) -> f64 {
+    let limit = |speed: f64, c: f64| {
+        if speed > 0.0 {
+            c * h / speed
+        } else {
+            f64::INFINITY
+        }
+    };
+    limit(speeds.interface, courant).min(limit(speeds.trace, 1.0))
 }
 
 /// Velocity rows of A x for x = (u, v, p = 0), for the rows `rows` holds (from global row `first_row`), zero elsewhere, in unknown order.
@@ -395,7 +441,17 @@ pub fn run(
         let t_out = Instant::now();
         let solid = state.phi.mapv(|p| 1.0 - p);
         let measures = analysis::measure(&grid, &state.flow, &state.phi);
-        let (body_speed, near_speed) = solid_speeds(&grid, &state.flow, &solid);
+        let body_speed = speeds(&grid, &state.flow, &solid).body;
+        // The interface moves with the velocity that carries phi (the map's: the mixture's).
+        let moving = if state.map.is_some() {
+            speeds(&grid, &state.flow, &solid)
+        } else {
+            speeds(
+                &grid,
+                &phi_carrier(scene, &grid, &state.flow, &solid),
+                &solid,
+            )
+        };
         let (min_eig, dmin, dmax, energy) =
             b_diagnostics(&state.b, &solid, &model, grid.dx * grid.dy);
         let row = HistoryRow {
@@ -412,15 +468,11 @@ pub fn run(
         };
         // Next dt, before the observer sees the state, so that a checkpoint carries it.
         if scene.time.dt == TimeStep::Auto {
-            let by_motion = if near_speed > 0.0 {
-                scene.time.cfl * h / near_speed
-            } else {
-                f64::INFINITY
-            };
+            let by_motion = motion_limit(&moving, h, scene.time.cfl);
             state.dt = dt_max.min(by_motion).min(1.5 * state.dt);
         } else {
             state.dt = dt_max
-                .min(0.45 * h / near_speed.max(f64::MIN_POSITIVE))
+                .min(motion_limit(&moving, h, 0.45))
                 .min(if attempt > 0 { state.dt * 2.0 } else { dt_max });
         }
         observer.step(&row, &state, &grid, max_time)?;
@@ -598,7 +650,15 @@ fn advance<'s>(
         let mut b = state.b.clone();
         transport::advance_b(grid, &flow, &mut b, &solid, dt, scene.solid.b_reset_below);
         let mut phi = state.phi.clone();
-        transport::advect_phi(grid, &flow, &mut phi, dt, 2.0, state.step.is_multiple_of(2));
+        let carrier = phi_carrier(scene, grid, &flow, &solid);
+        transport::advect_phi(
+            grid,
+            &carrier,
+            &mut phi,
+            dt,
+            2.0,
+            state.step.is_multiple_of(2),
+        );
         let new_solid = phi.mapv(|p| 1.0 - p);
         if scene.solid.band == BandTreatment::Extrapolate {
             transport::extrapolate_band(grid, &mut b, &new_solid, scene.solid.b_reset_below, 3);

@@ -258,3 +258,51 @@ fn the_soft_bed_recipe_gives_the_answer_of_the_default_one() {
         "{fgmres:e} vs {bcgs:e}"
     );
 }
+
+/// Relative range of q over the rows with t >= from.
+fn q_range(sol: &stepper::SoftSolution, from: f64) -> f64 {
+    let q: Vec<f64> = sol
+        .history
+        .iter()
+        .filter(|h| h.t >= from)
+        .map(|h| h.darcy_flux)
+        .collect();
+    let (lo, hi) = q
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &x| {
+            (lo.min(x), hi.max(x))
+        });
+    (hi - lo) / hi
+}
+
+#[test]
+fn the_band_moving_with_the_solid_keeps_the_flux_where_the_sliding_fluid_wears_it_away() {
+    // beta = 1 at 34 cells per D to G t / mu = 200. Carried by the mixture velocity, the band is
+    // dragged along the surface by the fluid sliding past it, and after t ~ 110 the solid yields
+    // (q falls by 9%). Carried with the solid, q stays within 1% from t = 40 on (the rigid limit
+    // of the soft channel, at a like resolution, is 1% off: the drift is below the interface's
+    // own error), and the solid's area is kept.
+    let run = |carrier: &str| {
+        run_soft(&soft_cylinder(&[
+            "drive.pressure_drop=1",
+            "time.max_time=200",
+            "output.vtk=false",
+            &format!("solid.interface_velocity=\"{carrier}\""),
+        ]))
+    };
+    let solid = run("solid");
+    let mixture = run("mixture");
+    let held = q_range(&solid, 40.0);
+    let worn = q_range(&mixture, 40.0);
+    assert!(held < 0.01, "solid carrier: q range {held}");
+    assert!(worn > 0.05, "mixture carrier: q range {worn}");
+    let a0 = softbed::geometry::solid_fraction(
+        &solid.grid,
+        &soft_cylinder(&[]).cylinders,
+        softbed::geometry::Stagger::Cell,
+    )
+    .sum();
+    let a = solid.state.phi.iter().map(|p| 1.0 - p).sum::<f64>();
+    // Conservative up to the clipped overshoots of traces of solid (transport::COURANT_TRACE).
+    assert!((a - a0).abs() < 1e-6 * a0, "solid area {a} at first {a0}");
+}

@@ -20,6 +20,18 @@ use crate::grid::{MacGrid, YBoundary};
 use crate::physics::stokes::Flow;
 use ndarray::Array2;
 
+/// A phase fraction within this of 0 or 1 counts as pure: THINC leaves such cells to upwind.
+pub const TRACE: f64 = 1e-10;
+
+/// Cells with at least this much solid are the interface proper: they move with the solid
+/// (`interface`) and keep the Courant number below `time.cfl` (`stepper`), where THINC is bounded.
+pub const INTERFACE_SOLID: f64 = 1e-3;
+
+/// Cells with more solid than this but less than `INTERFACE_SOLID` hold a trace: they keep the
+/// Courant number below 1 (`stepper`). Where it exceeds 1/2 the flux falls back to upwind, whose
+/// overshoot (clipped) is of the size of the trace. Cells with less do not bound dt.
+pub const COURANT_TRACE: f64 = 1e-6;
+
 /// ln cosh x without overflow.
 fn ln_cosh(x: f64) -> f64 {
     let a = x.abs();
@@ -28,12 +40,12 @@ fn ln_cosh(x: f64) -> f64 {
 
 /// Volume (in units of the cell) that leaves a cell through its downstream face when the fraction
 /// `courant` (0..1) of the cell is swept, given the cell's upstream neighbour, itself and its
-/// downstream neighbour. THINC where the cell is an interface cell between monotone neighbours,
-/// upwind otherwise.
+/// downstream neighbour. THINC where the cell is an interface cell between monotone neighbours
+/// and the Courant number is at most 1/2, upwind otherwise (beyond 1/2 THINC's outflow, capped at
+/// the cell's content, would leave an overshoot of the size of the cell).
 pub fn thinc_flux(up: f64, centre: f64, down: f64, courant: f64, beta: f64) -> f64 {
-    const EPS: f64 = 1e-10;
     let monotone = (down - centre) * (centre - up) > 0.0;
-    if !(monotone && centre > EPS && centre < 1.0 - EPS) {
+    if !(monotone && centre > TRACE && centre < 1.0 - TRACE && courant <= 0.5) {
         return centre * courant;
     }
     let (lo, hi) = (up.min(down), up.max(down));

@@ -111,6 +111,18 @@ pub struct Solid {
     /// displacement from the rest shape is transported instead, and phi and B are derived from it
     /// (src/physics/refmap.rs).
     pub band: BandTreatment,
+    /// The velocity that carries phi: "mixture" (default), the mixture velocity itself, with which
+    /// the fluid sliding past the interface band drags solid along the surface; "solid", the
+    /// mixture velocity with the band moving with the solid it bounds (src/physics/interface.rs).
+    /// Not used by band = "reference-map", which derives phi from the transported map.
+    pub interface_velocity: InterfaceVelocity,
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum InterfaceVelocity {
+    Solid,
+    Mixture,
 }
 
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
@@ -226,7 +238,8 @@ impl<'de> Deserialize<'de> for MaxTime {
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct Time {
-    /// "auto": dt = min(mu / G, cfl dx / (solid speed)), growing by at most 1.5 per step.
+    /// "auto": dt = min(mu / G, cfl dx / (interface speed), dx / (speed of traces of solid)),
+    /// growing by at most 1.5 per step (src/stepper.rs).
     pub dt: TimeStep,
     /// Hard stop (a time, or "N mu/G"); a run that reaches it is reported as not steady.
     pub max_time: MaxTime,
@@ -294,6 +307,7 @@ impl Default for Solid {
             core_radius_fraction: 0.5,
             b_reset_below: 0.1,
             band: BandTreatment::Extrapolate,
+            interface_velocity: InterfaceVelocity::Mixture,
         }
     }
 }

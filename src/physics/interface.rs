@@ -1,0 +1,292 @@
+//! The velocity that moves the interface.
+//!
+//! In the one-continuum model phi is carried by the mixture velocity. On the grid the interface is
+//! a band a few cells wide across which that velocity rises from the solid's to the fluid's, so the
+//! band's share of solid is dragged along the surface by the fluid sliding past it, and a solid at
+//! rest is slowly carried downstream: its shape keeps changing and q never settles. Here the band
+//! moves with the solid instead: the mixture's streamfunction psi (at the nodes, u = d psi/dy,
+//! v = -d psi/dx) is kept on nodes whose four cells are solid interior and extended outward, one
+//! ring of nodes per pass, by the mean of the already known neighbours; the carrier's
+//! streamfunction is psi + w (psi_solid - psi), with w = 1 where the node's cells hold solid
+//! (at least `FULL_SOLID`), falling to 0 where they hold a trace or none, and over the last
+//! `TAPER_LEVELS` rings of the extension. The velocity added, the curl of w (psi_solid - psi), is
+//! exactly divergence-free on the MAC grid, so the conservative phi transport stays conservative;
+//! it is zero in the solid interior and wherever no solid is near.
+
+use crate::grid::{MacGrid, YBoundary};
+use crate::physics::stokes::Flow;
+use crate::physics::transport::{COURANT_TRACE, INTERFACE_SOLID, INTERIOR};
+use ndarray::Array2;
+
+/// The solid's velocity carries a node in full where its cells hold at least `INTERFACE_SOLID` of
+/// solid, not at all where they hold at most `COURANT_TRACE`, and log-linearly in between: in a
+/// narrow pore, where the bands of two bodies meet, the flux through the pore then passes where
+/// there is almost no solid to carry.
+const FULL_SOLID: f64 = INTERFACE_SOLID;
+/// Rings of nodes (from the solid interior) over which the solid's streamfunction is extended at
+/// full weight (a THINC band, from solid fraction 0.99 down to 1e-6, is four to five cells wide).
+const SOLID_LEVELS: usize = 6;
+/// Rings over which the weight then falls linearly to zero, so that the added velocity stays of
+/// the size of the slip across the band wherever the extension ends (a fragment with no interior).
+const TAPER_LEVELS: usize = 4;
+
+/// Weight of the solid's velocity at a node whose cells hold at most `most` solid.
+fn solid_weight(most: f64) -> f64 {
+    if most <= COURANT_TRACE {
+        0.0
+    } else {
+        ((most / COURANT_TRACE).log10() / (FULL_SOLID / COURANT_TRACE).log10()).min(1.0)
+    }
+}
+
+/// A node's neighbour (di, dj in -1..=1): its stored index and the amount psi gains on the way
+/// across a periodic seam; None beyond a wall.
+struct Lift {
+    nx: usize,
+    ny: usize,
+    periodic_y: bool,
+    /// psi(i + nx, j) - psi(i, j): minus the flux across a row of y-faces.
+    x_gain: f64,
+    /// psi(i, j + ny) - psi(i, j) when y is periodic: the flux across a column of x-faces.
+    y_gain: f64,
+}
+
+impl Lift {
+    fn neighbour(&self, i: usize, j: usize, di: i64, dj: i64) -> Option<(usize, usize, f64)> {
+        let (nx, ny) = (self.nx as i64, self.ny as i64);
+        let (ii, jj) = (i as i64 + di, j as i64 + dj);
+        let mut gain = self.x_gain * ii.div_euclid(nx) as f64;
+        let jj = if self.periodic_y {
+            gain += self.y_gain * jj.div_euclid(ny) as f64;
+            jj.rem_euclid(ny)
+        } else if (0..=ny).contains(&jj) {
+            jj
+        } else {
+            return None;
+        };
+        Some((ii.rem_euclid(nx) as usize, jj as usize, gain))
+    }
+}
+
+/// Smallest and largest solid fraction of the cells around node (i, j) (two at a wall).
+fn node_range(grid: &MacGrid, solid: &Array2<f64>, i: usize, j: usize) -> (f64, f64) {
+    let above = if j < grid.ny {
+        Some(j)
+    } else {
+        grid.north(j - 1)
+    };
+    let below = if j > 0 { Some(j - 1) } else { grid.south(0) };
+    [above, below]
+        .into_iter()
+        .flatten()
+        .flat_map(|jj| [solid[[grid.west(i), jj]], solid[[i, jj]]])
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), s| {
+            (lo.min(s), hi.max(s))
+        })
+}
+
+/// The mixture flow with the interface band moving with the solid it bounds (module docs);
+/// `solid` is the solid fraction 1 - phi the band is found from. The pressure is the flow's.
+pub fn interface_velocity(grid: &MacGrid, flow: &Flow, solid: &Array2<f64>) -> Flow {
+    let (nx, ny, dx, dy) = (grid.nx, grid.ny, grid.dx, grid.dy);
+    let periodic_y = grid.y_boundary == YBoundary::Periodic;
+    let rows = if periodic_y { ny } else { ny + 1 };
+    // The mixture's streamfunction: along node row 0 from v, then up each column from u.
+    let mut psi = Array2::zeros((nx, ny + 1));
+    for i in 1..nx {
+        psi[[i, 0]] = psi[[i - 1, 0]] - flow.v[[i - 1, 0]] * dx;
+    }
+    for i in 0..nx {
+        for j in 0..ny {
+            psi[[i, j + 1]] = psi[[i, j]] + flow.u[[i, j]] * dy;
+        }
+    }
+    let lift = Lift {
+        nx,
+        ny,
+        periodic_y,
+        x_gain: -(0..nx).map(|i| flow.v[[i, 0]]).sum::<f64>() * dx,
+        y_gain: (0..ny).map(|j| flow.u[[0, j]]).sum::<f64>() * dy,
+    };
+    let range = Array2::from_shape_fn((nx, rows), |(i, j)| node_range(grid, solid, i, j));
+    let mut known = range.mapv(|(lo, _)| lo >= INTERIOR);
+    let mut weight = known.mapv(|k| if k { 1.0 } else { 0.0 });
+    let mut psi_solid = psi.clone();
+    for level in 1..=SOLID_LEVELS + TAPER_LEVELS {
+        let mut updates = Vec::new();
+        for j in 0..rows {
+            for i in 0..nx {
+                if known[[i, j]] {
+                    continue;
+                }
+                let (mut sum, mut n) = (0.0, 0.0);
+                for dj in -1..=1 {
+                    for di in -1..=1 {
+                        if let Some((ii, jj, gain)) = lift.neighbour(i, j, di, dj) {
+                            if known[[ii, jj]] && (di, dj) != (0, 0) {
+                                sum += psi_solid[[ii, jj]] - gain;
+                                n += 1.0;
+                            }
+                        }
+                    }
+                }
+                if n > 0.0 {
+                    updates.push((i, j, sum / n));
+                }
+            }
+        }
+        if updates.is_empty() {
+            break;
+        }
+        let w = if level <= SOLID_LEVELS {
+            1.0
+        } else {
+            1.0 - (level - SOLID_LEVELS) as f64 / (TAPER_LEVELS + 1) as f64
+        };
+        for (i, j, value) in updates {
+            psi_solid[[i, j]] = value;
+            known[[i, j]] = true;
+            weight[[i, j]] = w * solid_weight(range[[i, j]].1);
+        }
+    }
+    // The correction's streamfunction, zero on the walls so that they stay impermeable.
+    let mut chi = Array2::zeros((nx, ny + 1));
+    for j in 0..rows {
+        let on_wall = !periodic_y && (j == 0 || j == ny);
+        for i in 0..nx {
+            if !on_wall {
+                chi[[i, j]] = weight[[i, j]] * (psi_solid[[i, j]] - psi[[i, j]]);
+            }
+        }
+    }
+    if periodic_y {
+        for i in 0..nx {
+            chi[[i, ny]] = chi[[i, 0]];
+        }
+    }
+    let mut out = flow.clone();
+    for j in 0..ny {
+        for i in 0..nx {
+            out.u[[i, j]] += (chi[[i, j + 1]] - chi[[i, j]]) / dy;
+            if !grid.v_on_wall(j) {
+                out.v[[i, j]] -= (chi[[grid.east(i), j]] - chi[[i, j]]) / dx;
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A disc of solid at rest (solid fraction smeared over two cells) in a shear flow that slides
+    /// past it: the band's velocity.
+    fn disc_in_shear(y_boundary: YBoundary) -> (MacGrid, Flow, Array2<f64>) {
+        let g = MacGrid::new(48, 40, 1.2, 1.0, y_boundary);
+        let solid = Array2::from_shape_fn((g.nx, g.ny), |(i, j)| {
+            let r = (g.x_centre(i) - 0.6).hypot(g.y_centre(j) - 0.5);
+            (0.5 - (r - 0.25) / (2.0 * g.dx)).clamp(0.0, 1.0)
+        });
+        // The mixture velocity: zero in the interior, outside it a shear u = y - 1/2 that slides
+        // past the band, plus a uniform stream (across the periodic seams when y is periodic),
+        // from a streamfunction so that it is divergence-free.
+        let (along, across) = match y_boundary {
+            YBoundary::Walls => (0.3, 0.0),
+            YBoundary::Periodic => (0.3, 0.2),
+        };
+        let psi = |x: f64, y: f64| {
+            let r = (x - 0.6).hypot(y - 0.5);
+            let fluid = ((r - 0.25) / 0.1).clamp(0.0, 1.0);
+            fluid * (0.5 * (y - 0.5).powi(2) + along * (y - 0.5) - across * (x - 0.6))
+        };
+        let mut flow = Flow {
+            u: g.zeros(),
+            v: g.zeros(),
+            p: g.zeros(),
+        };
+        for j in 0..g.ny {
+            for i in 0..g.nx {
+                let (x, y) = (i as f64 * g.dx, j as f64 * g.dy);
+                flow.u[[i, j]] = (psi(x, y + g.dy) - psi(x, y)) / g.dy;
+                if !g.v_on_wall(j) {
+                    flow.v[[i, j]] = -(psi(x + g.dx, y) - psi(x, y)) / g.dx;
+                }
+            }
+        }
+        (g, flow, solid)
+    }
+
+    fn divergence(g: &MacGrid, f: &Flow, i: usize, j: usize) -> f64 {
+        let vn = g.north(j).map_or(0.0, |jn| f.v[[i, jn]]);
+        (f.u[[g.east(i), j]] - f.u[[i, j]]) / g.dx + (vn - f.v[[i, j]]) / g.dy
+    }
+
+    #[test]
+    fn band_moves_with_the_solid_and_the_flow_stays_divergence_free() {
+        for yb in [YBoundary::Walls, YBoundary::Periodic] {
+            let (g, flow, solid) = disc_in_shear(yb);
+            let adv = interface_velocity(&g, &flow, &solid);
+            let (mut band_before, mut band_after, mut far_change) = (0.0f64, 0.0f64, 0.0f64);
+            let mut div = 0.0f64;
+            for j in 0..g.ny {
+                for i in 0..g.nx {
+                    div = div.max(divergence(&g, &adv, i, j).abs());
+                    let s = solid[[i, j]];
+                    let (u0, v0) = flow.centre_velocity(&g, i, j);
+                    let (u1, v1) = adv.centre_velocity(&g, i, j);
+                    if s >= FULL_SOLID {
+                        band_before = band_before.max(u0.hypot(v0));
+                        band_after = band_after.max(u1.hypot(v1));
+                    }
+                    let r = (g.x_centre(i) - 0.6).hypot(g.y_centre(j) - 0.5);
+                    if r > 0.25 + 14.0 * g.dx {
+                        far_change = far_change.max((u1 - u0).hypot(v1 - v0));
+                    }
+                }
+            }
+            // Divergence-free to round-off relative to (largest speed) / dx.
+            assert!(div < 1e-12 * 0.25 / g.dx, "{yb:?}: divergence {div}");
+            // The solid is at rest: the fluid's sliding speed is gone from every cell with solid.
+            assert!(band_before > 0.01, "{yb:?}: {band_before}");
+            assert!(band_after < 1e-12, "{yb:?}: band speed {band_after}");
+            // Away from the solid the flow is the mixture's, to the bit.
+            assert_eq!(far_change, 0.0, "{yb:?}");
+        }
+    }
+
+    #[test]
+    fn a_disc_at_rest_keeps_its_shape_where_the_mixture_velocity_wears_it_away() {
+        let (g, flow, solid) = disc_in_shear(YBoundary::Walls);
+        let adv = interface_velocity(&g, &flow, &solid);
+        let phi0 = solid.mapv(|s| 1.0 - s);
+        let dt = 0.2 * g.dx / 0.8; // Courant 0.2 for the fastest fluid
+        let advance = |carrier: &Flow| {
+            let mut phi = phi0.clone();
+            for step in 0..200 {
+                crate::physics::transport::advect_phi(
+                    &g,
+                    carrier,
+                    &mut phi,
+                    dt,
+                    2.0,
+                    step % 2 == 0,
+                );
+            }
+            let change: f64 = (&phi - &phi0).iter().map(|d| d.abs()).sum();
+            (change, (phi.sum() - phi0.sum()).abs())
+        };
+        let (worn, lost_mixture) = advance(&flow);
+        let (kept, lost_solid) = advance(&adv);
+        // Both conserve phi to round-off (the carrier is divergence-free too).
+        assert!(
+            lost_mixture < 1e-9 && lost_solid < 1e-9,
+            "{lost_mixture} {lost_solid}"
+        );
+        // The mixture velocity moves solid along the surface (31 cells' worth of phi changes
+        // here); the carrier leaves the disc in place to round-off: this disc has no cell with a
+        // trace of solid (under INTERFACE_SOLID), the only ones the carrier may still move.
+        assert!(worn > 1.0, "{worn}");
+        assert!(kept < 1e-9, "kept {kept} worn {worn}");
+    }
+}
