@@ -6,7 +6,10 @@
 //! rest is slowly carried downstream: its shape keeps changing and q never settles. Here the band
 //! moves with the solid instead: the mixture's streamfunction psi (at the nodes, u = d psi/dy,
 //! v = -d psi/dx) is kept on nodes whose four cells are solid interior and extended outward, one
-//! ring of nodes per pass, by the mean of the already known neighbours; the carrier's
+//! ring of nodes per pass, by the mean of the already known neighbours. "Interior" is taken at
+//! four levels of the solid fraction (`SOURCES`, 0.96 to 0.99) and the corrections averaged: with
+//! one level, each cell crossing it switches the carrier near it at once, and q(dt) is no longer
+//! smooth (observed dt order 0.8 then 0.5 where the mixture velocity gives 1.04, 1.08). The carrier's
 //! streamfunction is psi + w (psi_solid - psi), with w = 1 where the node's cells hold solid
 //! (at least `FULL_SOLID`), falling to 0 where they hold a trace or none, and over the last
 //! `TAPER_LEVELS` rings of the extension. The velocity added, the curl of w (psi_solid - psi), is
@@ -15,7 +18,7 @@
 
 use crate::grid::{MacGrid, YBoundary};
 use crate::physics::stokes::Flow;
-use crate::physics::transport::{COURANT_TRACE, INTERFACE_SOLID, INTERIOR};
+use crate::physics::transport::{COURANT_TRACE, INTERFACE_SOLID};
 use ndarray::Array2;
 
 /// The solid's velocity carries a node in full where its cells hold at least `INTERFACE_SOLID` of
@@ -23,6 +26,11 @@ use ndarray::Array2;
 /// narrow pore, where the bands of two bodies meet, the flux through the pore then passes where
 /// there is almost no solid to carry.
 const FULL_SOLID: f64 = INTERFACE_SOLID;
+/// The solid fractions from which a node (all four of its cells) counts as solid interior, the
+/// source of the extension: the correction is the mean over these, so that a cell crossing one of
+/// them changes the carrier by a quarter only. (From 0.9 to 0.99 the inner band slides with the
+/// fluid enough for q to drift by 0.9% over 160 mu/G at beta = 1.)
+const SOURCES: [f64; 4] = [0.96, 0.97, 0.98, 0.99];
 /// Rings of nodes (from the solid interior) over which the solid's streamfunction is extended at
 /// full weight (a THINC band, from solid fraction 0.99 down to 1e-6, is four to five cells wide).
 const SOLID_LEVELS: usize = 6;
@@ -85,33 +93,21 @@ fn node_range(grid: &MacGrid, solid: &Array2<f64>, i: usize, j: usize) -> (f64, 
         })
 }
 
-/// The mixture flow with the interface band moving with the solid it bounds (module docs);
-/// `solid` is the solid fraction 1 - phi the band is found from. The pressure is the flow's.
-pub fn interface_velocity(grid: &MacGrid, flow: &Flow, solid: &Array2<f64>) -> Flow {
-    let (nx, ny, dx, dy) = (grid.nx, grid.ny, grid.dx, grid.dy);
+/// The correction's streamfunction w (psi_solid - psi) at the own node rows, with the solid's
+/// streamfunction extended from the nodes whose cells all hold at least `source` of solid.
+fn correction(
+    grid: &MacGrid,
+    psi: &Array2<f64>,
+    range: &Array2<(f64, f64)>,
+    lift: &Lift,
+    source: f64,
+) -> Array2<f64> {
+    let (nx, ny) = (grid.nx, grid.ny);
     let periodic_y = grid.y_boundary == YBoundary::Periodic;
     let rows = if periodic_y { ny } else { ny + 1 };
-    // The mixture's streamfunction: along node row 0 from v, then up each column from u.
-    let mut psi = Array2::zeros((nx, ny + 1));
-    for i in 1..nx {
-        psi[[i, 0]] = psi[[i - 1, 0]] - flow.v[[i - 1, 0]] * dx;
-    }
-    for i in 0..nx {
-        for j in 0..ny {
-            psi[[i, j + 1]] = psi[[i, j]] + flow.u[[i, j]] * dy;
-        }
-    }
-    let lift = Lift {
-        nx,
-        ny,
-        periodic_y,
-        x_gain: -(0..nx).map(|i| flow.v[[i, 0]]).sum::<f64>() * dx,
-        y_gain: (0..ny).map(|j| flow.u[[0, j]]).sum::<f64>() * dy,
-    };
-    let range = Array2::from_shape_fn((nx, rows), |(i, j)| node_range(grid, solid, i, j));
-    let mut known = range.mapv(|(lo, _)| lo >= INTERIOR);
+    let mut known = range.mapv(|(lo, _)| lo >= source);
     let mut weight = known.mapv(|k| if k { 1.0 } else { 0.0 });
-    let mut psi_solid = psi.clone();
+    let mut psi_solid = psi.to_owned();
     for level in 1..=SOLID_LEVELS + TAPER_LEVELS {
         let mut updates = Vec::new();
         for j in 0..rows {
@@ -150,7 +146,7 @@ pub fn interface_velocity(grid: &MacGrid, flow: &Flow, solid: &Array2<f64>) -> F
         }
     }
     // The correction's streamfunction, zero on the walls so that they stay impermeable.
-    let mut chi = Array2::zeros((nx, ny + 1));
+    let mut chi: Array2<f64> = Array2::zeros((nx, ny + 1));
     for j in 0..rows {
         let on_wall = !periodic_y && (j == 0 || j == ny);
         for i in 0..nx {
@@ -159,6 +155,38 @@ pub fn interface_velocity(grid: &MacGrid, flow: &Flow, solid: &Array2<f64>) -> F
             }
         }
     }
+    chi
+}
+
+/// The mixture flow with the interface band moving with the solid it bounds (module docs);
+/// `solid` is the solid fraction 1 - phi the band is found from. The pressure is the flow's.
+pub fn interface_velocity(grid: &MacGrid, flow: &Flow, solid: &Array2<f64>) -> Flow {
+    let (nx, ny, dx, dy) = (grid.nx, grid.ny, grid.dx, grid.dy);
+    let periodic_y = grid.y_boundary == YBoundary::Periodic;
+    let rows = if periodic_y { ny } else { ny + 1 };
+    // The mixture's streamfunction: along node row 0 from v, then up each column from u.
+    let mut psi = Array2::zeros((nx, ny + 1));
+    for i in 1..nx {
+        psi[[i, 0]] = psi[[i - 1, 0]] - flow.v[[i - 1, 0]] * dx;
+    }
+    for i in 0..nx {
+        for j in 0..ny {
+            psi[[i, j + 1]] = psi[[i, j]] + flow.u[[i, j]] * dy;
+        }
+    }
+    let lift = Lift {
+        nx,
+        ny,
+        periodic_y,
+        x_gain: -(0..nx).map(|i| flow.v[[i, 0]]).sum::<f64>() * dx,
+        y_gain: (0..ny).map(|j| flow.u[[0, j]]).sum::<f64>() * dy,
+    };
+    let range = Array2::from_shape_fn((nx, rows), |(i, j)| node_range(grid, solid, i, j));
+    let mut chi: Array2<f64> = Array2::zeros((nx, ny + 1));
+    for &source in &SOURCES {
+        chi += &correction(grid, &psi, &range, &lift, source);
+    }
+    chi /= SOURCES.len() as f64;
     if periodic_y {
         for i in 0..nx {
             chi[[i, ny]] = chi[[i, 0]];

@@ -111,10 +111,11 @@ pub struct Solid {
     /// displacement from the rest shape is transported instead, and phi and B are derived from it
     /// (src/physics/refmap.rs).
     pub band: BandTreatment,
-    /// The velocity that carries phi: "mixture" (default), the mixture velocity itself, with which
-    /// the fluid sliding past the interface band drags solid along the surface; "solid", the
-    /// mixture velocity with the band moving with the solid it bounds (src/physics/interface.rs).
-    /// Not used by band = "reference-map", which derives phi from the transported map.
+    /// The velocity that carries phi: "solid" (default), the mixture velocity with the interface
+    /// band moving with the solid it bounds (src/physics/interface.rs); "mixture", the mixture
+    /// velocity itself, with which the fluid sliding past the band drags solid along the surface
+    /// (at beta = 1 the solid then yields after G t / mu ~ 110). Not used by band =
+    /// "reference-map", which derives phi from the transported map.
     pub interface_velocity: InterfaceVelocity,
 }
 
@@ -307,7 +308,7 @@ impl Default for Solid {
             core_radius_fraction: 0.5,
             b_reset_below: 0.1,
             band: BandTreatment::Extrapolate,
-            interface_velocity: InterfaceVelocity::Mixture,
+            interface_velocity: InterfaceVelocity::Solid,
         }
     }
 }
