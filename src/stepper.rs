@@ -441,16 +441,16 @@ pub fn run(
         let t_out = Instant::now();
         let solid = state.phi.mapv(|p| 1.0 - p);
         let measures = analysis::measure(&grid, &state.flow, &state.phi);
-        let body_speed = speeds(&grid, &state.flow, &solid).body;
+        let mixture = speeds(&grid, &state.flow, &solid);
+        let body_speed = mixture.body;
         // The interface moves with the velocity that carries phi (the map's: the mixture's).
-        let moving = if state.map.is_some() {
-            speeds(&grid, &state.flow, &solid)
-        } else {
-            speeds(
+        let moving = match (&state.map, scene.solid.interface_velocity) {
+            (None, InterfaceVelocity::Solid) => speeds(
                 &grid,
-                &phi_carrier(scene, &grid, &state.flow, &solid),
+                &interface::interface_velocity(&grid, &state.flow, &solid),
                 &solid,
-            )
+            ),
+            _ => mixture,
         };
         let (min_eig, dmin, dmax, energy) =
             b_diagnostics(&state.b, &solid, &model, grid.dx * grid.dy);
