@@ -95,9 +95,9 @@ impl MacGrid {
         self.y_boundary == YBoundary::Walls && j == 0
     }
 
-    /// Mean of a cell field at node (i, j), the corner at (i dx, j dy), j in 0..=ny: over the four
-    /// cells around it, or the two that exist at a wall.
-    pub fn node_mean(&self, a: &Array2<f64>, i: usize, j: usize) -> f64 {
+    /// The cells around node (i, j), the corner at (i dx, j dy), j in 0..=ny: four, or the two
+    /// that exist at a wall.
+    pub fn node_cells(&self, i: usize, j: usize) -> impl Iterator<Item = (usize, usize)> {
         let iw = self.west(i);
         let above = if j < self.ny {
             Some(j)
@@ -105,12 +105,40 @@ impl MacGrid {
             self.north(j - 1)
         };
         let below = if j > 0 { Some(j - 1) } else { self.south(0) };
+        [above, below]
+            .into_iter()
+            .flatten()
+            .flat_map(move |jj| [(i, jj), (iw, jj)])
+    }
+
+    /// Mean of a cell field at node (i, j) over the cells around it (`node_cells`, which come in
+    /// pairs along x; each pair is summed first).
+    pub fn node_mean(&self, a: &Array2<f64>, i: usize, j: usize) -> f64 {
         let (mut sum, mut n) = (0.0, 0.0);
-        for jj in [above, below].into_iter().flatten() {
-            sum += a[[i, jj]] + a[[iw, jj]];
+        let mut cells = self.node_cells(i, j);
+        while let (Some(c), Some(d)) = (cells.next(), cells.next()) {
+            sum += a[c] + a[d];
             n += 2.0;
         }
         sum / n
+    }
+
+    /// The rows of nodes that hold their own values: 0..=ny between walls, 0..ny when y is
+    /// periodic (row ny is row 0 again).
+    pub fn node_rows(&self) -> usize {
+        match self.y_boundary {
+            YBoundary::Periodic => self.ny,
+            YBoundary::Walls => self.ny + 1,
+        }
+    }
+
+    /// Copies node row 0 of a node field to row ny when y is periodic (they are the same nodes).
+    pub fn repeat_first_node_row(&self, a: &mut Array2<f64>) {
+        if self.y_boundary == YBoundary::Periodic {
+            for i in 0..self.nx {
+                a[[i, self.ny]] = a[[i, 0]];
+            }
+        }
     }
 
     pub fn x_centre(&self, i: usize) -> f64 {

@@ -76,20 +76,11 @@ impl Lift {
     }
 }
 
-/// Smallest and largest solid fraction of the cells around node (i, j) (two at a wall).
+/// Smallest and largest solid fraction of the cells around node (i, j) (`MacGrid::node_cells`).
 fn node_range(grid: &MacGrid, solid: &Array2<f64>, i: usize, j: usize) -> (f64, f64) {
-    let above = if j < grid.ny {
-        Some(j)
-    } else {
-        grid.north(j - 1)
-    };
-    let below = if j > 0 { Some(j - 1) } else { grid.south(0) };
-    [above, below]
-        .into_iter()
-        .flatten()
-        .flat_map(|jj| [solid[[grid.west(i), jj]], solid[[i, jj]]])
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), s| {
-            (lo.min(s), hi.max(s))
+    grid.node_cells(i, j)
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), c| {
+            (lo.min(solid[c]), hi.max(solid[c]))
         })
 }
 
@@ -104,7 +95,7 @@ fn correction(
 ) -> Array2<f64> {
     let (nx, ny) = (grid.nx, grid.ny);
     let periodic_y = grid.y_boundary == YBoundary::Periodic;
-    let rows = if periodic_y { ny } else { ny + 1 };
+    let rows = grid.node_rows();
     let mut known = range.mapv(|(lo, _)| lo >= source);
     let mut weight = known.mapv(|k| if k { 1.0 } else { 0.0 });
     let mut psi_solid = psi.to_owned();
@@ -163,7 +154,7 @@ fn correction(
 pub fn interface_velocity(grid: &MacGrid, flow: &Flow, solid: &Array2<f64>) -> Flow {
     let (nx, ny, dx, dy) = (grid.nx, grid.ny, grid.dx, grid.dy);
     let periodic_y = grid.y_boundary == YBoundary::Periodic;
-    let rows = if periodic_y { ny } else { ny + 1 };
+    let rows = grid.node_rows();
     // The mixture's streamfunction: along node row 0 from v, then up each column from u.
     let mut psi = Array2::zeros((nx, ny + 1));
     for i in 1..nx {
@@ -187,11 +178,7 @@ pub fn interface_velocity(grid: &MacGrid, flow: &Flow, solid: &Array2<f64>) -> F
         chi += &correction(grid, &psi, &range, &lift, source);
     }
     chi /= SOURCES.len() as f64;
-    if periodic_y {
-        for i in 0..nx {
-            chi[[i, ny]] = chi[[i, 0]];
-        }
-    }
+    grid.repeat_first_node_row(&mut chi);
     let mut out = flow.clone();
     for j in 0..ny {
         for i in 0..nx {

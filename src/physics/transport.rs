@@ -278,24 +278,6 @@ pub fn advance_b(
     }
 }
 
-/// The rows of nodes that hold their own values: 0..=ny between walls, 0..ny when y is periodic
-/// (row ny is row 0 again).
-fn node_rows(grid: &MacGrid) -> usize {
-    match grid.y_boundary {
-        YBoundary::Periodic => grid.ny,
-        YBoundary::Walls => grid.ny + 1,
-    }
-}
-
-/// Copies node row 0 to row ny when y is periodic (they are the same nodes).
-fn repeat_first_node_row(grid: &MacGrid, a: &mut Array2<f64>) {
-    if grid.y_boundary == YBoundary::Periodic {
-        for i in 0..grid.nx {
-            a[[i, grid.ny]] = a[[i, 0]];
-        }
-    }
-}
-
 /// The shear component at the nodes after one step: B at each node (its own shear, the normal
 /// components of the cells around it) pushed forward by the Cayley step of the node's velocity
 /// gradient (compact shear rates, normal rates averaged from the cells), then advected upwind with
@@ -312,7 +294,7 @@ fn advance_node_shear(
 ) -> Array2<f64> {
     let (nx, ny) = (grid.nx, grid.ny);
     let periodic = grid.y_boundary == YBoundary::Periodic;
-    let rows = node_rows(grid);
+    let rows = grid.node_rows();
     let (mut dudx, mut dvdy) = (grid.zeros(), grid.zeros());
     for ((i, j), v) in dudx.indexed_iter_mut() {
         (*v, dvdy[[i, j]]) = normal_rates(grid, flow, i, j);
@@ -344,7 +326,7 @@ fn advance_node_shear(
             }
         }
     }
-    repeat_first_node_row(grid, &mut stretched);
+    grid.repeat_first_node_row(&mut stretched);
     let mut out = Array2::zeros((nx, ny + 1));
     for j in 0..rows {
         for i in 0..nx {
@@ -371,7 +353,7 @@ fn advance_node_shear(
                     / (w0 + wx + wy);
         }
     }
-    repeat_first_node_row(grid, &mut out);
+    grid.repeat_first_node_row(&mut out);
     out
 }
 
@@ -463,7 +445,7 @@ fn extrapolate_node_band(
 ) {
     let (nx, ny) = (grid.nx, grid.ny);
     let periodic = grid.y_boundary == YBoundary::Periodic;
-    let rows = node_rows(grid);
+    let rows = grid.node_rows();
     let s = Array2::from_shape_fn((nx, ny + 1), |(i, j)| grid.node_mean(solid, i, j));
     let mut known = s.mapv(|v| v >= INTERIOR);
     let row = |j: usize, d: i64| -> Option<usize> {
@@ -510,7 +492,7 @@ fn extrapolate_node_band(
             }
         }
     }
-    repeat_first_node_row(grid, node);
+    grid.repeat_first_node_row(node);
 }
 
 #[cfg(test)]
