@@ -38,6 +38,7 @@ use crate::physics::stokes::{self, Flow, Layout};
 use crate::physics::transport;
 use crate::scene::{BandTreatment, InterfaceVelocity, Scene, TimeStep};
 use ndarray::Array2;
+use std::borrow::Cow;
 use std::time::Instant;
 
 /// A retry is refused below this fraction of the largest step (mu / G or the fixed dt).
@@ -167,11 +168,16 @@ fn b_diagnostics(
     }
 }
 
-/// The velocity that carries phi (`solid.interface_velocity`).
-fn phi_carrier(scene: &Scene, grid: &MacGrid, flow: &Flow, solid: &Array2<f64>) -> Flow {
+/// The velocity that carries phi (`solid.interface_velocity`): the flow itself, or built from it.
+fn phi_carrier<'f>(
+    scene: &Scene,
+    grid: &MacGrid,
+    flow: &'f Flow,
+    solid: &Array2<f64>,
+) -> Cow<'f, Flow> {
     match scene.solid.interface_velocity {
-        InterfaceVelocity::Solid => interface::interface_velocity(grid, flow, solid),
-        InterfaceVelocity::Mixture => flow.clone(),
+        InterfaceVelocity::Solid => Cow::Owned(interface::interface_velocity(grid, flow, solid)),
+        InterfaceVelocity::Mixture => Cow::Borrowed(flow),
     }
 }
 
@@ -447,7 +453,7 @@ pub fn run(
         let moving = match (&state.map, scene.solid.interface_velocity) {
             (None, InterfaceVelocity::Solid) => speeds(
                 &grid,
-                &interface::interface_velocity(&grid, &state.flow, &solid),
+                &phi_carrier(scene, &grid, &state.flow, &solid),
                 &solid,
             ),
             _ => mixture,
