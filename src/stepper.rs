@@ -372,7 +372,13 @@ pub fn run(
     // The flow before the last step and that step's length: the next solve starts from the linear
     // extrapolation in time of the last two solutions.
     let mut previous: Option<(f64, Flow)> = None;
+    let darcy_wanted = session
+        .options()
+        .has(&format!("-{}{DARCY_OPTION}", setup.prefix))?;
     let (steady, reason) = loop {
+        let darcy = darcy_wanted
+            .then(|| operator_permeability(&history, scene))
+            .flatten();
         if scene.time.max_steps > 0 && state.step >= scene.time.max_steps {
             break (
                 false,
@@ -412,6 +418,7 @@ pub fn run(
                 g_mod,
                 &rest,
                 guess.as_ref(),
+                darcy,
             ) {
                 Ok(r) => {
                     // Not across the first step: the start from rest is no straight line.
@@ -575,6 +582,30 @@ impl Operator<'_> {
             &self.part,
         )
     }
+
+    /// This rank's rows of the Darcy operator of permeability `permeability` (`stokes::darcy_part`).
+    fn darcy(&self, viscosity: &Array2<f64>, mass: f64, permeability: f64) -> SparseRows {
+        stokes::darcy_part(
+            &self
+                .bodies
+                .stokes_problem(viscosity, mass, self.body_force, None, None, self.mu),
+            &self.part,
+            permeability,
+        )
+    }
+}
+
+/// The options-database flag that gives the Schur preconditioner's second part a Darcy operator.
+pub const DARCY_OPTION: &str = "softbed_schur_darcy";
+
+/// The permeability of the step operator, for the Darcy part of the Schur preconditioner: the
+/// first step starts from rest with B = I, so its solve is the operator's response to the drive
+/// alone, and k = mu q L / Delta P. None before that step, or without a drive.
+fn operator_permeability(history: &[HistoryRow], scene: &Scene) -> Option<f64> {
+    let first = history.first().filter(|r| r.step == 1)?;
+    let k =
+        scene.fluid.viscosity * first.darcy_flux * scene.domain.length / scene.drive.pressure_drop;
+    (k.is_finite() && k > 0.0).then_some(k)
 }
 
 /// One step of length dt; on success the state holds the new time level.
@@ -593,6 +624,7 @@ fn advance<'s>(
     g_mod: f64,
     rest: &refmap::Bodies,
     guess: Option<&Flow>,
+    darcy: Option<f64>,
 ) -> Result<(SolveReport, StepTimings)> {
     let mut times = StepTimings::default();
     let t = Instant::now();
@@ -624,7 +656,8 @@ fn advance<'s>(
             fv[[i, j]] += main_u[lay.v(i, j)] - fluid_u[lay.v(i, j)];
         }
     }
-    let assembled = op.assemble(&viscosity, mass, Some(&fu), Some(&fv), true);
+    let mut assembled = op.assemble(&viscosity, mass, Some(&fu), Some(&fv), true);
+    assembled.system.darcy = darcy.map(|k| op.darcy(&viscosity, mass, k));
     times.assembly = t.elapsed().as_secs_f64();
     let t = Instant::now();
     if solver.is_none() {

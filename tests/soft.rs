@@ -227,9 +227,10 @@ fn cylinders_near_contact_run_and_report_merges() {
 }
 
 #[test]
-fn the_soft_bed_recipe_gives_the_answer_of_the_default_one() {
-    // The soft 8 x 9 bed at 20 cells per D, four steps: BiCGStab (configs/schur_hypre_bcgs.opts,
-    // the soft bed configs' recipe) against FGMRES with the same preconditioner.
+fn the_soft_bed_recipes_give_the_answer_of_the_default_one() {
+    // The soft 8 x 9 bed at 20 cells per D, four steps: BiCGStab (configs/schur_hypre_bcgs.opts)
+    // and BiCGStab with the Darcy part of the Schur preconditioner (configs/schur_darcy_bcgs.opts,
+    // the soft bed configs' recipe) against FGMRES with the default preconditioner.
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/bed_8x9.toml");
     let sets: Vec<String> = [
         "lattice.cells_per_diameter=20",
@@ -243,19 +244,30 @@ fn the_soft_bed_recipe_gives_the_answer_of_the_default_one() {
         .unwrap()
         .scene;
     let session = Session::get().unwrap();
-    let q = |recipe: &str| {
+    let run = |recipe: &str| {
         let setup = shipped_solver(&session, recipe).unwrap();
         let s = stepper::run(&scene, &session, &setup, &mut (), None).unwrap();
         assert_eq!(s.state.step, 4);
-        assert!(s.last_report.unwrap().true_relative_residual <= 1e-9);
-        s.measures.darcy_flux
+        assert!(s.last_report.as_ref().unwrap().true_relative_residual <= 1e-9);
+        // Iterations after the first step (the Darcy part needs the first step's flux).
+        let later: usize = s.history[1..].iter().map(|r| r.ksp_iterations).sum();
+        (s.measures.darcy_flux, later)
     };
-    let (fgmres, bcgs) = (q("schur_hypre.opts"), q("schur_hypre_bcgs.opts"));
+    let (fgmres, _) = run("schur_hypre.opts");
+    let (bcgs, bcgs_its) = run("schur_hypre_bcgs.opts");
+    let (darcy, darcy_its) = run("schur_darcy_bcgs.opts");
     // Each step's solve stops at relative residual 1e-9 (1e-8 on q, as in verify rigid-cylinder);
     // four steps add up at most.
+    for (name, q) in [("bcgs", bcgs), ("darcy", darcy)] {
+        assert!(
+            (fgmres - q).abs() <= 4e-8 * fgmres.abs(),
+            "{name}: {q:e} vs {fgmres:e}"
+        );
+    }
+    // The Darcy part removes the slow pressure modes: at least twice fewer iterations.
     assert!(
-        (fgmres - bcgs).abs() <= 4e-8 * fgmres.abs(),
-        "{fgmres:e} vs {bcgs:e}"
+        2 * darcy_its <= bcgs_its,
+        "{darcy_its} iterations with the Darcy part against {bcgs_its}"
     );
 }
 

@@ -134,6 +134,44 @@ impl<'s> Ksp<'s> {
         call!(PCFieldSplitSetSchurPre(pc, kind, m.raw))
     }
 
+    /// Gives the second preconditioner of a composite Schur-complement preconditioner
+    /// (`-fieldsplit_p_pc_type composite`) the operator `m` and sets it up again. Call after
+    /// KSPSetUp, and again whenever `m`'s values change.
+    pub fn set_schur_composite_operator(&self, m: &Matrix<'s>) -> Result<()> {
+        if !self.is_schur_fieldsplit()? {
+            return Err(Error::Usage(
+                "-softbed_schur_darcy needs -pc_type fieldsplit -pc_fieldsplit_type schur".into(),
+            ));
+        }
+        let mut n: sys::PetscInt = 0;
+        let mut subs: *mut sys::KSP = std::ptr::null_mut();
+        call!(PCFieldSplitGetSubKSP(self.pc()?, &mut n, &mut subs))?;
+        let schur = unsafe { *subs.add(n as usize - 1) };
+        call!(softbed_free(subs as *mut _))?;
+        let mut pc: sys::PC = std::ptr::null_mut();
+        call!(KSPGetPC(schur, &mut pc))?;
+        let mut t: sys::PCType = std::ptr::null();
+        call!(PCGetType(pc, &mut t))?;
+        if owned_str(t) != "composite" {
+            return Err(Error::Usage(format!(
+                "-softbed_schur_darcy needs a composite Schur preconditioner \
+                 (-fieldsplit_p_pc_type composite with two parts); it is {}",
+                owned_str(t)
+            )));
+        }
+        let mut parts: sys::PetscInt = 0;
+        call!(PCCompositeGetNumberPC(pc, &mut parts))?;
+        if parts < 2 {
+            return Err(Error::Usage(format!(
+                "-softbed_schur_darcy needs two parts in -fieldsplit_p_pc_composite_pcs; there are {parts}"
+            )));
+        }
+        let mut sub: sys::PC = std::ptr::null_mut();
+        call!(PCCompositeGetPC(pc, 1, &mut sub))?;
+        call!(PCSetOperators(sub, m.raw, m.raw))?;
+        call!(PCSetUp(sub))
+    }
+
     /// Solves `A x = b`, starting from `x` when the initial guess is marked nonzero.
     /// A negative converged reason is an error naming the reason and the iteration count.
     pub fn solve(&self, b: &Vector<'s>, x: &mut Vector<'s>) -> Result<SolveReport> {

@@ -27,6 +27,10 @@ pub struct SaddlePointSystem {
     /// Diagonal of the Schur-complement preconditioner, one entry per pressure row, in the order of
     /// `pressure_rows` (negative: S = -B A^-1 B^T is negative definite).
     pub schur_diagonal: Vec<f64>,
+    /// This rank's rows of a Darcy operator on the pressure unknowns (numbered like
+    /// `schur_diagonal`), the operator of the second preconditioner of a composite Schur
+    /// preconditioner (`-softbed_schur_darcy`); other preconditioners ignore it.
+    pub darcy: Option<SparseRows>,
     /// A basis vector of the operator's null space, if it has one (constant pressure).
     pub null_space: Option<Vec<f64>>,
     /// Rows are owned by ranks in whole blocks of this many (0 or 1: any row may start a rank's
@@ -49,12 +53,14 @@ pub struct SolverSetup {
 
 /// A KSP set up for one saddle-point pattern; values may change between solves.
 pub struct SaddlePointSolver<'s> {
+    session: &'s Session,
     partition: Partition,
     /// The range of `pressure_rows` (and of the Schur diagonal) this process owns.
     schur_rows: std::ops::Range<usize>,
     gather: Gather<'s>,
     matrix: Matrix<'s>,
     _schur: Option<Matrix<'s>>,
+    darcy: Option<Matrix<'s>>,
     pmat: Option<Matrix<'s>>,
     ksp: Ksp<'s>,
     rhs: Vector<'s>,
@@ -121,17 +127,27 @@ impl<'s> SaddlePointSolver<'s> {
         }
         let t = Instant::now();
         ksp.set_up()?;
+        let darcy = match &system.darcy {
+            Some(d) => {
+                let m = Matrix::from_rows(session, d, schur_rows.start)?;
+                ksp.set_schur_composite_operator(&m)?;
+                Some(m)
+            }
+            None => None,
+        };
         let setup_seconds = t.elapsed().as_secs_f64();
         let rhs = Vector::new(session, partition.len())?;
         let solution = Vector::new(session, partition.len())?;
         let residual = Vector::new(session, partition.len())?;
         let gather = Gather::new(session, &solution)?;
         Ok(SaddlePointSolver {
+            session,
             partition,
             schur_rows,
             gather,
             matrix,
             _schur: schur,
+            darcy,
             pmat,
             ksp,
             rhs,
@@ -158,6 +174,18 @@ impl<'s> SaddlePointSolver<'s> {
         }
         let t = Instant::now();
         self.ksp.set_up()?;
+        // The Darcy operator may arrive after the first solves (its permeability is measured on one).
+        if let Some(d) = &system.darcy {
+            match &self.darcy {
+                Some(m) => m.set_values(d)?,
+                None => {
+                    self.darcy = Some(Matrix::from_rows(self.session, d, self.schur_rows.start)?)
+                }
+            }
+            if let Some(m) = &self.darcy {
+                self.ksp.set_schur_composite_operator(m)?;
+            }
+        }
         self.setup_seconds = t.elapsed().as_secs_f64();
         Ok(())
     }

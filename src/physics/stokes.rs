@@ -177,7 +177,21 @@ struct Assembler<'a> {
     kb: f64,
 }
 
-impl Assembler<'_> {
+impl<'a> Assembler<'a> {
+    /// Scaling as in the module notes: K_c = mu_ref * 2 / (dx + dy), wall rows K_b = K_c * 2 / (dx + dy).
+    fn new(pb: &'a StokesProblem<'a>) -> Self {
+        let g = pb.grid;
+        let lay = Layout::new(g);
+        let kc = pb.viscosity_scale * 2.0 / (g.dx + g.dy);
+        Assembler {
+            pb,
+            lay,
+            fixed: fixed_unknowns(pb, &lay),
+            kc,
+            kb: kc * 2.0 / (g.dx + g.dy),
+        }
+    }
+
     fn drag(&self, a: Option<&Array2<f64>>, i: usize, j: usize) -> f64 {
         a.map_or(0.0, |a| a[[i, j]])
     }
@@ -376,6 +390,42 @@ impl Assembler<'_> {
         }
         out
     }
+
+    /// A Darcy operator on the pressure cells, -K_c^2 (k / mu) Lap_h with no flux through fixed
+    /// faces and walls, plus `shift` times the viscous mass matrix so that it is definite.
+    /// Rows for the cells `cells`, numbered like the Schur diagonal (one per cell).
+    fn darcy_rows(&self, cells: Range<usize>, permeability: f64, shift: f64) -> SparseRows {
+        let (g, lay, mu, kc) = (self.pb.grid, self.lay, self.pb.viscosity, self.kc);
+        let mut rows = SparseRows::with_capacity(cells.len() * g.nx, 5 * cells.len() * g.nx);
+        let cell = |i: usize, j: usize| j * g.nx + i;
+        for j in cells {
+            for i in 0..g.nx {
+                if self.fixed[lay.p(i, j)] {
+                    rows.push_row(&mut [(cell(i, j), -self.kb)]);
+                    continue;
+                }
+                let m = mu[[i, j]];
+                let mut e = vec![(cell(i, j), -shift * kc * kc / m)];
+                let mut link = |f: usize, ni: usize, nj: usize, h: f64| {
+                    if !self.fixed[f] {
+                        let c = kc * kc * permeability / (0.5 * (m + mu[[ni, nj]]) * h * h);
+                        e.push((cell(ni, nj), c));
+                        e.push((cell(i, j), -c));
+                    }
+                };
+                link(lay.u(i, j), g.west(i), j, g.dx);
+                link(lay.u(g.east(i), j), g.east(i), j, g.dx);
+                if let Some(js) = g.south(j) {
+                    link(lay.v(i, j), i, js, g.dy);
+                }
+                if let Some(jn) = g.north(j) {
+                    link(lay.v(i, jn), i, jn, g.dy);
+                }
+                rows.push_row(&mut e);
+            }
+        }
+        rows
+    }
 }
 
 /// Assembles the system; with `preconditioner`, also the Laplacian-form matrix from which the
@@ -401,6 +451,28 @@ pub fn assemble_part(
     assemble_form(pb, viscous_form(pb.viscosity), preconditioner, cells)
 }
 
+/// This rank's rows (the cells of its slab) of a Darcy operator on the pressure unknowns,
+/// -K_c^2 (k / mu) Lap_h with no flux through fixed faces and walls, mu the mean of the two cells'
+/// viscosities at each face: on pressure modes that vary slowly over many pores the Schur
+/// complement behaves like it, with k the permeability of the operator itself; the viscous mass
+/// matrix, which the diagonal Schur estimate is, holds only on the modes of the scale of a pore.
+/// `DARCY_SHIFT` times that mass matrix is added, so that the operator is definite.
+pub fn darcy_part(pb: &StokesProblem, part: &Partition, permeability: f64) -> SparseRows {
+    let g = pb.grid;
+    let asm = Assembler::new(pb);
+    let block = 3 * g.nx;
+    asm.darcy_rows(
+        part.rows.start / block..part.rows.end / block,
+        permeability,
+        DARCY_SHIFT,
+    )
+}
+
+/// The share of the viscous mass matrix in `darcy_part`: it bounds the Darcy part's inverse on the
+/// smoothest modes (constant pressure is in the null space of the Laplacian); from 1e-4 to 1e-2 the
+/// iterations of the soft 8 x 9 bed at 34 cells per D are the same to 2 in 20.
+pub const DARCY_SHIFT: f64 = 1e-2;
+
 /// How the Stokes unknowns of `grid` are shared among the ranks: slabs of whole cell rows.
 pub fn partition(session: &Session, grid: &MacGrid) -> crate::petsc::Result<Partition> {
     Partition::new(session, 3 * grid.cells(), 3 * grid.nx)
@@ -415,15 +487,8 @@ fn assemble_form(
     cells: Range<usize>,
 ) -> AssembledStokes {
     let g = pb.grid;
-    let lay = Layout::new(g);
-    let kc = pb.viscosity_scale * 2.0 / (g.dx + g.dy);
-    let asm = Assembler {
-        pb,
-        lay,
-        fixed: fixed_unknowns(pb, &lay),
-        kc,
-        kb: kc * 2.0 / (g.dx + g.dy),
-    };
+    let asm = Assembler::new(pb);
+    let (lay, kc) = (asm.lay, asm.kc);
     let (matrix, diagonal) = asm.matrix(form, cells.clone());
     let schur_diagonal = asm.schur_diagonal(&diagonal, cells.clone());
     let first_row = 3 * g.nx * cells.start;
@@ -461,6 +526,7 @@ fn assemble_form(
             velocity_rows,
             pressure_rows,
             schur_diagonal,
+            darcy: None,
             null_space: Some(null_space),
             // One row of cells: each rank owns a slab of the grid in y.
             row_block: 3 * g.nx,
@@ -563,6 +629,88 @@ mod tests {
             },
             true,
         )
+    }
+
+    #[test]
+    fn the_darcy_operator_is_symmetric_and_passes_nothing_through_fixed_faces() {
+        // A 6 x 5 grid with walls, variable viscosity, and the x-faces of column 2 fixed (a wall
+        // across the periodic direction): the operator couples no cells across them, its rows
+        // sum to the shift's mass term, and it is symmetric. Two ranks' rows make up the whole.
+        let g = MacGrid::new(6, 5, 1.2, 1.0, YBoundary::Walls);
+        let mut mu = g.zeros();
+        for ((i, j), m) in mu.indexed_iter_mut() {
+            *m = 1.0 + 0.3 * i as f64 + 0.1 * j as f64;
+        }
+        let mut fixed_u = Array2::from_elem((g.nx, g.ny), false);
+        for j in 0..g.ny {
+            fixed_u[[2, j]] = true;
+        }
+        let pb = StokesProblem {
+            fixed_u: Some(&fixed_u),
+            viscosity_scale: 1.0,
+            ..unforced(&g, &mu)
+        };
+        let k = 0.05;
+        let whole = darcy_part(
+            &pb,
+            &Partition::for_rank(3 * g.cells(), 3 * g.nx, 0, 1).unwrap(),
+            k,
+        );
+        let halves: Vec<SparseRows> = (0..2)
+            .map(|r| {
+                darcy_part(
+                    &pb,
+                    &Partition::for_rank(3 * g.cells(), 3 * g.nx, r, 2).unwrap(),
+                    k,
+                )
+            })
+            .collect();
+        assert_eq!(halves[0].rows() + halves[1].rows(), whole.rows());
+        for r in 0..whole.rows() {
+            let (h, local) = if r < halves[0].rows() {
+                (&halves[0], r)
+            } else {
+                (&halves[1], r - halves[0].rows())
+            };
+            assert_eq!(h.row(local), whole.row(r), "row {r}");
+        }
+        let at = |r: usize, c: usize| {
+            let (cols, vals) = whole.row(r);
+            cols.iter()
+                .zip(vals)
+                .find(|(&cc, _)| cc as usize == c)
+                .map_or(0.0, |(_, &v)| v)
+        };
+        let kc = 2.0 / (g.dx + g.dy);
+        for j in 0..g.ny {
+            for i in 0..g.nx {
+                let r = j * g.nx + i;
+                let (cols, vals) = whole.row(r);
+                let sum: f64 = vals.iter().sum();
+                let shift = -DARCY_SHIFT * kc * kc / mu[[i, j]];
+                assert!(
+                    (sum - shift).abs()
+                        <= 1e-12 * vals[cols.iter().position(|&c| c as usize == r).unwrap()].abs(),
+                    "row sum {sum} at ({i}, {j})"
+                );
+                for &c in cols {
+                    let c = c as usize;
+                    assert!(
+                        (at(r, c) - at(c, r)).abs() <= 1e-12 * at(r, r).abs(),
+                        "asymmetric at ({r}, {c})"
+                    );
+                }
+            }
+            // Across the fixed faces of column 2 (between cells 1 and 2): nothing.
+            assert_eq!(at(j * g.nx + 1, j * g.nx + 2), 0.0);
+            // An open x-face: k / mu_face / dx^2, scaled by K_c^2.
+            let face = 0.5 * (mu[[3, j]] + mu[[4, j]]);
+            let expected = kc * kc * k / (face * g.dx * g.dx);
+            assert!((at(j * g.nx + 3, j * g.nx + 4) - expected).abs() <= 1e-12 * expected);
+        }
+        // Nothing through the wall: cell (0, 0) couples to itself, east, west (periodic) and north.
+        let n = g.nx as i32;
+        assert_eq!(whole.row(0).0, &[0, 1, n - 1, n][..]);
     }
 
     #[test]

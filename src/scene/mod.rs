@@ -24,6 +24,10 @@ pub const SHIPPED_OPTIONS: &[(&str, &str)] = &[
         "schur_hypre_bcgs.opts",
         include_str!("../../configs/schur_hypre_bcgs.opts"),
     ),
+    (
+        "schur_darcy_bcgs.opts",
+        include_str!("../../configs/schur_darcy_bcgs.opts"),
+    ),
     ("lu.opts", include_str!("../../configs/lu.opts")),
     ("simple.opts", include_str!("../../configs/simple.opts")),
     (
