@@ -372,10 +372,22 @@ pub fn run(
     // The flow before the last step and that step's length: the next solve starts from the linear
     // extrapolation in time of the last two solutions.
     let mut previous: Option<(f64, Flow)> = None;
-    let darcy_wanted = session
+    let mut darcy_wanted = session
         .options()
-        .has(&format!("-{}{DARCY_OPTION}", setup.prefix))?;
+        .flag(&format!("-{}{DARCY_OPTION}", setup.prefix))?;
     let (steady, reason) = loop {
+        // The options may ask for the Darcy part while a later options file replaced the
+        // composite Schur preconditioner that takes it: then it is left out, once and loudly.
+        if darcy_wanted && solver.as_ref().is_some_and(|s| !s.takes_darcy) {
+            darcy_wanted = false;
+            if crate::petsc::rank() == 0 {
+                eprintln!(
+                    "warning: -{}{DARCY_OPTION} is set, but the Schur preconditioner is not composite \
+                     with two parts (-{}fieldsplit_p_pc_type composite): the Darcy part is not used",
+                    setup.prefix, setup.prefix
+                );
+            }
+        }
         let darcy = darcy_wanted
             .then(|| operator_permeability(&history, scene))
             .flatten();

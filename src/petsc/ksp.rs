@@ -134,6 +134,29 @@ impl<'s> Ksp<'s> {
         call!(PCFieldSplitSetSchurPre(pc, kind, m.raw))
     }
 
+    /// The number of parts of the Schur-complement preconditioner when it is composite (after
+    /// KSPSetUp), else 0.
+    pub fn schur_composite_parts(&self) -> Result<usize> {
+        if !self.is_schur_fieldsplit()? {
+            return Ok(0);
+        }
+        let mut n: sys::PetscInt = 0;
+        let mut subs: *mut sys::KSP = std::ptr::null_mut();
+        call!(PCFieldSplitGetSubKSP(self.pc()?, &mut n, &mut subs))?;
+        let schur = unsafe { *subs.add(n as usize - 1) };
+        call!(softbed_free(subs as *mut _))?;
+        let mut pc: sys::PC = std::ptr::null_mut();
+        call!(KSPGetPC(schur, &mut pc))?;
+        let mut t: sys::PCType = std::ptr::null();
+        call!(PCGetType(pc, &mut t))?;
+        if owned_str(t) != "composite" {
+            return Ok(0);
+        }
+        let mut parts: sys::PetscInt = 0;
+        call!(PCCompositeGetNumberPC(pc, &mut parts))?;
+        Ok(parts as usize)
+    }
+
     /// Gives the second preconditioner of a composite Schur-complement preconditioner
     /// (`-fieldsplit_p_pc_type composite`) the operator `m` and sets it up again. Call after
     /// KSPSetUp, and again whenever `m`'s values change.

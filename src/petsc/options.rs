@@ -52,6 +52,20 @@ impl<'s> Options<'s> {
         Ok(set == sys::PETSC_TRUE)
     }
 
+    /// A boolean option: false when absent, true when given alone or as 1/true/yes/on.
+    pub fn flag(&self, name: &str) -> Result<bool> {
+        let n = cstring(name)?;
+        let (mut value, mut set) = (sys::PETSC_FALSE, sys::PETSC_FALSE);
+        call!(PetscOptionsGetBool(
+            std::ptr::null_mut(),
+            std::ptr::null(),
+            n.as_ptr(),
+            &mut value,
+            &mut set
+        ))?;
+        Ok(set == sys::PETSC_TRUE && value == sys::PETSC_TRUE)
+    }
+
     /// The value of an option as a string, if set.
     pub fn get(&self, name: &str) -> Result<Option<String>> {
         let n = cstring(name)?;

@@ -69,6 +69,9 @@ pub struct SaddlePointSolver<'s> {
     residual: Vector<'s>,
     /// Seconds spent in KSPSetUp (preconditioner construction) at the last set-up.
     pub setup_seconds: f64,
+    /// Whether the Schur preconditioner is composite with a second part that can take the
+    /// system's Darcy operator.
+    pub takes_darcy: bool,
 }
 
 impl<'s> SaddlePointSolver<'s> {
@@ -136,6 +139,7 @@ impl<'s> SaddlePointSolver<'s> {
             None => None,
         };
         let setup_seconds = t.elapsed().as_secs_f64();
+        let takes_darcy = ksp.schur_composite_parts()? >= 2;
         let rhs = Vector::new(session, partition.len())?;
         let solution = Vector::new(session, partition.len())?;
         let residual = Vector::new(session, partition.len())?;
@@ -154,6 +158,7 @@ impl<'s> SaddlePointSolver<'s> {
             solution,
             residual,
             setup_seconds,
+            takes_darcy,
         })
     }
 
