@@ -166,7 +166,12 @@ pub fn run(
     } else {
         std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
         let stop = Arc::new(AtomicBool::new(false));
+        // The first signal stops the run after the step in progress, with a checkpoint of it; a
+        // second one, while that step's solve is still running, exits at once (status 130), with
+        // the checkpoint and results already written left as they are.
         for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+            signal_hook::flag::register_conditional_shutdown(sig, 130, Arc::clone(&stop))
+                .map_err(|e| Error::io("signal handler", e))?;
             signal_hook::flag::register(sig, Arc::clone(&stop))
                 .map_err(|e| Error::io("signal handler", e))?;
         }

@@ -468,6 +468,39 @@ fn sigint_leaves_a_checkpoint_to_restart_from() {
 }
 
 #[test]
+fn a_second_sigint_during_a_step_exits_at_once() {
+    // Steps of about two seconds (the soft 8 x 9 bed at 34 cells per D): both signals arrive
+    // within one step, so the second ends the process without waiting for the solve.
+    let d = scratch("sigint2");
+    let bed = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/bed_8x9.toml");
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_softbed"))
+        .args([
+            "run",
+            bed,
+            "--set",
+            "lattice.cells_per_diameter=34",
+            "--set",
+            "output.vtk=false",
+            "--out",
+            "o",
+        ])
+        .current_dir(&d)
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_secs(4));
+    for _ in 0..2 {
+        let sent = std::process::Command::new("kill")
+            .args(["-INT", &child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(sent.success());
+    }
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(130), "{status:?}");
+}
+
+#[test]
 fn figure3_of_a_rigid_bed() {
     let d = scratch("figure3");
     let run = softbed(
