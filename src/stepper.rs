@@ -595,6 +595,29 @@ impl Operator<'_> {
         )
     }
 
+    /// Puts the right-hand side of the forces `fu`, `fv` into `system` (assembled with the same
+    /// viscosity and mass).
+    fn refill_right_hand_side(
+        &self,
+        viscosity: &Array2<f64>,
+        mass: f64,
+        fu: &Array2<f64>,
+        fv: &Array2<f64>,
+        system: &mut SaddlePointSystem,
+    ) {
+        stokes::refill_right_hand_side(
+            &self.bodies.stokes_problem(
+                viscosity,
+                mass,
+                self.body_force,
+                Some(fu),
+                Some(fv),
+                self.mu,
+            ),
+            system,
+        );
+    }
+
     /// This rank's rows of the Darcy operator of permeability `permeability` (`stokes::darcy_part`).
     fn darcy(&self, viscosity: &Array2<f64>, mass: f64, permeability: f64) -> SparseRows {
         stokes::darcy_part(
@@ -657,7 +680,7 @@ fn advance<'s>(
     };
     // Right-hand side: body force and elastic force, plus (A_main - A_mu) u^n, which is the
     // explicit half of the elastic viscosity and, with inertia, the old-time mass term.
-    let assembled = op.assemble(&viscosity, mass, Some(&fu), Some(&fv), true);
+    let mut assembled = op.assemble(&viscosity, mass, None, None, true);
     // Only this rank's rows of the right-hand side are read, so only they are formed.
     let sys = &assembled.system;
     let main_u = apply_velocity(&sys.matrix, sys.first_row, grid, &state.flow);
@@ -668,7 +691,7 @@ fn advance<'s>(
             fv[[i, j]] += main_u[lay.v(i, j)] - fluid_u[lay.v(i, j)];
         }
     }
-    let mut assembled = op.assemble(&viscosity, mass, Some(&fu), Some(&fv), true);
+    op.refill_right_hand_side(&viscosity, mass, &fu, &fv, &mut assembled.system);
     assembled.system.darcy = darcy.map(|k| op.darcy(&viscosity, mass, k));
     times.assembly = t.elapsed().as_secs_f64();
     let t = Instant::now();

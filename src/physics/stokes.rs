@@ -493,21 +493,15 @@ fn assemble_form(
     let schur_diagonal = asm.schur_diagonal(&diagonal, cells.clone());
     let first_row = 3 * g.nx * cells.start;
     let n = 3 * g.cells();
-    let (mut rhs, mut null_space) = (vec![0.0; n], vec![0.0; n]);
+    let rhs = right_hand_side(pb, &asm.fixed);
+    let mut null_space = vec![0.0; n];
     let (mut velocity_rows, mut pressure_rows) = (
         Vec::with_capacity(2 * g.cells()),
         Vec::with_capacity(g.cells()),
     );
-    let at = |a: Option<&Array2<f64>>, i: usize, j: usize| a.map_or(0.0, |a| a[[i, j]]);
     for j in 0..g.ny {
         for i in 0..g.nx {
             let (u, v, p) = (lay.u(i, j), lay.v(i, j), lay.p(i, j));
-            if !asm.fixed[u] {
-                rhs[u] = pb.body_force[0] + at(pb.force_u, i, j);
-            }
-            if !asm.fixed[v] {
-                rhs[v] = pb.body_force[1] + at(pb.force_v, i, j);
-            }
             if !asm.fixed[p] {
                 null_space[p] = 1.0;
             }
@@ -535,6 +529,33 @@ fn assemble_form(
         pressure_scale: kc,
         pinned_pressure: (0..g.cells()).map(|c| asm.fixed[3 * c + 2]).collect(),
     }
+}
+
+/// The right-hand side: the body force plus the explicit force on every free velocity row, zero on
+/// fixed rows and continuity rows. `fixed` as from `fixed_unknowns`.
+fn right_hand_side(pb: &StokesProblem, fixed: &[bool]) -> Vec<f64> {
+    let g = pb.grid;
+    let lay = Layout::new(g);
+    let mut rhs = vec![0.0; 3 * g.cells()];
+    let at = |a: Option<&Array2<f64>>, i: usize, j: usize| a.map_or(0.0, |a| a[[i, j]]);
+    for j in 0..g.ny {
+        for i in 0..g.nx {
+            let (u, v) = (lay.u(i, j), lay.v(i, j));
+            if !fixed[u] {
+                rhs[u] = pb.body_force[0] + at(pb.force_u, i, j);
+            }
+            if !fixed[v] {
+                rhs[v] = pb.body_force[1] + at(pb.force_v, i, j);
+            }
+        }
+    }
+    rhs
+}
+
+/// Replaces the right-hand side of `system`, assembled for `pb` with other forces, by the one of
+/// `pb`: the matrix does not depend on the forces, so a new force needs no new assembly.
+pub fn refill_right_hand_side(pb: &StokesProblem, system: &mut SaddlePointSystem) {
+    system.rhs = right_hand_side(pb, &fixed_unknowns(pb, &Layout::new(pb.grid)));
 }
 
 /// Reads u, v and p back from a solution vector.
