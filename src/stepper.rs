@@ -12,7 +12,8 @@
 //!    with the interface band moving with the solid (`solid.interface_velocity`,
 //!    src/physics/interface.rs).
 //!
-//! dt "auto" = min(mu / G, cfl h / u_interface, h / u_trace), at most 1.5 x the previous step,
+//! dt "auto" = min(time.dt_max (mu / G by default), cfl h / u_interface, h / u_trace), at most
+//! 1.5 x the previous step,
 //! where u_interface and u_trace are the largest face speeds, of the velocity that carries phi,
 //! next to cells with at least `transport::INTERFACE_SOLID` of solid and next to cells with a
 //! trace of it (down to `transport::COURANT_TRACE`): the interface moves less than cfl cells per
@@ -295,7 +296,7 @@ pub fn run(
     let max_time = scene.time.max_time.at(relax);
     let dt_max = match scene.time.dt {
         TimeStep::Fixed(dt) => dt,
-        TimeStep::Auto => relax,
+        TimeStep::Auto => scene.time.dt_max.at(relax),
     };
     let h = grid.dx.min(grid.dy);
     let body_force = [scene.drive.pressure_drop / scene.domain.length, 0.0];

@@ -220,7 +220,7 @@ impl<'de> Deserialize<'de> for MaxTime {
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
         let bad = |t: &str| {
             serde::de::Error::custom(format!(
-                "max_time = {t:?}: a time, or a number of relaxation times such as \"40 mu/G\""
+                "{t:?}: a time, or a number of relaxation times such as \"40 mu/G\""
             ))
         };
         match NumberOrText::deserialize(d)? {
@@ -243,11 +243,13 @@ impl<'de> Deserialize<'de> for MaxTime {
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct Time {
-    /// "auto": dt = min(mu / G, cfl dx / (interface speed), dx / (speed of traces of solid)),
+    /// "auto": dt = min(dt_max, cfl dx / (interface speed), dx / (speed of traces of solid)),
     /// growing by at most 1.5 per step (src/stepper.rs).
     pub dt: TimeStep,
     /// Hard stop (a time, or "N mu/G"); a run that reaches it is reported as not steady.
     pub max_time: MaxTime,
+    /// Largest step of the automatic dt (a time, or "N mu/G").
+    pub dt_max: MaxTime,
     /// Hard stop after this many steps in all (0: none); reported as not steady.
     pub max_steps: usize,
     /// Relative change of q over a window of 2 mu / G (twice in a row) that counts as steady.
@@ -321,6 +323,7 @@ impl Default for Time {
         Time {
             dt: TimeStep::Auto,
             max_time: MaxTime::Absolute(200.0),
+            dt_max: MaxTime::Relaxations(1.0),
             max_steps: 0,
             steady_tol: 1e-4,
             cfl: 0.25,
@@ -630,6 +633,7 @@ pub fn validate(s: &Scene) -> Result<(), (String, String)> {
             positive("time.dt", dt)?;
         }
         positive("time.max_time", s.time.max_time.value())?;
+        positive("time.dt_max", s.time.dt_max.value())?;
         if !(s.time.steady_tol.is_finite() && s.time.steady_tol > 0.0 && s.time.steady_tol < 1.0) {
             return Err((
                 "time.steady_tol".into(),
@@ -860,6 +864,10 @@ mod tests {
         assert_eq!(s.time.max_time.to_string(), "40 mu/G");
         let e = load_str(soft, &["time.max_time=40 G/mu"]).unwrap_err();
         assert!(e.to_string().contains("\"40 mu/G\""), "{e}");
+        let s = load_str(soft, &["time.dt_max=4 mu/G"]).unwrap();
+        assert_eq!(s.time.dt_max, MaxTime::Relaxations(4.0));
+        let e = load_str(soft, &["time.dt_max=0"]).unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("time.dt_max"), "{e}");
         let e = load_str(soft, &["time.max_time=-1 mu/G"]).unwrap_err();
         assert_eq!(e.key.as_deref(), Some("time.max_time"), "{e}");
     }
