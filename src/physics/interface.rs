@@ -99,29 +99,46 @@ fn correction(
     let mut known = range.mapv(|(lo, _)| lo >= source);
     let mut weight = known.mapv(|k| if k { 1.0 } else { 0.0 });
     let mut psi_solid = psi.to_owned();
-    for level in 1..=SOLID_LEVELS + TAPER_LEVELS {
-        let mut updates = Vec::new();
-        for j in 0..rows {
-            for i in 0..nx {
-                if known[[i, j]] {
-                    continue;
-                }
-                let (mut sum, mut n) = (0.0, 0.0);
-                for dj in -1..=1 {
-                    for di in -1..=1 {
-                        if let Some((ii, jj, gain)) = lift.neighbour(i, j, di, dj) {
-                            if known[[ii, jj]] && (di, dj) != (0, 0) {
-                                sum += psi_solid[[ii, jj]] - gain;
-                                n += 1.0;
-                            }
-                        }
-                    }
-                }
-                if n > 0.0 {
-                    updates.push((i, j, sum / n));
-                }
+    let neighbours = |i: usize, j: usize| {
+        (-1..=1)
+            .flat_map(|dj| (-1..=1).map(move |di| (di, dj)))
+            .filter(|&d| d != (0, 0))
+            .filter_map(move |(di, dj)| lift.neighbour(i, j, di, dj))
+    };
+    // Each pass reaches the unknown nodes next to a known one: at first those next to the source,
+    // then those next to the nodes the previous pass reached (the only ones that changed).
+    let mut queued = Array2::from_elem((nx, rows), false);
+    let mut front = Vec::new();
+    let mut enqueue = |front: &mut Vec<(usize, usize)>, known: &Array2<bool>, i, j| {
+        for (ii, jj, _) in neighbours(i, j) {
+            if !known[[ii, jj]] && !queued[[ii, jj]] {
+                queued[[ii, jj]] = true;
+                front.push((ii, jj));
             }
         }
+    };
+    for j in 0..rows {
+        for i in 0..nx {
+            if known[[i, j]] {
+                enqueue(&mut front, &known, i, j);
+            }
+        }
+    }
+    for level in 1..=SOLID_LEVELS + TAPER_LEVELS {
+        // The mean of the known neighbours, all read before any is set.
+        let updates: Vec<(usize, usize, f64)> = front
+            .iter()
+            .filter_map(|&(i, j)| {
+                let (mut sum, mut n) = (0.0, 0.0);
+                for (ii, jj, gain) in neighbours(i, j) {
+                    if known[[ii, jj]] {
+                        sum += psi_solid[[ii, jj]] - gain;
+                        n += 1.0;
+                    }
+                }
+                (n > 0.0).then(|| (i, j, sum / n))
+            })
+            .collect();
         if updates.is_empty() {
             break;
         }
@@ -130,10 +147,14 @@ fn correction(
         } else {
             1.0 - (level - SOLID_LEVELS) as f64 / (TAPER_LEVELS + 1) as f64
         };
-        for (i, j, value) in updates {
+        for &(i, j, value) in &updates {
             psi_solid[[i, j]] = value;
             known[[i, j]] = true;
             weight[[i, j]] = w * solid_weight(range[[i, j]].1);
+        }
+        front.clear();
+        for &(i, j, _) in &updates {
+            enqueue(&mut front, &known, i, j);
         }
     }
     // The correction's streamfunction, zero on the walls so that they stay impermeable.
