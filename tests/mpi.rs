@@ -49,13 +49,11 @@ fn one_and_two(d: &Path, args: &[&str]) -> (f64, f64) {
 }
 
 /// A small soft bed: the default scene's 8 x 9 bed with neo-Hookean cylinders, 20 cells per D.
-const SOFT_BED: [&str; 8] = [
+const SOFT_BED: [&str; 6] = [
     "--set",
     "solid.model=\"neo-hookean\"",
     "--set",
     "solid.shear_modulus=1",
-    "--set",
-    "solver.options_file=\"schur_hypre.opts\"",
     "--set",
     "output.vtk=false",
 ];
@@ -71,17 +69,21 @@ fn two_ranks_give_the_one_rank_flux_of_a_rigid_bed() {
 
 #[test]
 fn two_ranks_give_the_one_rank_flux_of_a_soft_bed_point() {
-    let d = scratch("mpi-soft-bed");
-    let steps = 6;
-    let max_steps = format!("time.max_steps={steps}");
-    let mut args = vec!["run"];
-    args.extend(SOFT_BED);
-    args.extend(["--set", &max_steps]);
-    let (q1, q2) = one_and_two(&d, &args);
-    assert_eq!(summary(&d.join("two"))["steps"], steps);
-    // Every step's solve may differ by one solve's allowance (1e-8, as above); they add up at most.
-    let tol = steps as f64 * 1e-8;
-    assert!((q1 - q2).abs() <= tol * q1.abs(), "{q1} vs {q2}");
+    // The default recipe, and the soft beds' one, whose Darcy operator is assembled in slabs too.
+    for recipe in ["schur_hypre.opts", "schur_darcy_bcgs.opts"] {
+        let d = scratch(&format!("mpi-soft-bed-{recipe}"));
+        let steps = 6;
+        let max_steps = format!("time.max_steps={steps}");
+        let options_file = format!("solver.options_file=\"{recipe}\"");
+        let mut args = vec!["run"];
+        args.extend(SOFT_BED);
+        args.extend(["--set", &max_steps, "--set", &options_file]);
+        let (q1, q2) = one_and_two(&d, &args);
+        assert_eq!(summary(&d.join("two"))["steps"], steps);
+        // Every step's solve may differ by one solve's allowance (1e-8, as above); they add up at most.
+        let tol = steps as f64 * 1e-8;
+        assert!((q1 - q2).abs() <= tol * q1.abs(), "{recipe}: {q1} vs {q2}");
+    }
 }
 
 #[test]
