@@ -134,61 +134,57 @@ impl<'s> Ksp<'s> {
         call!(PCFieldSplitSetSchurPre(pc, kind, m.raw))
     }
 
-    /// The number of parts of the Schur-complement preconditioner when it is composite (after
-    /// KSPSetUp), else 0.
-    pub fn schur_composite_parts(&self) -> Result<usize> {
+    /// The Schur-complement split's preconditioner (after KSPSetUp) and its type; None when the
+    /// preconditioner is not a Schur fieldsplit.
+    fn schur_pc(&self) -> Result<Option<(sys::PC, String)>> {
         if !self.is_schur_fieldsplit()? {
-            return Ok(0);
+            return Ok(None);
         }
         let mut n: sys::PetscInt = 0;
         let mut subs: *mut sys::KSP = std::ptr::null_mut();
         call!(PCFieldSplitGetSubKSP(self.pc()?, &mut n, &mut subs))?;
-        let schur = unsafe { *subs.add(n as usize - 1) };
+        // The Schur complement's KSP is the last split's.
+        let schur = (n > 0).then(|| unsafe { *subs.add(n as usize - 1) });
         call!(softbed_free(subs as *mut _))?;
+        let Some(schur) = schur else { return Ok(None) };
         let mut pc: sys::PC = std::ptr::null_mut();
         call!(KSPGetPC(schur, &mut pc))?;
         let mut t: sys::PCType = std::ptr::null();
         call!(PCGetType(pc, &mut t))?;
-        if owned_str(t) != "composite" {
-            return Ok(0);
+        Ok(Some((pc, owned_str(t))))
+    }
+
+    /// The number of parts of the Schur-complement preconditioner when it is composite (after
+    /// KSPSetUp), else 0.
+    pub fn schur_composite_parts(&self) -> Result<usize> {
+        match self.schur_pc()? {
+            Some((pc, kind)) if kind == "composite" => {
+                let mut parts: sys::PetscInt = 0;
+                call!(PCCompositeGetNumberPC(pc, &mut parts))?;
+                Ok(parts as usize)
+            }
+            _ => Ok(0),
         }
-        let mut parts: sys::PetscInt = 0;
-        call!(PCCompositeGetNumberPC(pc, &mut parts))?;
-        Ok(parts as usize)
     }
 
     /// Gives the second preconditioner of a composite Schur-complement preconditioner
     /// (`-fieldsplit_p_pc_type composite`) the operator `m` and sets it up again. Call after
     /// KSPSetUp, and again whenever `m`'s values change.
     pub fn set_schur_composite_operator(&self, m: &Matrix<'s>) -> Result<()> {
-        if !self.is_schur_fieldsplit()? {
-            return Err(Error::Usage(
-                "-softbed_schur_darcy needs -pc_type fieldsplit -pc_fieldsplit_type schur".into(),
-            ));
-        }
-        let mut n: sys::PetscInt = 0;
-        let mut subs: *mut sys::KSP = std::ptr::null_mut();
-        call!(PCFieldSplitGetSubKSP(self.pc()?, &mut n, &mut subs))?;
-        let schur = unsafe { *subs.add(n as usize - 1) };
-        call!(softbed_free(subs as *mut _))?;
-        let mut pc: sys::PC = std::ptr::null_mut();
-        call!(KSPGetPC(schur, &mut pc))?;
-        let mut t: sys::PCType = std::ptr::null();
-        call!(PCGetType(pc, &mut t))?;
-        if owned_str(t) != "composite" {
-            return Err(Error::Usage(format!(
-                "-softbed_schur_darcy needs a composite Schur preconditioner \
-                 (-fieldsplit_p_pc_type composite with two parts); it is {}",
-                owned_str(t)
-            )));
-        }
-        let mut parts: sys::PetscInt = 0;
-        call!(PCCompositeGetNumberPC(pc, &mut parts))?;
-        if parts < 2 {
-            return Err(Error::Usage(format!(
-                "-softbed_schur_darcy needs two parts in -fieldsplit_p_pc_composite_pcs; there are {parts}"
-            )));
-        }
+        let parts = self.schur_composite_parts()?;
+        let pc = match self.schur_pc()? {
+            Some((pc, _)) if parts >= 2 => pc,
+            found => {
+                return Err(Error::Usage(format!(
+                    "-softbed_schur_darcy needs a Schur fieldsplit whose Schur preconditioner is \
+                     composite with two parts (-fieldsplit_p_pc_type composite \
+                     -fieldsplit_p_pc_composite_pcs A,B); it is {}",
+                    found.map_or("not a Schur fieldsplit".into(), |(_, kind)| format!(
+                        "{kind} with {parts} parts"
+                    ))
+                )))
+            }
+        };
         let mut sub: sys::PC = std::ptr::null_mut();
         call!(PCCompositeGetPC(pc, 1, &mut sub))?;
         call!(PCSetOperators(sub, m.raw, m.raw))?;
