@@ -130,16 +130,18 @@ impl<'s> SaddlePointSolver<'s> {
         }
         let t = Instant::now();
         ksp.set_up()?;
+        let takes_darcy = ksp.schur_composite_parts()? >= 2;
+        // A Darcy operator for a preconditioner that cannot take it is left out (`takes_darcy`
+        // says so to the caller).
         let darcy = match &system.darcy {
-            Some(d) => {
+            Some(d) if takes_darcy => {
                 let m = Matrix::from_rows(session, d, schur_rows.start)?;
                 ksp.set_schur_composite_operator(&m)?;
                 Some(m)
             }
-            None => None,
+            _ => None,
         };
         let setup_seconds = t.elapsed().as_secs_f64();
-        let takes_darcy = ksp.schur_composite_parts()? >= 2;
         let rhs = Vector::new(session, partition.len())?;
         let solution = Vector::new(session, partition.len())?;
         let residual = Vector::new(session, partition.len())?;
@@ -180,7 +182,7 @@ impl<'s> SaddlePointSolver<'s> {
         let t = Instant::now();
         self.ksp.set_up()?;
         // The Darcy operator may arrive after the first solves (its permeability is measured on one).
-        if let Some(d) = &system.darcy {
+        if let Some(d) = system.darcy.as_ref().filter(|_| self.takes_darcy) {
             match &self.darcy {
                 Some(m) => m.set_values(d)?,
                 None => {
