@@ -469,21 +469,13 @@ fn sigint_leaves_a_checkpoint_to_restart_from() {
 
 #[test]
 fn a_second_sigint_during_a_step_exits_at_once() {
-    // Steps of about two seconds (the soft 8 x 9 bed at 34 cells per D): both signals arrive
-    // within one step, so the second ends the process without waiting for the solve.
+    // The soft 8 x 9 bed at 68 cells per D: its first step (from rest, without the Darcy part of
+    // the solver) takes about ten seconds alone, so both signals arrive within it. They are sent
+    // 0.3 s apart: two signals pending at once would be delivered as one.
     let d = scratch("sigint2");
     let bed = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/bed_8x9.toml");
     let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_softbed"))
-        .args([
-            "run",
-            bed,
-            "--set",
-            "lattice.cells_per_diameter=34",
-            "--set",
-            "output.vtk=false",
-            "--out",
-            "o",
-        ])
+        .args(["run", bed, "--set", "output.vtk=false", "--out", "o"])
         .current_dir(&d)
         .stderr(std::process::Stdio::null())
         .spawn()
@@ -495,9 +487,12 @@ fn a_second_sigint_during_a_step_exits_at_once() {
             .status()
             .unwrap();
         assert!(sent.success());
+        std::thread::sleep(std::time::Duration::from_millis(300));
     }
     let status = child.wait().unwrap();
     assert_eq!(status.code(), Some(130), "{status:?}");
+    // It ended inside the first step: no step was written.
+    assert!(!d.join("o/history.csv").exists());
 }
 
 #[test]
