@@ -469,8 +469,9 @@ pub fn darcy_part(pb: &StokesProblem, part: &Partition, permeability: f64) -> Sp
 }
 
 /// The share of the viscous mass matrix in `darcy_part`: it bounds the Darcy part's inverse on the
-/// smoothest modes (constant pressure is in the null space of the Laplacian); from 1e-4 to 1e-2 the
-/// iterations of the soft 8 x 9 bed at 34 cells per D are the same to 2 in 20.
+/// smoothest modes (constant pressure is in the null space of the Laplacian). On the soft 8 x 9 bed
+/// at 34 cells per D (exact velocity solve, k = 100 h^2) 1e-4 and 1e-2 give the same iterations to
+/// 2 in 20.
 pub const DARCY_SHIFT: f64 = 1e-2;
 
 /// How the Stokes unknowns of `grid` are shared among the ranks: slabs of whole cell rows.
