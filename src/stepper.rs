@@ -390,7 +390,7 @@ pub fn run(
             }
         }
         let darcy = darcy_wanted
-            .then(|| operator_permeability(&history, scene))
+            .then(|| operator_permeability(&history, scene, &cores))
             .flatten();
         if scene.time.max_steps > 0 && state.step >= scene.time.max_steps {
             break (
@@ -636,12 +636,26 @@ pub const DARCY_OPTION: &str = "softbed_schur_darcy";
 
 /// The permeability of the step operator, for the Darcy part of the Schur preconditioner: the
 /// first step starts from rest with B = I, so its solve is the operator's response to the drive
-/// alone, and k = mu q L / Delta P. None before that step, or without a drive.
-fn operator_permeability(history: &[HistoryRow], scene: &Scene) -> Option<f64> {
-    let first = history.first().filter(|r| r.step == 1)?;
-    let k =
-        scene.fluid.viscosity * first.darcy_flux * scene.domain.length / scene.drive.pressure_drop;
-    (k.is_finite() && k > 0.0).then_some(k)
+/// alone, and k = mu q L / Delta P. Before that step (or without a drive), the Kozeny-Carman
+/// estimate of the rigid cores `cores`, which the soft solid, at a viscosity near the fluid's on
+/// that step, does not obstruct: k = d^2 e^3 / (180 (1 - e)^2), d the cores' mean diameter, e the
+/// area they leave (on the soft 8 x 9 bed 31 h^2 at 34 cells per D, against 27 h^2 measured).
+/// None without cores.
+fn operator_permeability(history: &[HistoryRow], scene: &Scene, cores: &[Cylinder]) -> Option<f64> {
+    let valid = |k: &f64| k.is_finite() && *k > 0.0;
+    let measured = history.first().filter(|r| r.step == 1).map(|first| {
+        scene.fluid.viscosity * first.darcy_flux * scene.domain.length / scene.drive.pressure_drop
+    });
+    measured.filter(valid).or_else(|| {
+        let n = cores.len() as f64;
+        let area: f64 = cores
+            .iter()
+            .map(|c| std::f64::consts::PI * c.radius * c.radius)
+            .sum();
+        let d = 2.0 * cores.iter().map(|c| c.radius).sum::<f64>() / n;
+        let e = 1.0 - area / (scene.domain.length * scene.domain.height);
+        Some(d * d * e.powi(3) / (180.0 * (1.0 - e).powi(2))).filter(valid)
+    })
 }
 
 /// One step of length dt; on success the state holds the new time level.

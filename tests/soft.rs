@@ -249,9 +249,8 @@ fn the_soft_bed_recipes_give_the_answer_of_the_default_one() {
         let s = stepper::run(&scene, &session, &setup, &mut (), None).unwrap();
         assert_eq!(s.state.step, 4);
         assert!(s.last_report.as_ref().unwrap().true_relative_residual <= 1e-9);
-        // Iterations after the first step (the Darcy part needs the first step's flux).
-        let later: usize = s.history[1..].iter().map(|r| r.ksp_iterations).sum();
-        (s.measures.darcy_flux, later)
+        let iterations: usize = s.history.iter().map(|r| r.ksp_iterations).sum();
+        (s.measures.darcy_flux, iterations)
     };
     let (fgmres, _) = run("schur_hypre.opts");
     let (bcgs, bcgs_its) = run("schur_hypre_bcgs.opts");
