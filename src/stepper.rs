@@ -579,6 +579,18 @@ struct Operator<'a> {
 }
 
 impl Operator<'_> {
+    /// The step's problem: this scene's cores and drive with the given coefficients and forces.
+    fn problem<'p>(
+        &'p self,
+        viscosity: &'p Array2<f64>,
+        mass: f64,
+        fu: Option<&'p Array2<f64>>,
+        fv: Option<&'p Array2<f64>>,
+    ) -> stokes::StokesProblem<'p> {
+        self.bodies
+            .stokes_problem(viscosity, mass, self.body_force, fu, fv, self.mu)
+    }
+
     fn assemble(
         &self,
         viscosity: &Array2<f64>,
@@ -587,13 +599,7 @@ impl Operator<'_> {
         fv: Option<&Array2<f64>>,
         with_pc: bool,
     ) -> stokes::AssembledStokes {
-        stokes::assemble_part(
-            &self
-                .bodies
-                .stokes_problem(viscosity, mass, self.body_force, fu, fv, self.mu),
-            with_pc,
-            &self.part,
-        )
+        stokes::assemble_part(&self.problem(viscosity, mass, fu, fv), with_pc, &self.part)
     }
 
     /// Puts the right-hand side of the forces `fu`, `fv` into `system` (assembled with the same
@@ -606,25 +612,13 @@ impl Operator<'_> {
         fv: &Array2<f64>,
         system: &mut SaddlePointSystem,
     ) {
-        stokes::refill_right_hand_side(
-            &self.bodies.stokes_problem(
-                viscosity,
-                mass,
-                self.body_force,
-                Some(fu),
-                Some(fv),
-                self.mu,
-            ),
-            system,
-        );
+        stokes::refill_right_hand_side(&self.problem(viscosity, mass, Some(fu), Some(fv)), system);
     }
 
     /// This rank's rows of the Darcy operator of permeability `permeability` (`stokes::darcy_part`).
     fn darcy(&self, viscosity: &Array2<f64>, mass: f64, permeability: f64) -> SparseRows {
         stokes::darcy_part(
-            &self
-                .bodies
-                .stokes_problem(viscosity, mass, self.body_force, None, None, self.mu),
+            &self.problem(viscosity, mass, None, None),
             &self.part,
             permeability,
         )
