@@ -154,41 +154,48 @@ impl<'s> Ksp<'s> {
         Ok(Some((pc, owned_str(t))))
     }
 
-    /// The number of parts of the Schur-complement preconditioner when it is composite (after
-    /// KSPSetUp), else 0.
-    pub fn schur_composite_parts(&self) -> Result<usize> {
-        match self.schur_pc()? {
+    /// What the Schur-complement preconditioner is (after KSPSetUp).
+    fn schur_composite(&self) -> Result<SchurPc> {
+        Ok(match self.schur_pc()? {
             Some((pc, kind)) if kind == "composite" => {
                 let mut parts: sys::PetscInt = 0;
                 call!(PCCompositeGetNumberPC(pc, &mut parts))?;
-                Ok(parts as usize)
+                SchurPc::Composite(pc, parts as usize)
             }
-            _ => Ok(0),
-        }
+            Some((_, kind)) => SchurPc::Other(kind),
+            None => SchurPc::NotSchur,
+        })
+    }
+
+    /// The number of parts of the Schur-complement preconditioner when it is composite (after
+    /// KSPSetUp), else 0.
+    pub fn schur_composite_parts(&self) -> Result<usize> {
+        Ok(match self.schur_composite()? {
+            SchurPc::Composite(_, parts) => parts,
+            _ => 0,
+        })
     }
 
     /// Gives the second preconditioner of a composite Schur-complement preconditioner
     /// (`-fieldsplit_p_pc_type composite`) the operator `m` and sets it up again. Call after
     /// KSPSetUp, and again whenever `m`'s values change.
     pub fn set_schur_composite_operator(&self, m: &Matrix<'s>) -> Result<()> {
-        let parts = self.schur_composite_parts()?;
-        let pc = match self.schur_pc()? {
-            Some((pc, _)) if parts >= 2 => pc,
-            found => {
-                return Err(Error::Usage(format!(
-                    "-softbed_schur_darcy needs a Schur fieldsplit whose Schur preconditioner is \
-                     composite with two parts (-fieldsplit_p_pc_type composite \
-                     -fieldsplit_p_pc_composite_pcs A,B); it is {}",
-                    found.map_or("not a Schur fieldsplit".into(), |(_, kind)| format!(
-                        "{kind} with {parts} parts"
-                    ))
-                )))
+        let found = match self.schur_composite()? {
+            SchurPc::Composite(pc, parts) if parts >= 2 => {
+                let mut sub: sys::PC = std::ptr::null_mut();
+                call!(PCCompositeGetPC(pc, 1, &mut sub))?;
+                call!(PCSetOperators(sub, m.raw, m.raw))?;
+                return call!(PCSetUp(sub));
             }
+            SchurPc::Composite(_, parts) => format!("composite with {parts} parts"),
+            SchurPc::Other(kind) => kind,
+            SchurPc::NotSchur => "not a Schur fieldsplit".into(),
         };
-        let mut sub: sys::PC = std::ptr::null_mut();
-        call!(PCCompositeGetPC(pc, 1, &mut sub))?;
-        call!(PCSetOperators(sub, m.raw, m.raw))?;
-        call!(PCSetUp(sub))
+        Err(Error::Usage(format!(
+            "-softbed_schur_darcy needs a Schur fieldsplit whose Schur preconditioner is \
+             composite with two parts (-fieldsplit_p_pc_type composite \
+             -fieldsplit_p_pc_composite_pcs A,B); it is {found}"
+        )))
     }
 
     /// Solves `A x = b`, starting from `x` when the initial guess is marked nonzero.
@@ -269,6 +276,16 @@ impl<'s> Ksp<'s> {
         call!(softbed_free(subs as *mut _))?;
         Ok(out)
     }
+}
+
+/// The Schur-complement split's preconditioner, as the Darcy hand-over needs to know it.
+enum SchurPc {
+    /// The preconditioner is not a Schur fieldsplit.
+    NotSchur,
+    /// Of this other type.
+    Other(String),
+    /// Composite, with this many parts.
+    Composite(sys::PC, usize),
 }
 
 impl Drop for Ksp<'_> {
