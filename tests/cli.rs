@@ -469,9 +469,9 @@ fn sigint_leaves_a_checkpoint_to_restart_from() {
 
 #[test]
 fn a_second_sigint_during_a_step_exits_at_once() {
-    // The soft 8 x 9 bed at 68 cells per D: its first step (from rest, without the Darcy part of
-    // the solver) takes about ten seconds alone, so both signals arrive within it. They are sent
-    // 0.3 s apart: two signals pending at once would be delivered as one.
+    // The soft 8 x 9 bed at 68 cells per D: a step takes several seconds on one process, so both
+    // signals arrive within one. They are sent 0.3 s apart: two signals pending at once would be
+    // delivered as one.
     let d = scratch("sigint2");
     let bed = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/bed_8x9.toml");
     let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_softbed"))
@@ -491,7 +491,8 @@ fn a_second_sigint_during_a_step_exits_at_once() {
     }
     let status = child.wait().unwrap();
     assert_eq!(status.code(), Some(130), "{status:?}");
-    // It ended inside the first step: no step was written.
+    // The stop after the step would have written history.csv beside its checkpoint; this exit
+    // did not wait for it.
     assert!(!d.join("o/history.csv").exists());
 }
 
