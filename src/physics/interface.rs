@@ -74,6 +74,36 @@ impl Lift {
         };
         Some((ii.rem_euclid(nx) as usize, jj as usize, gain))
     }
+
+    /// The neighbours of node (i, j) (`rows` node rows), in the order of `neighbour` over dj, then
+    /// di, from -1 to 1 without (0, 0); the count is below 8 only next to a wall. Away from the
+    /// seams no index wraps and no gain applies.
+    fn neighbours(&self, i: usize, j: usize, rows: usize) -> ([(usize, usize, f64); 8], usize) {
+        let mut out = [(0, 0, 0.0); 8];
+        let mut n = 0;
+        if i > 0 && i + 1 < self.nx && j > 0 && j + 1 < rows {
+            for jj in [j - 1, j, j + 1] {
+                for ii in [i - 1, i, i + 1] {
+                    if (ii, jj) != (i, j) {
+                        out[n] = (ii, jj, 0.0);
+                        n += 1;
+                    }
+                }
+            }
+            return (out, n);
+        }
+        for dj in -1..=1 {
+            for di in -1..=1 {
+                if (di, dj) != (0, 0) {
+                    if let Some(found) = self.neighbour(i, j, di, dj) {
+                        out[n] = found;
+                        n += 1;
+                    }
+                }
+            }
+        }
+        (out, n)
+    }
 }
 
 /// Smallest and largest solid fraction of the cells around node (i, j) (`MacGrid::node_cells`).
@@ -100,10 +130,8 @@ fn correction(
     let mut weight = known.mapv(|k| if k { 1.0 } else { 0.0 });
     let mut psi_solid = psi.to_owned();
     let neighbours = |i: usize, j: usize| {
-        (-1..=1)
-            .flat_map(|dj| (-1..=1).map(move |di| (di, dj)))
-            .filter(|&d| d != (0, 0))
-            .filter_map(move |(di, dj)| lift.neighbour(i, j, di, dj))
+        let (list, n) = lift.neighbours(i, j, rows);
+        list.into_iter().take(n)
     };
     // Each pass reaches the unknown nodes next to a known one: at first those next to the source,
     // then those next to the nodes the previous pass reached (the only ones that changed).
