@@ -287,6 +287,10 @@ fn cmd_run(
                 "wall_seconds      {:.3}   ({:.4} per step; summed: assembly {:.3}, setup {:.3}, solve {:.3}, transport {:.3}, output {:.3})",
                 s.wall_seconds, soft.seconds_per_step, t.assembly, t.setup, t.solve, t.transport, t.output
             );
+            println!(
+                "ksp_iterations    {} in {} steps, {} preconditioner set-ups",
+                soft.total_ksp_iterations, soft.steps, soft.preconditioner_setups
+            );
         }
         None => println!(
             "wall_seconds      {:.3}   (assembly {:.3}, setup {:.3}, solve {:.3})",

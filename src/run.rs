@@ -70,6 +70,8 @@ pub struct SoftSummary {
     pub step_retries: usize,
     pub seconds_per_step: f64,
     pub total_ksp_iterations: usize,
+    /// Preconditioner set-ups (fewer than the steps when `-softbed_pc_lag` keeps one for several).
+    pub preconditioner_setups: usize,
     /// Seconds per part, summed over the steps (assembly, setup, solve, transport, output).
     pub step_timings: stepper::StepTimings,
 }
@@ -617,6 +619,7 @@ fn summarise(
             step_retries: r.retries,
             seconds_per_step: r.wall_seconds / r.state.step.max(1) as f64,
             total_ksp_iterations: r.total_ksp_iterations,
+            preconditioner_setups: r.preconditioner_setups,
             step_timings: r.timings,
         }),
     };

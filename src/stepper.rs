@@ -93,6 +93,8 @@ pub struct SoftSolution {
     /// Where the time went, summed over all steps.
     pub timings: StepTimings,
     pub total_ksp_iterations: usize,
+    /// Preconditioner set-ups over the run (`-softbed_pc_lag` keeps one for several steps).
+    pub preconditioner_setups: usize,
 }
 
 /// Seconds spent per part of a step, summed over the steps run.
@@ -565,6 +567,7 @@ pub fn run(
         wall_seconds: start.elapsed().as_secs_f64(),
         timings,
         total_ksp_iterations: total_its,
+        preconditioner_setups: solver.as_ref().map_or(0, |s| s.setups),
     })
 }
 
@@ -689,7 +692,9 @@ fn advance<'s>(
     };
     // Right-hand side: body force and elastic force, plus (A_main - A_mu) u^n, which is the
     // explicit half of the elastic viscosity and, with inertia, the old-time mass term.
-    let mut assembled = op.assemble(&viscosity, mass, None, None, true);
+    // The preconditioner's own matrices only when it is rebuilt (`-softbed_pc_lag`).
+    let rebuild = solver.as_ref().is_none_or(|s| s.will_rebuild());
+    let mut assembled = op.assemble(&viscosity, mass, None, None, rebuild);
     // Only this rank's rows of the right-hand side are read, so only they are formed.
     let sys = &assembled.system;
     let main_u = apply_velocity(&sys.matrix, sys.first_row, grid, &state.flow);
@@ -701,7 +706,9 @@ fn advance<'s>(
         }
     }
     op.refill_right_hand_side(&viscosity, mass, &fu, &fv, &mut assembled.system);
-    assembled.system.darcy = darcy.map(|k| op.darcy(&viscosity, mass, k));
+    assembled.system.darcy = darcy
+        .filter(|_| rebuild)
+        .map(|k| op.darcy(&viscosity, mass, k));
     times.assembly = t.elapsed().as_secs_f64();
     let t = Instant::now();
     if solver.is_none() {

@@ -279,6 +279,24 @@ fn a_solve_that_does_not_converge() {
 }
 
 #[test]
+fn a_bad_preconditioner_lag_is_refused() {
+    let scene =
+        "[domain]\ncells_x = 64\ncells_y = 32\n[[cylinders]]\nx = 0.5\ny = 0.5\nradius = 0.2\n";
+    fails_cleanly(
+        "lag0",
+        scene,
+        &["--", "-softbed_pc_lag", "0"],
+        &["-softbed_pc_lag 0", "at least 1"],
+    );
+    fails_cleanly(
+        "growth1",
+        scene,
+        &["--", "-softbed_pc_lag_growth", "0.5"],
+        &["-softbed_pc_lag_growth 0.5", "a number above 1"],
+    );
+}
+
+#[test]
 fn a_solve_that_claims_convergence_is_checked_against_its_true_residual() {
     // Richardson without a norm stops after max_it with CONVERGED_ITS, whatever its answer.
     fails_cleanly(

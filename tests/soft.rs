@@ -317,3 +317,59 @@ fn the_band_moving_with_the_solid_keeps_the_flux_where_the_sliding_fluid_wears_i
     // Conservative up to the clipped overshoots of traces of solid (transport::COURANT_TRACE).
     assert!((a - a0).abs() < 1e-6 * a0, "solid area {a} at first {a0}");
 }
+
+#[test]
+fn a_lagged_preconditioner_gives_the_same_flux_with_fewer_set_ups() {
+    // The soft 8 x 9 bed at 20 cells per D, eight steps, the bed configs' recipe
+    // (configs/schur_darcy_bcgs.opts) rebuilding its preconditioner every step against keeping one
+    // for up to four steps (-softbed_pc_lag 4).
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/bed_8x9.toml");
+    let sets: Vec<String> = [
+        "lattice.cells_per_diameter=20",
+        "time.max_steps=8",
+        "output.vtk=false",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let scene = scene::load(Some(std::path::Path::new(path)), &sets)
+        .unwrap()
+        .scene;
+    let session = Session::get().unwrap();
+    let (_, recipe) = scene::SHIPPED_OPTIONS
+        .iter()
+        .find(|(n, _)| *n == "schur_darcy_bcgs.opts")
+        .unwrap();
+    // The recipe with its lag replaced (the last value in a file wins), under a prefix of its own.
+    let with_lag = |lag: usize| {
+        let prefix = format!("lag{lag}_");
+        let text = format!("{recipe}\n-softbed_pc_lag {lag}\n");
+        let file =
+            softbed::io::TempFile::write(&format!("{prefix}.opts"), text.as_bytes()).unwrap();
+        session
+            .options()
+            .insert_file(file.path(), Some(&prefix))
+            .unwrap();
+        softbed::petsc::SolverSetup {
+            prefix,
+            options_file: None,
+        }
+    };
+    let (every, lagged) = (with_lag(1), with_lag(4));
+    let run = |setup: &softbed::petsc::SolverSetup| {
+        let s = stepper::run(&scene, &session, setup, &mut (), None).unwrap();
+        assert_eq!(s.state.step, 8);
+        assert!(s.last_report.as_ref().unwrap().true_relative_residual <= 1e-9);
+        (s.measures.darcy_flux, s.preconditioner_setups)
+    };
+    let (q_every, setups_every) = run(&every);
+    let (q_lagged, setups_lagged) = run(&lagged);
+    assert_eq!(setups_every, 8);
+    // Eight solves, four per preconditioner at most (more set-ups if the iterations grew).
+    assert!((2..8).contains(&setups_lagged), "{setups_lagged} set-ups");
+    // Each solve stops at relative residual 1e-9 (1e-8 on q); eight steps add up at most.
+    assert!(
+        (q_every - q_lagged).abs() <= 8e-8 * q_every.abs(),
+        "{q_lagged:e} lagged vs {q_every:e}"
+    );
+}

@@ -68,6 +68,20 @@ impl<'s> Ksp<'s> {
         call!(KSPSetUp(self.raw))
     }
 
+    /// Keeps the preconditioner built at the last set-up when the operators' values change
+    /// (KSPSetReusePreconditioner): the Krylov method sees the new matrix, the preconditioner the
+    /// old one, until this is switched off again and KSPSetUp rebuilds it.
+    pub fn set_reuse_preconditioner(&self, reuse: bool) -> Result<()> {
+        call!(KSPSetReusePreconditioner(
+            self.raw,
+            if reuse {
+                sys::PETSC_TRUE
+            } else {
+                sys::PETSC_FALSE
+            }
+        ))
+    }
+
     pub fn set_initial_guess_nonzero(&self, nonzero: bool) -> Result<()> {
         call!(KSPSetInitialGuessNonzero(
             self.raw,

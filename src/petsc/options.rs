@@ -66,6 +66,20 @@ impl<'s> Options<'s> {
         Ok(set == sys::PETSC_TRUE && value == sys::PETSC_TRUE)
     }
 
+    /// The value of an integer option, if set (a value that is not an integer is PETSc's error).
+    pub fn int(&self, name: &str) -> Result<Option<i64>> {
+        let n = cstring(name)?;
+        let (mut value, mut set): (sys::PetscInt, _) = (0, sys::PETSC_FALSE);
+        call!(PetscOptionsGetInt(
+            std::ptr::null_mut(),
+            std::ptr::null(),
+            n.as_ptr(),
+            &mut value,
+            &mut set
+        ))?;
+        Ok((set == sys::PETSC_TRUE).then_some(value as i64))
+    }
+
     /// The value of an option as a string, if set.
     pub fn get(&self, name: &str) -> Result<Option<String>> {
         let n = cstring(name)?;

@@ -72,6 +72,69 @@ pub struct SaddlePointSolver<'s> {
     /// Whether the Schur preconditioner is composite with a second part that can take the
     /// system's Darcy operator.
     pub takes_darcy: bool,
+    /// When `update` rebuilds the preconditioner ([`Lag`]).
+    lag: Lag,
+    /// Solves since the preconditioner was built, the fewest iterations and those of the last of
+    /// them, and whether the last one failed.
+    since_setup: usize,
+    fewest_iterations: usize,
+    last_iterations: usize,
+    failed: bool,
+    /// Preconditioner set-ups so far (the first included).
+    pub setups: usize,
+}
+
+/// Option (under the solver's prefix) for the most solves one preconditioner serves; 1, the
+/// default, rebuilds it for every new matrix.
+pub const LAG_OPTION: &str = "softbed_pc_lag";
+/// Option for the iteration growth that rebuilds a lagged preconditioner early.
+pub const LAG_GROWTH_OPTION: &str = "softbed_pc_lag_growth";
+
+/// When a preconditioner is kept for a new matrix of the same pattern (a time step's operator
+/// changes little from one step to the next). It is rebuilt once it has served `solves` solves,
+/// when the last solve took more than `growth` times the fewest iterations of any solve since the
+/// set-up, and after a failed solve. Only iteration counts decide, never timings, so that every
+/// rank and every rerun decides alike.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Lag {
+    pub solves: usize,
+    pub growth: f64,
+}
+
+impl Lag {
+    /// From the options `-{prefix}softbed_pc_lag` (at least 1; default 1) and
+    /// `-{prefix}softbed_pc_lag_growth` (above 1; default 1.5).
+    pub fn from_options(session: &Session, prefix: &str) -> Result<Lag> {
+        let options = session.options();
+        let solves = match options.int(&format!("-{prefix}{LAG_OPTION}"))? {
+            None => 1,
+            Some(n) if n >= 1 => n as usize,
+            Some(n) => {
+                return Err(Error::Usage(format!(
+                    "-{prefix}{LAG_OPTION} {n}: the solves per preconditioner must be at least 1"
+                )))
+            }
+        };
+        let growth = match options.get(&format!("-{prefix}{LAG_GROWTH_OPTION}"))? {
+            None => 1.5,
+            Some(text) => match text.trim().parse::<f64>() {
+                Ok(g) if g > 1.0 => g,
+                _ => {
+                    return Err(Error::Usage(format!(
+                        "-{prefix}{LAG_GROWTH_OPTION} {text}: the iteration growth that rebuilds \
+                         the preconditioner must be a number above 1"
+                    )))
+                }
+            },
+        };
+        Ok(Lag { solves, growth })
+    }
+
+    /// Whether the preconditioner is rebuilt for the next matrix, after `since_setup` solves of
+    /// which the fewest took `fewest` and the last `last` iterations.
+    pub fn rebuild(&self, since_setup: usize, fewest: usize, last: usize) -> bool {
+        since_setup >= self.solves || last as f64 > self.growth * fewest.max(1) as f64
+    }
 }
 
 impl<'s> SaddlePointSolver<'s> {
@@ -142,6 +205,7 @@ impl<'s> SaddlePointSolver<'s> {
             _ => None,
         };
         let setup_seconds = t.elapsed().as_secs_f64();
+        let lag = Lag::from_options(session, &setup.prefix)?;
         let rhs = Vector::new(session, partition.len())?;
         let solution = Vector::new(session, partition.len())?;
         let residual = Vector::new(session, partition.len())?;
@@ -161,15 +225,41 @@ impl<'s> SaddlePointSolver<'s> {
             residual,
             setup_seconds,
             takes_darcy,
+            lag,
+            since_setup: 0,
+            fewest_iterations: 0,
+            last_iterations: 0,
+            failed: false,
+            setups: 1,
         })
     }
 
-    /// Replaces the matrix values (same pattern) and rebuilds the preconditioner (KSPSetUp), whose
-    /// time becomes `setup_seconds`.
-    pub fn update(&mut self, system: &SaddlePointSystem) -> Result<()> {
+    /// Whether the next `update` rebuilds the preconditioner (then it reads the system's
+    /// `preconditioner`, Schur diagonal and Darcy operator; otherwise only its matrix).
+    pub fn will_rebuild(&self) -> bool {
+        self.failed
+            || self.lag.rebuild(
+                self.since_setup,
+                self.fewest_iterations,
+                self.last_iterations,
+            )
+    }
+
+    /// Replaces the matrix values (same pattern) and, unless the [`Lag`] keeps the last one,
+    /// rebuilds the preconditioner (KSPSetUp), whose time becomes `setup_seconds`. Returns whether
+    /// it was rebuilt.
+    pub fn update(&mut self, system: &SaddlePointSystem) -> Result<bool> {
         check_rows(system, &self.partition)?;
         self.matrix
             .set_values(&local_rows(&system.matrix, &self.partition))?;
+        let t = Instant::now();
+        if !self.will_rebuild() {
+            // The preconditioner's own matrices are read only when it is built.
+            self.ksp.set_reuse_preconditioner(true)?;
+            self.ksp.set_up()?;
+            self.setup_seconds = t.elapsed().as_secs_f64();
+            return Ok(false);
+        }
         if let (Some(m), Some(p)) = (&self.pmat, &system.preconditioner) {
             m.set_values(&local_rows(p, &self.partition))?;
         }
@@ -179,7 +269,7 @@ impl<'s> SaddlePointSolver<'s> {
                 self.schur_rows.clone(),
             ))?;
         }
-        let t = Instant::now();
+        self.ksp.set_reuse_preconditioner(false)?;
         self.ksp.set_up()?;
         // The Darcy operator may arrive after the first solves (its permeability is measured on one).
         if let Some(d) = system.darcy.as_ref().filter(|_| self.takes_darcy) {
@@ -194,7 +284,9 @@ impl<'s> SaddlePointSolver<'s> {
             }
         }
         self.setup_seconds = t.elapsed().as_secs_f64();
-        Ok(())
+        (self.since_setup, self.failed) = (0, false);
+        self.setups += 1;
+        Ok(true)
     }
 
     /// Solves for the right-hand side `rhs` (every row), from `guess` when given (the previous
@@ -208,6 +300,8 @@ impl<'s> SaddlePointSolver<'s> {
             }
             None => self.ksp.set_initial_guess_nonzero(false)?,
         }
+        // A failed solve rebuilds the preconditioner for the next matrix, lagged or not.
+        self.failed = true;
         let mut report = self.ksp.solve(&self.rhs, &mut self.solution)?;
         // The answer is checked against the system itself, not against the method's estimate.
         self.matrix.mult(&self.solution, &mut self.residual)?;
@@ -228,6 +322,11 @@ impl<'s> SaddlePointSolver<'s> {
                 prefix: self.ksp.prefix().to_string(),
             });
         }
+        if self.since_setup == 0 || report.iterations < self.fewest_iterations {
+            self.fewest_iterations = report.iterations;
+        }
+        (self.since_setup, self.last_iterations, self.failed) =
+            (self.since_setup + 1, report.iterations, false);
         Ok((self.gather.all(&self.solution)?, report))
     }
 }
