@@ -114,20 +114,23 @@ fn node_range(grid: &MacGrid, solid: &Array2<f64>, i: usize, j: usize) -> (f64, 
         })
 }
 
-/// The correction's streamfunction w (psi_solid - psi) at the own node rows, with the solid's
-/// streamfunction extended from the nodes whose cells all hold at least `source` of solid.
-fn correction(
+/// Adds to `chi` the correction's streamfunction w (psi_solid - psi) at the own node rows, with the
+/// solid's streamfunction extended from the nodes whose cells all hold at least `source` of solid.
+/// It is zero on the source itself (psi_solid = psi there) and wherever the extension does not
+/// reach, so only the nodes it reaches are touched; zero on the walls, so that they stay
+/// impermeable.
+fn add_correction(
     grid: &MacGrid,
     psi: &Array2<f64>,
     range: &Array2<(f64, f64)>,
     lift: &Lift,
     source: f64,
-) -> Array2<f64> {
+    chi: &mut Array2<f64>,
+) {
     let (nx, ny) = (grid.nx, grid.ny);
     let periodic_y = grid.y_boundary == YBoundary::Periodic;
     let rows = grid.node_rows();
     let mut known = range.mapv(|(lo, _)| lo >= source);
-    let mut weight = known.mapv(|k| if k { 1.0 } else { 0.0 });
     let mut psi_solid = psi.to_owned();
     let neighbours = |i: usize, j: usize| {
         let (list, n) = lift.neighbours(i, j, rows);
@@ -178,24 +181,15 @@ fn correction(
         for &(i, j, value) in &updates {
             psi_solid[[i, j]] = value;
             known[[i, j]] = true;
-            weight[[i, j]] = w * solid_weight(range[[i, j]].1);
+            if periodic_y || (j != 0 && j != ny) {
+                chi[[i, j]] += w * solid_weight(range[[i, j]].1) * (value - psi[[i, j]]);
+            }
         }
         front.clear();
         for &(i, j, _) in &updates {
             enqueue(&mut front, &known, i, j);
         }
     }
-    // The correction's streamfunction, zero on the walls so that they stay impermeable.
-    let mut chi: Array2<f64> = Array2::zeros((nx, ny + 1));
-    for j in 0..rows {
-        let on_wall = !periodic_y && (j == 0 || j == ny);
-        for i in 0..nx {
-            if !on_wall {
-                chi[[i, j]] = weight[[i, j]] * (psi_solid[[i, j]] - psi[[i, j]]);
-            }
-        }
-    }
-    chi
 }
 
 /// The mixture flow with the interface band moving with the solid it bounds (module docs);
@@ -224,7 +218,7 @@ pub fn interface_velocity(grid: &MacGrid, flow: &Flow, solid: &Array2<f64>) -> F
     let range = Array2::from_shape_fn((nx, rows), |(i, j)| node_range(grid, solid, i, j));
     let mut chi: Array2<f64> = Array2::zeros((nx, ny + 1));
     for &source in &SOURCES {
-        chi += &correction(grid, &psi, &range, &lift, source);
+        add_correction(grid, &psi, &range, &lift, source, &mut chi);
     }
     chi /= SOURCES.len() as f64;
     grid.repeat_first_node_row(&mut chi);
