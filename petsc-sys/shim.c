@@ -71,3 +71,10 @@ int softbed_max_over_ranks(double x, double *max)
 {
   return MPI_Allreduce(&x, max, 1, MPI_DOUBLE, MPI_MAX, PETSC_COMM_WORLD);
 }
+
+int softbed_allgather_doubles(const double *send, int count, double *recv, const int *counts,
+                              const int *displs)
+{
+  return MPI_Allgatherv(send, count, MPI_DOUBLE, recv, counts, displs, MPI_DOUBLE,
+                        PETSC_COMM_WORLD);
+}

@@ -25,6 +25,11 @@ int softbed_any_rank(int flag, int *any);
 /* Largest x over PETSC_COMM_WORLD (MPI_Allreduce, MPI_DOUBLE, MPI_MAX). */
 int softbed_max_over_ranks(double x, double *max);
 
+/* Every rank's count doubles from send, concatenated in rank order into recv on every rank
+   (MPI_Allgatherv on PETSC_COMM_WORLD; counts and displs hold one entry per rank). */
+int softbed_allgather_doubles(const double *send, int count, double *recv, const int *counts,
+                              const int *displs);
+
 /* MPI_Abort on PETSC_COMM_WORLD. */
 void softbed_abort(int code);
 

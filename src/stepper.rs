@@ -31,15 +31,17 @@ use crate::grid::MacGrid;
 use crate::petsc::{
     Partition, SaddlePointSolver, SaddlePointSystem, Session, SolveReport, SolverSetup, SparseRows,
 };
-use crate::physics::interface;
+use crate::physics::interface::{self, Streamfunction};
 use crate::physics::refmap::{self, ReferenceMap};
 use crate::physics::rigid::RigidBodies;
+use crate::physics::slab::Slab;
 use crate::physics::solid::{elastic_force, BField, Constitutive};
 use crate::physics::stokes::{self, Flow, Layout};
 use crate::physics::transport;
 use crate::scene::{BandTreatment, InterfaceVelocity, Scene, TimeStep};
 use ndarray::Array2;
 use std::borrow::Cow;
+use std::ops::Range;
 use std::time::Instant;
 
 /// A retry is refused below this fraction of the largest step (mu / G or the fixed dt).
@@ -171,17 +173,120 @@ fn b_diagnostics(
     }
 }
 
-/// The velocity that carries phi (`solid.interface_velocity`): the flow itself, or built from it.
+/// The velocity that carries phi (`solid.interface_velocity`): the flow itself, or built from it
+/// (on a slab, from the whole grid's streamfunction `stream`).
 fn phi_carrier<'f>(
     scene: &Scene,
     grid: &MacGrid,
     flow: &'f Flow,
     solid: &Array2<f64>,
+    stream: Option<&Streamfunction>,
 ) -> Cow<'f, Flow> {
-    match scene.solid.interface_velocity {
-        InterfaceVelocity::Solid => Cow::Owned(interface::interface_velocity(grid, flow, solid)),
-        InterfaceVelocity::Mixture => Cow::Borrowed(flow),
+    match (scene.solid.interface_velocity, stream) {
+        (InterfaceVelocity::Solid, None) => {
+            Cow::Owned(interface::interface_velocity(grid, flow, solid))
+        }
+        (InterfaceVelocity::Solid, Some(stream)) => Cow::Owned(interface::interface_velocity_from(
+            grid, flow, solid, stream,
+        )),
+        (InterfaceVelocity::Mixture, _) => Cow::Borrowed(flow),
     }
+}
+
+/// B and phi carried over one step by `flow` (B stretched and advected, phi advected by the
+/// velocity that carries it, the band's B extended from the solid): on the whole grid, or on a
+/// slab's window with the whole grid's streamfunction.
+#[allow(clippy::too_many_arguments)]
+fn carry(
+    scene: &Scene,
+    grid: &MacGrid,
+    flow: &Flow,
+    b: &BField,
+    phi: &Array2<f64>,
+    solid: &Array2<f64>,
+    dt: f64,
+    x_first: bool,
+    stream: Option<&Streamfunction>,
+) -> (Array2<f64>, BField) {
+    let mut b = b.clone();
+    transport::advance_b(grid, flow, &mut b, solid, dt, scene.solid.b_reset_below);
+    let mut phi = phi.clone();
+    let carrier = phi_carrier(scene, grid, flow, solid, stream);
+    transport::advect_phi(grid, &carrier, &mut phi, dt, 2.0, x_first);
+    if scene.solid.band == BandTreatment::Extrapolate {
+        let new_solid = phi.mapv(|p| 1.0 - p);
+        transport::extrapolate_band(grid, &mut b, &new_solid, scene.solid.b_reset_below, 3);
+    }
+    (phi, b)
+}
+
+/// `carry` on this rank's slab, every rank's own rows then gathered (collective), or on the
+/// whole grid.
+#[allow(clippy::too_many_arguments)]
+fn carry_shared(
+    scene: &Scene,
+    grid: &MacGrid,
+    slab: Option<&Slab>,
+    flow: &Flow,
+    b: &BField,
+    phi: &Array2<f64>,
+    solid: &Array2<f64>,
+    dt: f64,
+    x_first: bool,
+) -> Result<(Array2<f64>, BField)> {
+    let Some(sl) = slab else {
+        return Ok(carry(scene, grid, flow, b, phi, solid, dt, x_first, None));
+    };
+    let stream = sl.stream(&Streamfunction::of(grid, flow));
+    let (phi, b) = carry(
+        scene,
+        &sl.grid,
+        &sl.flow(flow),
+        &sl.b(b),
+        &sl.cells(phi),
+        &sl.cells(solid),
+        dt,
+        x_first,
+        Some(&stream),
+    );
+    let nodes: Vec<&Array2<f64>> = b.node_xy.iter().collect();
+    let (cells, nodes) = sl.gather(&[&phi, &b.xx, &b.xy, &b.yy], &nodes)?;
+    let mut cells = cells.into_iter();
+    let mut next = || cells.next().expect("four cell fields gathered");
+    let phi = next();
+    let b = BField {
+        xx: next(),
+        xy: next(),
+        yy: next(),
+        node_xy: nodes.into_iter().next(),
+    };
+    Ok((phi, b))
+}
+
+/// The speeds of the interface carried by `flow` (the velocity that carries phi, built from it),
+/// for the next dt: on this rank's slab and then the largest over the ranks (collective), or on
+/// the whole grid.
+fn interface_speeds(
+    scene: &Scene,
+    grid: &MacGrid,
+    slab: Option<&Slab>,
+    flow: &Flow,
+    solid: &Array2<f64>,
+) -> Result<Speeds> {
+    let Some(sl) = slab else {
+        let carrier = phi_carrier(scene, grid, flow, solid, None);
+        return Ok(speeds(grid, &carrier, solid, 0..grid.ny));
+    };
+    let stream = sl.stream(&Streamfunction::of(grid, flow));
+    let window_solid = sl.cells(solid);
+    let window_flow = sl.flow(flow);
+    let carrier = phi_carrier(scene, &sl.grid, &window_flow, &window_solid, Some(&stream));
+    let own = speeds(&sl.grid, &carrier, &window_solid, sl.own_in_window());
+    Ok(Speeds {
+        body: crate::petsc::max_over_ranks(own.body)?,
+        interface: crate::petsc::max_over_ranks(own.interface)?,
+        trace: crate::petsc::max_over_ranks(own.trace)?,
+    })
 }
 
 /// The speeds that bound dt.
@@ -195,13 +300,14 @@ struct Speeds {
     trace: f64,
 }
 
-fn speeds(grid: &MacGrid, flow: &Flow, solid: &Array2<f64>) -> Speeds {
+/// The speeds over the cell rows `rows`.
+fn speeds(grid: &MacGrid, flow: &Flow, solid: &Array2<f64>, rows: Range<usize>) -> Speeds {
     let mut out = Speeds {
         body: 0.0,
         interface: 0.0,
         trace: 0.0,
     };
-    for j in 0..grid.ny {
+    for j in rows {
         for i in 0..grid.nx {
             let s = solid[[i, j]];
             if s <= transport::COURANT_TRACE {
@@ -312,6 +418,17 @@ pub fn run(
         mu,
     };
     let a_mu = op.assemble(&grid.filled(mu), 0.0, None, None, false).system;
+    // With several ranks, each carries B and phi on its own rows of the Stokes system (and a
+    // halo) and gathers the others' (src/physics/slab.rs); the reference map is carried whole.
+    let slab = if scene.solid.band == BandTreatment::ReferenceMap {
+        None
+    } else {
+        Slab::new(
+            &grid,
+            stokes::cell_rows_of_ranks(&grid)?,
+            crate::petsc::rank(),
+        )
+    };
 
     let rest = refmap::Bodies {
         cylinders: &scene.cylinders,
@@ -434,6 +551,7 @@ pub fn run(
                 &rest,
                 guess.as_ref(),
                 darcy,
+                slab.as_ref(),
             ) {
                 Ok(r) => {
                     // Not across the first step: the start from rest is no straight line.
@@ -469,15 +587,13 @@ pub fn run(
         let t_out = Instant::now();
         let solid = state.phi.mapv(|p| 1.0 - p);
         let measures = analysis::measure(&grid, &state.flow, &state.phi);
-        let mixture = speeds(&grid, &state.flow, &solid);
+        let mixture = speeds(&grid, &state.flow, &solid, 0..grid.ny);
         let body_speed = mixture.body;
         // The interface moves with the velocity that carries phi (the map's: the mixture's).
         let moving = match (&state.map, scene.solid.interface_velocity) {
-            (None, InterfaceVelocity::Solid) => speeds(
-                &grid,
-                &phi_carrier(scene, &grid, &state.flow, &solid),
-                &solid,
-            ),
+            (None, InterfaceVelocity::Solid) => {
+                interface_speeds(scene, &grid, slab.as_ref(), &state.flow, &solid)?
+            }
             _ => mixture,
         };
         let (min_eig, dmin, dmax, energy) =
@@ -672,6 +788,7 @@ fn advance<'s>(
     rest: &refmap::Bodies,
     guess: Option<&Flow>,
     darcy: Option<f64>,
+    slab: Option<&Slab>,
 ) -> Result<(SolveReport, StepTimings)> {
     let mut times = StepTimings::default();
     let t = Instant::now();
@@ -737,22 +854,18 @@ fn advance<'s>(
             .map_err(Error::Usage)?;
         (new_solid.mapv(|s| 1.0 - s), b, new_solid, Some(map))
     } else {
-        let mut b = state.b.clone();
-        transport::advance_b(grid, &flow, &mut b, &solid, dt, scene.solid.b_reset_below);
-        let mut phi = state.phi.clone();
-        let carrier = phi_carrier(scene, grid, &flow, &solid);
-        transport::advect_phi(
+        let (phi, b) = carry_shared(
+            scene,
             grid,
-            &carrier,
-            &mut phi,
+            slab,
+            &flow,
+            &state.b,
+            &state.phi,
+            &solid,
             dt,
-            2.0,
             state.step.is_multiple_of(2),
-        );
+        )?;
         let new_solid = phi.mapv(|p| 1.0 - p);
-        if scene.solid.band == BandTreatment::Extrapolate {
-            transport::extrapolate_band(grid, &mut b, &new_solid, scene.solid.b_reset_below, 3);
-        }
         (phi, b, new_solid, None)
     };
     for ((i, j), &s) in new_solid.indexed_iter() {
@@ -774,4 +887,124 @@ fn advance<'s>(
     state.step += 1;
     times.transport = t.elapsed().as_secs_f64();
     Ok((report, times))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The soft 8 x 9 bed at 20 cells per D (160 x 180 cells) with its cylinders smeared over a
+    /// cell and a divergence-free flow through and around them (from a streamfunction that is
+    /// constant on the walls), B stretched where there is solid: a state with an interface
+    /// everywhere the band's extension and phi's sweeps can reach a slab's edge.
+    fn bed_state() -> (Scene, MacGrid, Flow, BField, Array2<f64>) {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/bed_8x9.toml");
+        let sets = vec!["lattice.cells_per_diameter=20".to_string()];
+        let scene = crate::scene::load(Some(std::path::Path::new(path)), &sets)
+            .unwrap()
+            .scene;
+        let grid = scene.grid();
+        let solid = solid_fraction(&grid, &scene.cylinders, Stagger::Cell);
+        let phi = solid.mapv(|s| 1.0 - s);
+        let (lx, ly) = (grid.lx, grid.ly);
+        let psi = |x: f64, y: f64| {
+            let walls = (y * (ly - y) / (ly * ly)).powi(2);
+            walls * (1.0 + 0.5 * (2.0 * std::f64::consts::PI * x / lx).sin() + 3.0 * y / ly)
+        };
+        let mut flow = Flow {
+            u: grid.zeros(),
+            v: grid.zeros(),
+            p: grid.zeros(),
+        };
+        for j in 0..grid.ny {
+            for i in 0..grid.nx {
+                let (x, y) = (i as f64 * grid.dx, j as f64 * grid.dy);
+                flow.u[[i, j]] = (psi(x, y + grid.dy) - psi(x, y)) / grid.dy;
+                if !grid.v_on_wall(j) {
+                    flow.v[[i, j]] = -(psi(x + grid.dx, y) - psi(x, y)) / grid.dx;
+                }
+            }
+        }
+        let mut b = BField::identity(&grid);
+        for ((i, j), &s) in solid.indexed_iter() {
+            let a = 1.0 + 0.2 * s * ((i + 2 * j) as f64 * 0.1).sin();
+            b.xx[[i, j]] = a;
+            b.yy[[i, j]] = 1.0 / a;
+        }
+        if let Some(node) = b.node_xy.as_mut() {
+            for ((i, j), v) in node.indexed_iter_mut() {
+                *v = 0.05 * ((3 * i + j) as f64 * 0.07).cos();
+            }
+        }
+        b.sync_centres(&grid);
+        (scene, grid, flow, b, phi)
+    }
+
+    #[test]
+    fn a_slab_updates_its_rows_as_the_whole_grid_does() {
+        let (scene, grid, flow, b, phi) = bed_state();
+        let solid = phi.mapv(|p| 1.0 - p);
+        let top = flow.u.iter().fold(0.0f64, |m, &u| m.max(u.abs()));
+        let dt = 0.4 * grid.dx / top;
+        // Three ranks: the middle one has a cut on either side.
+        let owners = vec![0..50, 50..110, 110..grid.ny];
+        let whole_speeds = speeds(
+            &grid,
+            &phi_carrier(&scene, &grid, &flow, &solid, None),
+            &solid,
+            0..grid.ny,
+        );
+        let mut largest_interface: f64 = 0.0;
+        for x_first in [true, false] {
+            let (phi_w, b_w) = carry(&scene, &grid, &flow, &b, &phi, &solid, dt, x_first, None);
+            // The band's extension must have reached a slab's edge for the test to mean anything.
+            let changed = phi_w.iter().zip(phi.iter()).filter(|(a, b)| a != b).count();
+            assert!(changed > 1000, "{changed} cells of phi changed");
+            for (rank, own) in owners.iter().enumerate() {
+                let sl = Slab::new(&grid, owners.clone(), rank).unwrap();
+                let stream = sl.stream(&Streamfunction::of(&grid, &flow));
+                let (phi_s, b_s) = carry(
+                    &scene,
+                    &sl.grid,
+                    &sl.flow(&flow),
+                    &sl.b(&b),
+                    &sl.cells(&phi),
+                    &sl.cells(&solid),
+                    dt,
+                    x_first,
+                    Some(&stream),
+                );
+                let shift = sl.window.start;
+                for j in own.clone() {
+                    for i in 0..grid.nx {
+                        let (w, s) = ((i, j), (i, j - shift));
+                        assert_eq!(phi_w[w].to_bits(), phi_s[s].to_bits(), "phi {w:?}");
+                        assert_eq!(b_w.xx[w].to_bits(), b_s.xx[s].to_bits(), "Bxx {w:?}");
+                        assert_eq!(b_w.xy[w].to_bits(), b_s.xy[s].to_bits(), "Bxy {w:?}");
+                        assert_eq!(b_w.yy[w].to_bits(), b_s.yy[s].to_bits(), "Byy {w:?}");
+                    }
+                }
+                let (node_w, node_s) = (b_w.node_xy.as_ref(), b_s.node_xy.as_ref());
+                let (node_w, node_s) = (node_w.unwrap(), node_s.unwrap());
+                let nodes = own.start..if own.end == grid.ny {
+                    own.end + 1
+                } else {
+                    own.end
+                };
+                for j in nodes {
+                    for i in 0..grid.nx {
+                        let (w, s) = ((i, j), (i, j - shift));
+                        assert_eq!(node_w[w].to_bits(), node_s[s].to_bits(), "node {w:?}");
+                    }
+                }
+                // The interface's speeds on the own rows, for the next dt.
+                let (window_solid, window_flow) = (sl.cells(&solid), sl.flow(&flow));
+                let carrier =
+                    phi_carrier(&scene, &sl.grid, &window_flow, &window_solid, Some(&stream));
+                let own_speeds = speeds(&sl.grid, &carrier, &window_solid, sl.own_in_window());
+                largest_interface = largest_interface.max(own_speeds.interface);
+            }
+        }
+        assert_eq!(largest_interface, whole_speeds.interface);
+    }
 }

@@ -181,6 +181,46 @@ pub fn max_over_ranks(x: f64) -> Result<f64> {
     Ok(max)
 }
 
+/// Every rank's `send`, concatenated in rank order, on every rank (collective); `counts` holds
+/// the length of every rank's part, this rank's being `send.len()`.
+pub fn all_gather(send: &[f64], counts: &[usize]) -> Result<Vec<f64>> {
+    if counts.len() != size() || counts.get(rank()) != Some(&send.len()) {
+        return Err(Error::Usage(format!(
+            "all_gather: {} counts for {} ranks, this rank's {:?} for {} values",
+            counts.len(),
+            size(),
+            counts.get(rank()),
+            send.len()
+        )));
+    }
+    let to_int = |n: usize| {
+        c_int::try_from(n).map_err(|_| Error::Usage(format!("all_gather: {n} values per rank")))
+    };
+    let counts: Vec<c_int> = counts.iter().map(|&n| to_int(n)).collect::<Result<_>>()?;
+    let mut displs = Vec::with_capacity(counts.len());
+    let mut total: c_int = 0;
+    for &n in &counts {
+        displs.push(total);
+        total = total
+            .checked_add(n)
+            .ok_or_else(|| Error::Usage("all_gather: more than 2^31 values".into()))?;
+    }
+    let mut recv = vec![0.0; total as usize];
+    check(
+        unsafe {
+            sys::softbed_allgather_doubles(
+                send.as_ptr(),
+                to_int(send.len())?,
+                recv.as_mut_ptr(),
+                counts.as_ptr(),
+                displs.as_ptr(),
+            )
+        },
+        "MPI_Allgatherv",
+    )?;
+    Ok(recv)
+}
+
 /// The number of ranks in PETSC_COMM_WORLD (1 before initialisation).
 pub fn size() -> usize {
     SIZE.load(std::sync::atomic::Ordering::Relaxed)

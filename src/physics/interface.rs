@@ -192,33 +192,65 @@ fn add_correction(
     }
 }
 
+/// The mixture's streamfunction at the nodes (u = d psi/dy, v = -d psi/dx), along node row 0
+/// from v, then up each column from u, with what it gains across the periodic seams.
+pub struct Streamfunction {
+    pub psi: Array2<f64>,
+    /// psi(i + nx, j) - psi(i, j): minus the flux across a row of y-faces.
+    pub x_gain: f64,
+    /// psi(i, j + ny) - psi(i, j) when y is periodic: the flux across a column of x-faces.
+    pub y_gain: f64,
+}
+
+impl Streamfunction {
+    pub fn of(grid: &MacGrid, flow: &Flow) -> Self {
+        let (nx, ny, dx, dy) = (grid.nx, grid.ny, grid.dx, grid.dy);
+        let mut psi = Array2::zeros((nx, ny + 1));
+        for i in 1..nx {
+            psi[[i, 0]] = psi[[i - 1, 0]] - flow.v[[i - 1, 0]] * dx;
+        }
+        for i in 0..nx {
+            for j in 0..ny {
+                psi[[i, j + 1]] = psi[[i, j]] + flow.u[[i, j]] * dy;
+            }
+        }
+        Streamfunction {
+            psi,
+            x_gain: -(0..nx).map(|i| flow.v[[i, 0]]).sum::<f64>() * dx,
+            y_gain: (0..ny).map(|j| flow.u[[0, j]]).sum::<f64>() * dy,
+        }
+    }
+}
+
 /// The mixture flow with the interface band moving with the solid it bounds (module docs);
 /// `solid` is the solid fraction 1 - phi the band is found from. The pressure is the flow's.
 pub fn interface_velocity(grid: &MacGrid, flow: &Flow, solid: &Array2<f64>) -> Flow {
+    interface_velocity_from(grid, flow, solid, &Streamfunction::of(grid, flow))
+}
+
+/// `interface_velocity` with the flow's streamfunction given (on a slab cut from a larger grid,
+/// the larger grid's rows: psi is an integral from the bottom wall).
+pub fn interface_velocity_from(
+    grid: &MacGrid,
+    flow: &Flow,
+    solid: &Array2<f64>,
+    stream: &Streamfunction,
+) -> Flow {
     let (nx, ny, dx, dy) = (grid.nx, grid.ny, grid.dx, grid.dy);
     let periodic_y = grid.y_boundary == YBoundary::Periodic;
     let rows = grid.node_rows();
-    // The mixture's streamfunction: along node row 0 from v, then up each column from u.
-    let mut psi = Array2::zeros((nx, ny + 1));
-    for i in 1..nx {
-        psi[[i, 0]] = psi[[i - 1, 0]] - flow.v[[i - 1, 0]] * dx;
-    }
-    for i in 0..nx {
-        for j in 0..ny {
-            psi[[i, j + 1]] = psi[[i, j]] + flow.u[[i, j]] * dy;
-        }
-    }
+    let psi = &stream.psi;
     let lift = Lift {
         nx,
         ny,
         periodic_y,
-        x_gain: -(0..nx).map(|i| flow.v[[i, 0]]).sum::<f64>() * dx,
-        y_gain: (0..ny).map(|j| flow.u[[0, j]]).sum::<f64>() * dy,
+        x_gain: stream.x_gain,
+        y_gain: stream.y_gain,
     };
     let range = Array2::from_shape_fn((nx, rows), |(i, j)| node_range(grid, solid, i, j));
     let mut chi: Array2<f64> = Array2::zeros((nx, ny + 1));
     for &source in &SOURCES {
-        add_correction(grid, &psi, &range, &lift, source, &mut chi);
+        add_correction(grid, psi, &range, &lift, source, &mut chi);
     }
     chi /= SOURCES.len() as f64;
     grid.repeat_first_node_row(&mut chi);

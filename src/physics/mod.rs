@@ -4,6 +4,7 @@
 pub mod interface;
 pub mod refmap;
 pub mod rigid;
+pub mod slab;
 pub mod solid;
 pub mod stokes;
 pub mod transport;

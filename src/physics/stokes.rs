@@ -479,6 +479,17 @@ pub fn partition(session: &Session, grid: &MacGrid) -> crate::petsc::Result<Part
     Partition::new(session, 3 * grid.cells(), 3 * grid.nx)
 }
 
+/// The cell rows each rank's share of the Stokes system covers (`partition`), in rank order.
+pub fn cell_rows_of_ranks(grid: &MacGrid) -> crate::petsc::Result<Vec<Range<usize>>> {
+    let size = crate::petsc::size();
+    (0..size)
+        .map(|r| {
+            let p = Partition::for_rank(3 * grid.cells(), 3 * grid.nx, r, size)?;
+            Ok(p.rows.start / (3 * grid.nx)..p.rows.end / (3 * grid.nx))
+        })
+        .collect()
+}
+
 /// Assembles the system with the given operator form; the Laplacian-form preconditioner matrix is
 /// built only when the operator is the full form.
 fn assemble_form(
