@@ -771,6 +771,26 @@ fn operator_permeability(history: &[HistoryRow], scene: &Scene, cores: &[Cylinde
     })
 }
 
+/// The step operator's viscosity: the fluid's plus, where there is solid, the elastic viscosity
+/// s G dt lambda_max(B) of the stabilisation (added implicitly, its explicit half on the right).
+fn step_viscosity(
+    grid: &MacGrid,
+    solid: &Array2<f64>,
+    b: &BField,
+    mu: f64,
+    g_mod: f64,
+    dt: f64,
+) -> Array2<f64> {
+    let mut viscosity = grid.filled(mu);
+    for ((i, j), v) in viscosity.indexed_iter_mut() {
+        let s = solid[[i, j]];
+        if s > 0.0 {
+            *v += s * g_mod * dt * b.at(i, j).eigenvalues().1.max(1.0);
+        }
+    }
+    viscosity
+}
+
 /// One step of length dt; on success the state holds the new time level.
 #[allow(clippy::too_many_arguments)]
 fn advance<'s>(
@@ -794,14 +814,28 @@ fn advance<'s>(
     let t = Instant::now();
     let (grid, mu) = (op.grid, scene.fluid.viscosity);
     let solid = state.phi.mapv(|p| 1.0 - p);
-    let (mut fu, mut fv) = elastic_force(grid, model, &solid, &state.b);
-    let mut viscosity = grid.filled(mu);
-    for ((i, j), v) in viscosity.indexed_iter_mut() {
-        let s = solid[[i, j]];
-        if s > 0.0 {
-            *v += s * g_mod * dt * state.b.at(i, j).eigenvalues().1.max(1.0);
+    // The elastic force and the stabilised viscosity, on this rank's slab (the assembly reads its
+    // own rows and the next ones) or on the whole grid.
+    let (mut fu, mut fv, viscosity) = match slab {
+        None => {
+            let (fu, fv) = elastic_force(grid, model, &solid, &state.b);
+            (
+                fu,
+                fv,
+                step_viscosity(grid, &solid, &state.b, mu, g_mod, dt),
+            )
         }
-    }
+        Some(sl) => {
+            let (solid, b) = (sl.cells(&solid), sl.b(&state.b));
+            let (fu, fv) = elastic_force(&sl.grid, model, &solid, &b);
+            let viscosity = step_viscosity(&sl.grid, &solid, &b, mu, g_mod, dt);
+            (
+                sl.embed(&fu, 0.0),
+                sl.embed(&fv, 0.0),
+                sl.embed(&viscosity, mu),
+            )
+        }
+    };
     let mass = if scene.fluid.inertia {
         scene.fluid.density / dt
     } else {

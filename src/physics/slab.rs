@@ -81,6 +81,14 @@ impl Slab {
             .to_owned()
     }
 
+    /// A whole cell field holding a window's field on the window's rows and `fill` elsewhere
+    /// (for a consumer that reads only this rank's rows and their neighbours).
+    pub fn embed(&self, part: &Array2<f64>, fill: f64) -> Array2<f64> {
+        let mut out = Array2::from_elem((part.dim().0, self.ny).f(), fill);
+        out.slice_mut(s![.., self.window.clone()]).assign(part);
+        out
+    }
+
     pub fn flow(&self, f: &Flow) -> Flow {
         Flow {
             u: self.cells(&f.u),
