@@ -14,6 +14,19 @@ fn soft_cylinder(sets: &[&str]) -> Scene {
         .scene
 }
 
+/// The soft 8 x 9 bed config at 20 cells per D, `steps` steps, no VTK.
+fn small_bed(steps: usize) -> Scene {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/bed_8x9.toml");
+    let sets = vec![
+        "lattice.cells_per_diameter=20".to_string(),
+        format!("time.max_steps={steps}"),
+        "output.vtk=false".to_string(),
+    ];
+    scene::load(Some(std::path::Path::new(path)), &sets)
+        .unwrap()
+        .scene
+}
+
 /// Equal to round-off, cell by cell.
 fn assert_same(a: &ndarray::Array2<f64>, b: &ndarray::Array2<f64>) {
     assert!(a.iter().zip(b.iter()).all(|(x, y)| (x - y).abs() < 1e-14));
@@ -231,18 +244,7 @@ fn the_soft_bed_recipes_give_the_answer_of_the_default_one() {
     // The soft 8 x 9 bed at 20 cells per D, four steps: BiCGStab (configs/schur_hypre_bcgs.opts)
     // and BiCGStab with the Darcy part of the Schur preconditioner (configs/schur_darcy_bcgs.opts,
     // the soft bed configs' recipe) against FGMRES with the default preconditioner.
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/bed_8x9.toml");
-    let sets: Vec<String> = [
-        "lattice.cells_per_diameter=20",
-        "time.max_steps=4",
-        "output.vtk=false",
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect();
-    let scene = scene::load(Some(std::path::Path::new(path)), &sets)
-        .unwrap()
-        .scene;
+    let scene = small_bed(4);
     let session = Session::get().unwrap();
     let run = |recipe: &str| {
         let setup = shipped_solver(&session, recipe).unwrap();
@@ -323,18 +325,7 @@ fn a_lagged_preconditioner_gives_the_same_flux_with_fewer_set_ups() {
     // The soft 8 x 9 bed at 20 cells per D, eight steps, the bed configs' recipe
     // (configs/schur_darcy_bcgs.opts) rebuilding its preconditioner every step against keeping one
     // for up to four steps (-softbed_pc_lag 4).
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/bed_8x9.toml");
-    let sets: Vec<String> = [
-        "lattice.cells_per_diameter=20",
-        "time.max_steps=8",
-        "output.vtk=false",
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect();
-    let scene = scene::load(Some(std::path::Path::new(path)), &sets)
-        .unwrap()
-        .scene;
+    let scene = small_bed(8);
     let session = Session::get().unwrap();
     let (_, recipe) = scene::SHIPPED_OPTIONS
         .iter()
