@@ -377,3 +377,28 @@ fn diagonal_rows(diag: &[f64], range: std::ops::Range<usize>) -> SparseRows {
     }
     rows
 }
+
+#[cfg(test)]
+mod tests {
+    use super::Lag;
+
+    #[test]
+    fn a_lagged_preconditioner_is_rebuilt_after_its_solves_or_when_the_iterations_grow() {
+        let lag = Lag {
+            solves: 20,
+            growth: 1.5,
+        };
+        // Kept while the solves stay near the fewest and fewer than 20 have used it.
+        assert!(!lag.rebuild(1, 13, 13));
+        assert!(!lag.rebuild(19, 13, 19));
+        // Rebuilt once 20 solves have used it, or at 1.5 times the fewest iterations.
+        assert!(lag.rebuild(20, 13, 13));
+        assert!(lag.rebuild(5, 13, 20));
+        // Every solve rebuilds with a lag of 1 (the default).
+        let every = Lag {
+            solves: 1,
+            growth: 1.5,
+        };
+        assert!(every.rebuild(1, 13, 13));
+    }
+}
