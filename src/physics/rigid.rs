@@ -80,13 +80,63 @@ impl<'a> RigidBodies<'a> {
             fixed_u: grid.zeros().mapv(|_| false),
             fixed_v: grid.zeros().mapv(|_| false),
         };
-        for j in 0..grid.ny {
-            for i in 0..grid.nx {
-                bodies.fixed_u[[i, j]] = bodies.inside(bodies.face_centre(Component::U, (i, j)));
-                bodies.fixed_v[[i, j]] = bodies.inside(bodies.face_centre(Component::V, (i, j)));
+        bodies.mark_fixed();
+        bodies
+    }
+
+    /// Marks the faces whose centres are inside a body (`inside`): for each cylinder image only
+    /// the faces of its bounding box (a bed of 300 cylinders on a million faces would otherwise
+    /// test every face against every image), for the channel every face.
+    fn mark_fixed(&mut self) {
+        let g = self.grid;
+        if self.channel.is_some() {
+            for j in 0..g.ny {
+                for i in 0..g.nx {
+                    for c in [Component::U, Component::V] {
+                        let (x, y) = self.face_centre(c, (i, j));
+                        if self.channel.is_some_and(|w| w.level(x, y) > 0.0) {
+                            self.fixed_mut(c)[[i, j]] = true;
+                        }
+                    }
+                }
             }
         }
-        bodies
+        // Face indices whose centres may lie within [lo, hi] along an axis of spacing h, with
+        // faces at (k + offset) h, clipped to 0..n: one index of margin on either side.
+        let span = |lo: f64, hi: f64, h: f64, offset: f64, n: usize| {
+            let first = ((lo / h - offset).floor() - 1.0).max(0.0);
+            let last = ((hi / h - offset).ceil() + 1.0).min(n as f64 - 1.0);
+            if last < first {
+                0..0
+            } else {
+                first as usize..last as usize + 1
+            }
+        };
+        for k in 0..self.images.len() {
+            let c = self.images[k];
+            let (x0, x1, y0, y1) = (
+                c.x - c.radius,
+                c.x + c.radius,
+                c.y - c.radius,
+                c.y + c.radius,
+            );
+            for (comp, ox, oy) in [(Component::U, 0.0, 0.5), (Component::V, 0.5, 0.0)] {
+                for j in span(y0, y1, g.dy, oy, g.ny) {
+                    for i in span(x0, x1, g.dx, ox, g.nx) {
+                        if strictly_inside(&c, self.face_centre(comp, (i, j))) {
+                            self.fixed_mut(comp)[[i, j]] = true;
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    fn fixed_mut(&mut self, c: Component) -> &mut Array2<bool> {
+        match c {
+            Component::U => &mut self.fixed_u,
+            Component::V => &mut self.fixed_v,
+        }
     }
 
     fn face_centre(&self, c: Component, (i, j): (usize, usize)) -> (f64, f64) {
@@ -97,14 +147,11 @@ impl<'a> RigidBodies<'a> {
         }
     }
 
-    /// Strictly inside a body. A face centre on the surface to within rounding (lattice beds put
-    /// surfaces through face centres exactly) counts as outside, whatever the rounding of the
-    /// cylinder's position, so a shifted copy of a bed gives the same discrete problem.
-    fn inside(&self, (x, y): (f64, f64)) -> bool {
-        self.channel.is_some_and(|w| w.level(x, y) > 0.0)
-            || self.images.iter().any(|c| {
-                (x - c.x).powi(2) + (y - c.y).powi(2) < c.radius * c.radius * (1.0 - 1e-10)
-            })
+    /// Strictly inside a body (`strictly_inside`): what `mark_fixed` marks, face by face.
+    #[cfg(test)]
+    fn inside(&self, p: (f64, f64)) -> bool {
+        self.channel.is_some_and(|w| w.level(p.0, p.1) > 0.0)
+            || self.images.iter().any(|c| strictly_inside(c, p))
     }
 
     /// The neighbour's position unwrapped to lie next to `from` across a periodic seam.
@@ -121,6 +168,13 @@ impl<'a> RigidBodies<'a> {
         };
         (near(from.0, to.0, g.lx), near(from.1, to.1, g.ly))
     }
+}
+
+/// Strictly inside cylinder `c`. A point on the surface to within rounding (lattice beds put
+/// surfaces through face centres exactly) counts as outside, whatever the rounding of the
+/// cylinder's position, so a shifted copy of a bed gives the same discrete problem.
+fn strictly_inside(c: &Cylinder, (x, y): (f64, f64)) -> bool {
+    (x - c.x).powi(2) + (y - c.y).powi(2) < c.radius * c.radius * (1.0 - 1e-10)
 }
 
 impl RigidBodies<'_> {
@@ -217,5 +271,44 @@ mod tests {
         // whose surface is 0.07 from u-face (7, 5).
         assert!(b.fixed_u[[8, 5]] && !b.fixed_u[[7, 5]]);
         assert!((b.theta(Component::U, (7, 5), (8, 5)) - 0.7).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_fixed_faces_are_those_inside_a_body() {
+        // Cylinders across both seams, on a surface through face centres, and one larger than a
+        // cell; with walls and periodic in y: the marks of the bounding boxes equal `inside` at
+        // every face.
+        let cylinders = [
+            Cylinder {
+                x: 0.02,
+                y: 0.97,
+                radius: 0.11,
+            },
+            Cylinder {
+                x: 0.5,
+                y: 0.5,
+                radius: 0.25,
+            },
+            Cylinder {
+                x: 0.9,
+                y: 0.05,
+                radius: 0.013,
+            },
+        ];
+        for yb in [YBoundary::Walls, YBoundary::Periodic] {
+            let g = MacGrid::new(40, 32, 1.0, 0.8, yb);
+            let b = RigidBodies::new(&g, &cylinders);
+            let mut marked = 0;
+            for j in 0..g.ny {
+                for i in 0..g.nx {
+                    for (c, fixed) in [(Component::U, &b.fixed_u), (Component::V, &b.fixed_v)] {
+                        let inside = b.inside(b.face_centre(c, (i, j)));
+                        assert_eq!(fixed[[i, j]], inside, "{yb:?} {c:?} ({i}, {j})");
+                        marked += usize::from(inside);
+                    }
+                }
+            }
+            assert!(marked > 200, "{marked} faces inside");
+        }
     }
 }
