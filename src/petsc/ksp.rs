@@ -72,25 +72,11 @@ impl<'s> Ksp<'s> {
     /// (KSPSetReusePreconditioner): the Krylov method sees the new matrix, the preconditioner the
     /// old one, until this is switched off again and KSPSetUp rebuilds it.
     pub fn set_reuse_preconditioner(&self, reuse: bool) -> Result<()> {
-        call!(KSPSetReusePreconditioner(
-            self.raw,
-            if reuse {
-                sys::PETSC_TRUE
-            } else {
-                sys::PETSC_FALSE
-            }
-        ))
+        call!(KSPSetReusePreconditioner(self.raw, petsc_bool(reuse)))
     }
 
     pub fn set_initial_guess_nonzero(&self, nonzero: bool) -> Result<()> {
-        call!(KSPSetInitialGuessNonzero(
-            self.raw,
-            if nonzero {
-                sys::PETSC_TRUE
-            } else {
-                sys::PETSC_FALSE
-            }
-        ))
+        call!(KSPSetInitialGuessNonzero(self.raw, petsc_bool(nonzero)))
     }
 
     pub fn ksp_type(&self) -> Result<String> {
@@ -300,6 +286,15 @@ enum SchurPc {
     Other(String),
     /// Composite, with this many parts.
     Composite(sys::PC, usize),
+}
+
+/// A Rust bool as PETSc's.
+fn petsc_bool(b: bool) -> sys::PetscBool {
+    if b {
+        sys::PETSC_TRUE
+    } else {
+        sys::PETSC_FALSE
+    }
 }
 
 impl Drop for Ksp<'_> {
