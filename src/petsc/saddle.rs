@@ -245,10 +245,10 @@ impl<'s> SaddlePointSolver<'s> {
             )
     }
 
-    /// Replaces the matrix values (same pattern) and, unless the [`Lag`] keeps the last one,
-    /// rebuilds the preconditioner (KSPSetUp), whose time becomes `setup_seconds`. Returns whether
-    /// it was rebuilt.
-    pub fn update(&mut self, system: &SaddlePointSystem) -> Result<bool> {
+    /// Replaces the matrix values (same pattern) and, unless the [`Lag`] keeps the last one
+    /// (`will_rebuild`), rebuilds the preconditioner (KSPSetUp), whose time becomes
+    /// `setup_seconds`.
+    pub fn update(&mut self, system: &SaddlePointSystem) -> Result<()> {
         check_rows(system, &self.partition)?;
         self.matrix
             .set_values(&local_rows(&system.matrix, &self.partition))?;
@@ -258,7 +258,7 @@ impl<'s> SaddlePointSolver<'s> {
             self.ksp.set_reuse_preconditioner(true)?;
             self.ksp.set_up()?;
             self.setup_seconds = t.elapsed().as_secs_f64();
-            return Ok(false);
+            return Ok(());
         }
         if let (Some(m), Some(p)) = (&self.pmat, &system.preconditioner) {
             m.set_values(&local_rows(p, &self.partition))?;
@@ -273,20 +273,20 @@ impl<'s> SaddlePointSolver<'s> {
         self.ksp.set_up()?;
         // The Darcy operator may arrive after the first solves (its permeability is measured on one).
         if let Some(d) = system.darcy.as_ref().filter(|_| self.takes_darcy) {
-            match &self.darcy {
-                Some(m) => m.set_values(d)?,
-                None => {
-                    self.darcy = Some(Matrix::from_rows(self.session, d, self.schur_rows.start)?)
+            let m = match self.darcy.take() {
+                Some(m) => {
+                    m.set_values(d)?;
+                    m
                 }
-            }
-            if let Some(m) = &self.darcy {
-                self.ksp.set_schur_composite_operator(m)?;
-            }
+                None => Matrix::from_rows(self.session, d, self.schur_rows.start)?,
+            };
+            self.ksp.set_schur_composite_operator(&m)?;
+            self.darcy = Some(m);
         }
         self.setup_seconds = t.elapsed().as_secs_f64();
         (self.since_setup, self.failed) = (0, false);
         self.setups += 1;
-        Ok(true)
+        Ok(())
     }
 
     /// Solves for the right-hand side `rhs` (every row), from `guess` when given (the previous
