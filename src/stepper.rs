@@ -1020,12 +1020,7 @@ mod tests {
                 }
                 let (node_w, node_s) = (b_w.node_xy.as_ref(), b_s.node_xy.as_ref());
                 let (node_w, node_s) = (node_w.unwrap(), node_s.unwrap());
-                let nodes = own.start..if own.end == grid.ny {
-                    own.end + 1
-                } else {
-                    own.end
-                };
-                for j in nodes {
+                for j in sl.own_nodes(own) {
                     for i in 0..grid.nx {
                         let (w, s) = ((i, j), (i, j - shift));
                         assert_eq!(node_w[w].to_bits(), node_s[s].to_bits(), "node {w:?}");

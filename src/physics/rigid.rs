@@ -89,12 +89,12 @@ impl<'a> RigidBodies<'a> {
     /// test every face against every image), for the channel every face.
     fn mark_fixed(&mut self) {
         let g = self.grid;
-        if self.channel.is_some() {
+        if let Some(w) = self.channel {
             for j in 0..g.ny {
                 for i in 0..g.nx {
                     for c in [Component::U, Component::V] {
                         let (x, y) = self.face_centre(c, (i, j));
-                        if self.channel.is_some_and(|w| w.level(x, y) > 0.0) {
+                        if w.level(x, y) > 0.0 {
                             self.fixed_mut(c)[[i, j]] = true;
                         }
                     }

@@ -116,7 +116,7 @@ impl Slab {
 
     /// Node rows owned by the rank that owns cell rows `own`: those rows, and the top wall's
     /// node row for the topmost rank.
-    fn own_nodes(&self, own: &Range<usize>) -> Range<usize> {
+    pub fn own_nodes(&self, own: &Range<usize>) -> Range<usize> {
         own.start..if own.end == self.ny {
             own.end + 1
         } else {
