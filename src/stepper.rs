@@ -945,20 +945,7 @@ mod tests {
             let walls = (y * (ly - y) / (ly * ly)).powi(2);
             walls * (1.0 + 0.5 * (2.0 * std::f64::consts::PI * x / lx).sin() + 3.0 * y / ly)
         };
-        let mut flow = Flow {
-            u: grid.zeros(),
-            v: grid.zeros(),
-            p: grid.zeros(),
-        };
-        for j in 0..grid.ny {
-            for i in 0..grid.nx {
-                let (x, y) = (i as f64 * grid.dx, j as f64 * grid.dy);
-                flow.u[[i, j]] = (psi(x, y + grid.dy) - psi(x, y)) / grid.dy;
-                if !grid.v_on_wall(j) {
-                    flow.v[[i, j]] = -(psi(x + grid.dx, y) - psi(x, y)) / grid.dx;
-                }
-            }
-        }
+        let flow = Flow::from_streamfunction(&grid, psi);
         let mut b = BField::identity(&grid);
         for ((i, j), &s) in solid.indexed_iter() {
             let a = 1.0 + 0.2 * s * ((i + 2 * j) as f64 * 0.1).sin();

@@ -290,20 +290,7 @@ mod tests {
             let fluid = ((r - 0.25) / 0.1).clamp(0.0, 1.0);
             fluid * (0.5 * (y - 0.5).powi(2) + along * (y - 0.5) - across * (x - 0.6))
         };
-        let mut flow = Flow {
-            u: g.zeros(),
-            v: g.zeros(),
-            p: g.zeros(),
-        };
-        for j in 0..g.ny {
-            for i in 0..g.nx {
-                let (x, y) = (i as f64 * g.dx, j as f64 * g.dy);
-                flow.u[[i, j]] = (psi(x, y + g.dy) - psi(x, y)) / g.dy;
-                if !g.v_on_wall(j) {
-                    flow.v[[i, j]] = -(psi(x + g.dx, y) - psi(x, y)) / g.dx;
-                }
-            }
-        }
+        let flow = Flow::from_streamfunction(&g, psi);
         (g, flow, solid)
     }
 

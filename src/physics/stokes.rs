@@ -108,6 +108,27 @@ pub struct Flow {
 }
 
 impl Flow {
+    /// The discretely divergence-free flow of the streamfunction `psi(x, y)` taken at the nodes
+    /// (u = d psi/dy, v = -d psi/dx, differences across each face; v zero on the walls), for tests.
+    #[cfg(test)]
+    pub fn from_streamfunction(g: &MacGrid, psi: impl Fn(f64, f64) -> f64) -> Flow {
+        let mut flow = Flow {
+            u: g.zeros(),
+            v: g.zeros(),
+            p: g.zeros(),
+        };
+        for j in 0..g.ny {
+            for i in 0..g.nx {
+                let (x, y) = (i as f64 * g.dx, j as f64 * g.dy);
+                flow.u[[i, j]] = (psi(x, y + g.dy) - psi(x, y)) / g.dy;
+                if !g.v_on_wall(j) {
+                    flow.v[[i, j]] = -(psi(x + g.dx, y) - psi(x, y)) / g.dx;
+                }
+            }
+        }
+        flow
+    }
+
     /// Velocity at the centre of cell (i, j): the mean of its two faces in each direction (the
     /// top wall face, not stored, is zero).
     pub fn centre_velocity(&self, grid: &MacGrid, i: usize, j: usize) -> (f64, f64) {
