@@ -288,8 +288,8 @@ fn cmd_run(
                 s.wall_seconds, soft.seconds_per_step, t.assembly, t.setup, t.solve, t.transport, t.output
             );
             println!(
-                "ksp_iterations    {} in {} steps, {} preconditioner set-ups",
-                soft.total_ksp_iterations, soft.steps, soft.preconditioner_setups
+                "ksp_iterations    {} in {} steps, {} preconditioner set-ups, {} transport sub-steps",
+                soft.total_ksp_iterations, soft.steps, soft.preconditioner_setups, soft.transport_substeps
             );
         }
         None => println!(

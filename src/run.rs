@@ -72,6 +72,8 @@ pub struct SoftSummary {
     pub total_ksp_iterations: usize,
     /// Preconditioner set-ups (fewer than the steps when `-softbed_pc_lag` keeps one for several).
     pub preconditioner_setups: usize,
+    /// Transport sub-steps over all steps (`time.transport_substeps`).
+    pub transport_substeps: usize,
     /// Seconds per part, summed over the steps (assembly, setup, solve, transport, output).
     pub step_timings: stepper::StepTimings,
 }
@@ -375,7 +377,7 @@ fn write_history(out: &Path, rows: &[HistoryRow]) -> Result<()> {
 
 /// The columns of history.csv: HistoryRow's fields, in order.
 pub const HISTORY_COLUMNS: &str =
-    "step,t,dt,darcy_flux,max_solid_speed,min_eig_b,det_b_min,det_b_max,elastic_energy,ksp_iterations";
+    "step,t,dt,darcy_flux,max_solid_speed,min_eig_b,det_b_min,det_b_max,elastic_energy,ksp_iterations,transport_substeps";
 
 /// A field in unknown order (i fastest), serialised as it is read, without a copy.
 struct Flat<'a>(&'a Array2<f64>);
@@ -620,6 +622,7 @@ fn summarise(
             seconds_per_step: r.wall_seconds / r.state.step.max(1) as f64,
             total_ksp_iterations: r.total_ksp_iterations,
             preconditioner_setups: r.preconditioner_setups,
+            transport_substeps: r.history.iter().map(|h| h.transport_substeps).sum(),
             step_timings: r.timings,
         }),
     };
@@ -754,6 +757,7 @@ mod history_tests {
             det_b_max: 1.0,
             elastic_energy: 0.0,
             ksp_iterations: 7,
+            transport_substeps: 1,
         };
         let mut w = csv::Writer::from_writer(Vec::new());
         w.serialize(&row).unwrap();

@@ -12,17 +12,20 @@
 //!    with the interface band moving with the solid (`solid.interface_velocity`,
 //!    src/physics/interface.rs).
 //!
-//! dt "auto" = min(time.dt_max (mu / G by default), cfl h / u_interface, h / u_trace), at most
-//! 1.5 x the previous step,
-//! where u_interface and u_trace are the largest face speeds, of the velocity that carries phi,
-//! next to cells with at least `transport::INTERFACE_SOLID` of solid and next to cells with a
-//! trace of it (down to `transport::COURANT_TRACE`): the interface moves less than cfl cells per
-//! step, where THINC is bounded, and a trace less than one. A failed solve, a NaN or a B that is
-//! no longer positive definite restores the step's starting state and retries with dt / 4, at
-//! most four times and never below 1e-6 of the largest step; then the run stops, keeping a
-//! checkpoint of the last good state. Steady: the relative change of q over a window of 2 mu / G
-//! below `steady_tol` in two consecutive windows, and the solid speed below steady_tol times the
-//! mean interstitial speed.
+//! B and phi are carried in sub-steps (at most `time.transport_substeps`) with the step's flow
+//! held: each sub-step keeps the Courant number of the velocity that carries phi below cfl on
+//! cells with at least `transport::INTERFACE_SOLID` of solid and below 1 on cells with a trace of
+//! it (down to `transport::COURANT_TRACE`), where THINC is bounded. The band's outer fringe,
+//! where that velocity is fast and the solid's weight small, then leaves the flow's step alone:
+//! dt "auto" = min(time.dt_max (mu / G by default), cfl h / u_shape, substeps x the sub-step
+//! bound), at most 1.5 x the previous step, where u_shape is the largest face speed next to cells
+//! with at least `SHAPE_SOLID` of solid (with one sub-step: the sub-step bound alone). A failed
+//! solve, a NaN, a B that is no longer positive definite or (without inertia) an elastic energy
+//! that grew by more than the drive's work restores the step's starting state and retries with
+//! dt / 4, at most four times and never below 1e-6 of the largest step; then the run stops,
+//! keeping a checkpoint of the last good state. Steady: the relative change of q over a window of
+//! 2 mu / G below `steady_tol` in two consecutive windows, and the solid speed below steady_tol
+//! times the mean interstitial speed.
 
 use crate::analysis::{self, FlowMeasures};
 use crate::error::{Error, Result};
@@ -47,6 +50,11 @@ use std::time::Instant;
 /// A retry is refused below this fraction of the largest step (mu / G or the fixed dt).
 const MIN_DT_FRACTION: f64 = 1e-6;
 
+/// With transport sub-steps, cells with at least this much solid are the solid's shape, whose
+/// motion bounds the flow's dt: the band's outer fringe, where the carrier is fast and the stress
+/// weight small, is left to the sub-steps.
+const SHAPE_SOLID: f64 = 0.1;
+
 /// One row of history.csv.
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct HistoryRow {
@@ -60,6 +68,13 @@ pub struct HistoryRow {
     pub det_b_max: f64,
     pub elastic_energy: f64,
     pub ksp_iterations: usize,
+    /// Transport sub-steps the step took (`time.transport_substeps`; 1 in older checkpoints).
+    #[serde(default = "one")]
+    pub transport_substeps: usize,
+}
+
+fn one() -> usize {
+    1
 }
 
 /// The state that a checkpoint holds.
@@ -193,26 +208,24 @@ fn phi_carrier<'f>(
     }
 }
 
-/// B and phi carried over one step by `flow` (B stretched and advected, phi advected by the
-/// velocity that carries it, the band's B extended from the solid): on the whole grid, or on a
-/// slab's window with the whole grid's streamfunction.
+/// B and phi carried over one (sub-)step by `flow` (B stretched and advected, phi advected by
+/// `carrier`, the band's B extended from the solid).
 #[allow(clippy::too_many_arguments)]
 fn carry(
     scene: &Scene,
     grid: &MacGrid,
     flow: &Flow,
+    carrier: &Flow,
     b: &BField,
     phi: &Array2<f64>,
     solid: &Array2<f64>,
     dt: f64,
     x_first: bool,
-    stream: Option<&Streamfunction>,
 ) -> (Array2<f64>, BField) {
     let mut b = b.clone();
     transport::advance_b(grid, flow, &mut b, solid, dt, scene.solid.b_reset_below);
     let mut phi = phi.clone();
-    let carrier = phi_carrier(scene, grid, flow, solid, stream);
-    transport::advect_phi(grid, &carrier, &mut phi, dt, 2.0, x_first);
+    transport::advect_phi(grid, carrier, &mut phi, dt, 2.0, x_first);
     if scene.solid.band == BandTreatment::Extrapolate {
         let new_solid = phi.mapv(|p| 1.0 - p);
         transport::extrapolate_band(grid, &mut b, &new_solid, scene.solid.b_reset_below, 3);
@@ -220,8 +233,29 @@ fn carry(
     (phi, b)
 }
 
-/// `carry` on this rank's slab, every rank's own rows then gathered (collective), or on the
-/// whole grid.
+/// How a step's transport is cut into sub-steps.
+#[derive(Debug, Clone, Copy)]
+struct Substeps {
+    /// At most this many per step (`time.transport_substeps`); 1 carries B and phi in one go.
+    most: usize,
+    /// The interface's Courant number per sub-step (a trace's is 1).
+    courant: f64,
+}
+
+/// The next sub-step out of `left` of the step: the rest cut into equal parts that keep
+/// `speeds` within the transport's bound, and whether it is the last.
+fn next_substep(left: f64, speeds: &Speeds, h: f64, cuts: Substeps) -> (f64, bool) {
+    let parts = (left / motion_limit(speeds, h, cuts.courant)).ceil();
+    if parts <= 1.0 {
+        (left, true)
+    } else {
+        (left / parts, false)
+    }
+}
+
+/// B and phi carried over one step by `flow`, in sub-steps of the transport's bound when
+/// `cuts.most` > 1 (the flow held): on this rank's slab, every rank's own rows then gathered
+/// after each sub-step (collective), or on the whole grid. Also the number of sub-steps.
 #[allow(clippy::too_many_arguments)]
 fn carry_shared(
     scene: &Scene,
@@ -230,27 +264,81 @@ fn carry_shared(
     flow: &Flow,
     b: &BField,
     phi: &Array2<f64>,
-    solid: &Array2<f64>,
     dt: f64,
     x_first: bool,
-) -> Result<(Array2<f64>, BField)> {
-    let Some(sl) = slab else {
-        return Ok(carry(scene, grid, flow, b, phi, solid, dt, x_first, None));
-    };
-    let stream = sl.stream(&Streamfunction::of(grid, flow));
-    let (phi, b) = carry(
-        scene,
-        &sl.grid,
-        &sl.flow(flow),
-        &sl.b(b),
-        &sl.cells(phi),
-        &sl.cells(solid),
-        dt,
-        x_first,
-        Some(&stream),
-    );
+    cuts: Substeps,
+) -> Result<(Array2<f64>, BField, usize)> {
+    let h = grid.dx.min(grid.dy);
+    // The flow, its window and the whole grid's streamfunction are the same for every sub-step.
+    let window = slab.map(|sl| {
+        (
+            sl,
+            sl.flow(flow),
+            sl.stream(&Streamfunction::of(grid, flow)),
+        )
+    });
+    let (mut phi, mut b) = (Cow::Borrowed(phi), Cow::Borrowed(b));
+    let (mut left, mut taken) = (dt, 0usize);
+    loop {
+        let solid = phi.mapv(|p| 1.0 - p);
+        let sweep_x = x_first == taken.is_multiple_of(2);
+        let (sub, last, next) = match &window {
+            None => {
+                let carrier = phi_carrier(scene, grid, flow, &solid, None);
+                let (sub, last) = if cuts.most == 1 {
+                    (left, true)
+                } else {
+                    let sp = speeds(grid, &carrier, &solid, 0..grid.ny);
+                    next_substep(left, &sp, h, cuts)
+                };
+                let next = carry(scene, grid, flow, &carrier, &b, &phi, &solid, sub, sweep_x);
+                (sub, last, next)
+            }
+            Some((sl, window_flow, stream)) => {
+                let window_solid = sl.cells(&solid);
+                let carrier =
+                    phi_carrier(scene, &sl.grid, window_flow, &window_solid, Some(stream));
+                let (sub, last) = if cuts.most == 1 {
+                    (left, true)
+                } else {
+                    let own = speeds(&sl.grid, &carrier, &window_solid, sl.own_in_window());
+                    next_substep(left, &largest_over_ranks(own)?, h, cuts)
+                };
+                let (p, bb) = carry(
+                    scene,
+                    &sl.grid,
+                    window_flow,
+                    &carrier,
+                    &sl.b(&b),
+                    &sl.cells(&phi),
+                    &window_solid,
+                    sub,
+                    sweep_x,
+                );
+                (sub, last, gather_carried(sl, &p, &bb)?)
+            }
+        };
+        (phi, b) = (Cow::Owned(next.0), Cow::Owned(next.1));
+        taken += 1;
+        left -= sub;
+        if last {
+            return Ok((phi.into_owned(), b.into_owned(), taken));
+        }
+        if taken >= 2 * cuts.most {
+            return Err(Error::Usage(format!(
+                "the transport needed more than {} sub-steps (time.transport_substeps = {}): \
+                 the flow has sped up within the step",
+                2 * cuts.most,
+                cuts.most
+            )));
+        }
+    }
+}
+
+/// Every rank's own rows of carried phi and B, from this rank's window (collective).
+fn gather_carried(sl: &Slab, phi: &Array2<f64>, b: &BField) -> Result<(Array2<f64>, BField)> {
     let nodes: Vec<&Array2<f64>> = b.node_xy.iter().collect();
-    let (cells, nodes) = sl.gather(&[&phi, &b.xx, &b.xy, &b.yy], &nodes)?;
+    let (cells, nodes) = sl.gather(&[phi, &b.xx, &b.xy, &b.yy], &nodes)?;
     let mut cells = cells.into_iter();
     let mut next = || cells.next().expect("four cell fields gathered");
     let phi = next();
@@ -262,6 +350,34 @@ fn carry_shared(
     };
     Ok((phi, b))
 }
+
+/// Without inertia the elastic energy grows at most by the drive's work, Delta P L_y q per unit
+/// time, less what viscosity dissipates. The transport's resets and band extrapolation move it by
+/// a few per cent of itself per step either way (on a coarse soft cylinder 4% at any dt), so a
+/// step fails only if it gains more than the work plus `ENERGY_JUMP` of the energy it started
+/// with: energy the discretisation created at once. (At beta = 100 on the 8 x 9 bed at 34 cells
+/// per D the energy doubled in one step once the smallest eigenvalue of B was below 1e-3, the
+/// solid ring of 8 cells squeezed to a fraction of one; a healthy bed stores at most 0.9 of the
+/// work.) `scale` bounds the round-off (the energy at the start plus G times the domain's area).
+fn within_energy_budget(
+    gain: f64,
+    work: f64,
+    before: f64,
+    scale: f64,
+    min_eig_b: f64,
+) -> Result<()> {
+    if gain > work + ENERGY_JUMP * before.abs() + 1e-9 * scale {
+        return Err(Error::Usage(format!(
+            "the elastic energy jumped by {gain:.3e} in the step, more than the drive's work \
+             {work:.3e} (Delta P L_y q dt) plus {ENERGY_JUMP} of its {before:.3e}: the \
+             discretisation created energy (smallest eigenvalue of B {min_eig_b:.2e})"
+        )));
+    }
+    Ok(())
+}
+
+/// The share of the elastic energy a step may gain beyond the drive's work.
+const ENERGY_JUMP: f64 = 0.1;
 
 /// The speeds of the interface carried by `flow` (the velocity that carries phi, built from it),
 /// for the next dt: on this rank's slab and then the largest over the ranks (collective), or on
@@ -281,9 +397,19 @@ fn interface_speeds(
     let window_solid = sl.cells(solid);
     let window_flow = sl.flow(flow);
     let carrier = phi_carrier(scene, &sl.grid, &window_flow, &window_solid, Some(&stream));
-    let own = speeds(&sl.grid, &carrier, &window_solid, sl.own_in_window());
+    largest_over_ranks(speeds(
+        &sl.grid,
+        &carrier,
+        &window_solid,
+        sl.own_in_window(),
+    ))
+}
+
+/// Each speed's largest value over the ranks (collective).
+fn largest_over_ranks(own: Speeds) -> Result<Speeds> {
     Ok(Speeds {
         body: crate::petsc::max_over_ranks(own.body)?,
+        shape: crate::petsc::max_over_ranks(own.shape)?,
         interface: crate::petsc::max_over_ranks(own.interface)?,
         trace: crate::petsc::max_over_ranks(own.trace)?,
     })
@@ -293,6 +419,8 @@ fn interface_speeds(
 struct Speeds {
     /// Largest speed at the centres of solid-interior cells.
     body: f64,
+    /// Largest face speed next to a cell with at least `SHAPE_SOLID` of solid.
+    shape: f64,
     /// Largest face speed next to a cell with at least `transport::INTERFACE_SOLID` of solid.
     interface: f64,
     /// Largest face speed next to a cell with a trace of solid (`transport::COURANT_TRACE` up to
@@ -304,6 +432,7 @@ struct Speeds {
 fn speeds(grid: &MacGrid, flow: &Flow, solid: &Array2<f64>, rows: Range<usize>) -> Speeds {
     let mut out = Speeds {
         body: 0.0,
+        shape: 0.0,
         interface: 0.0,
         trace: 0.0,
     };
@@ -316,6 +445,9 @@ fn speeds(grid: &MacGrid, flow: &Flow, solid: &Array2<f64>, rows: Range<usize>) 
             let vn = grid.north(j).map_or(0.0, |jn| flow.v[[i, jn]]);
             let (ue, uw, vs) = (flow.u[[grid.east(i), j]], flow.u[[i, j]], flow.v[[i, j]]);
             let face = ue.abs().max(uw.abs()).max(vs.abs()).max(vn.abs());
+            if s >= SHAPE_SOLID {
+                out.shape = out.shape.max(face);
+            }
             if s >= transport::INTERFACE_SOLID {
                 out.interface = out.interface.max(face);
             } else {
@@ -330,16 +462,31 @@ fn speeds(grid: &MacGrid, flow: &Flow, solid: &Array2<f64>, rows: Range<usize>) 
     out
 }
 
-/// The largest dt for which the interface moves at most `courant` cells and a trace at most one.
+/// dt for which a face of speed `speed` carries `courant` cells.
+fn courant_limit(speed: f64, h: f64, courant: f64) -> f64 {
+    if speed > 0.0 {
+        courant * h / speed
+    } else {
+        f64::INFINITY
+    }
+}
+
+/// The largest dt for which the interface moves at most `courant` cells and a trace at most one:
+/// the bound of one transport step.
 fn motion_limit(speeds: &Speeds, h: f64, courant: f64) -> f64 {
-    let limit = |speed: f64, c: f64| {
-        if speed > 0.0 {
-            c * h / speed
-        } else {
-            f64::INFINITY
-        }
-    };
-    limit(speeds.interface, courant).min(limit(speeds.trace, 1.0))
+    courant_limit(speeds.interface, h, courant).min(courant_limit(speeds.trace, h, 1.0))
+}
+
+/// The largest flow step: the transport's bound with one transport step per flow step, or with
+/// `cuts.most` sub-steps, the solid's shape (`SHAPE_SOLID`) moving at most `cuts.courant` cells
+/// and the transport's bound `cuts.most` times over.
+fn flow_limit(speeds: &Speeds, h: f64, cuts: Substeps) -> f64 {
+    let one = motion_limit(speeds, h, cuts.courant);
+    if cuts.most == 1 {
+        one
+    } else {
+        courant_limit(speeds.shape, h, cuts.courant).min(cuts.most as f64 * one)
+    }
 }
 
 /// Velocity rows of A x for x = (u, v, p = 0), for the rows `rows` holds (from global row `first_row`), zero elsewhere, in unknown order.
@@ -407,7 +554,15 @@ pub fn run(
         TimeStep::Auto => scene.time.dt_max.at(relax),
     };
     let h = grid.dx.min(grid.dy);
+    let area = grid.dx * grid.dy;
     let body_force = [scene.drive.pressure_drop / scene.domain.length, 0.0];
+    let cuts = Substeps {
+        most: scene.time.transport_substeps,
+        courant: match scene.time.dt {
+            TimeStep::Auto => scene.time.cfl,
+            TimeStep::Fixed(_) => 0.45,
+        },
+    };
 
     // A_mu: the viscous operator of the fluid alone, for the explicit half of the stabilisation.
     let op = Operator {
@@ -530,8 +685,15 @@ pub fn run(
             );
         }
         let good = state.clone();
+        let (energy_before, q_before) = match history.last() {
+            Some(r) => (r.elastic_energy, r.darcy_flux),
+            None => {
+                let solid = good.phi.mapv(|p| 1.0 - p);
+                (b_diagnostics(&good.b, &solid, &model, area).3, 0.0)
+            }
+        };
         let mut attempt = 0;
-        let report = loop {
+        let (report, measures, solid, diagnostics) = loop {
             let dt = state.dt.min(max_time - state.t);
             let guess = previous
                 .as_ref()
@@ -552,7 +714,27 @@ pub fn run(
                 guess.as_ref(),
                 darcy,
                 slab.as_ref(),
-            ) {
+                cuts,
+            )
+            .and_then(|r| {
+                let measures = analysis::measure(&grid, &state.flow, &state.phi);
+                let solid = state.phi.mapv(|p| 1.0 - p);
+                let diagnostics = b_diagnostics(&state.b, &solid, &model, area);
+                if !scene.fluid.inertia {
+                    let q = measures.darcy_flux.abs().max(q_before.abs());
+                    let work = scene.drive.pressure_drop * scene.domain.height * q * dt;
+                    let scale =
+                        energy_before.abs() + g_mod * scene.domain.length * scene.domain.height;
+                    within_energy_budget(
+                        diagnostics.3 - energy_before,
+                        work,
+                        energy_before,
+                        scale,
+                        diagnostics.0,
+                    )?;
+                }
+                Ok((r, measures, solid, diagnostics))
+            }) {
                 Ok(r) => {
                     // Not across the first step: the start from rest is no straight line.
                     previous = (good.step > 0).then_some((dt, good.flow));
@@ -585,8 +767,6 @@ pub fn run(
         timings.add(&report.1);
         total_its += report.0.iterations;
         let t_out = Instant::now();
-        let solid = state.phi.mapv(|p| 1.0 - p);
-        let measures = analysis::measure(&grid, &state.flow, &state.phi);
         let mixture = speeds(&grid, &state.flow, &solid, 0..grid.ny);
         let body_speed = mixture.body;
         // The interface moves with the velocity that carries phi (the map's: the mixture's).
@@ -596,8 +776,7 @@ pub fn run(
             }
             _ => mixture,
         };
-        let (min_eig, dmin, dmax, energy) =
-            b_diagnostics(&state.b, &solid, &model, grid.dx * grid.dy);
+        let (min_eig, dmin, dmax, energy) = diagnostics;
         let row = HistoryRow {
             step: state.step,
             t: state.t,
@@ -609,14 +788,15 @@ pub fn run(
             det_b_max: dmax,
             elastic_energy: energy,
             ksp_iterations: report.0.iterations,
+            transport_substeps: report.2,
         };
         // Next dt, before the observer sees the state, so that a checkpoint carries it.
+        let by_motion = flow_limit(&moving, h, cuts);
         if scene.time.dt == TimeStep::Auto {
-            let by_motion = motion_limit(&moving, h, scene.time.cfl);
             state.dt = dt_max.min(by_motion).min(1.5 * state.dt);
         } else {
             state.dt = dt_max
-                .min(motion_limit(&moving, h, 0.45))
+                .min(by_motion)
                 .min(if attempt > 0 { state.dt * 2.0 } else { dt_max });
         }
         observer.step(&row, &state, &grid, max_time)?;
@@ -809,8 +989,10 @@ fn advance<'s>(
     guess: Option<&Flow>,
     darcy: Option<f64>,
     slab: Option<&Slab>,
-) -> Result<(SolveReport, StepTimings)> {
+    cuts: Substeps,
+) -> Result<(SolveReport, StepTimings, usize)> {
     let mut times = StepTimings::default();
+    let mut substeps = 1;
     let t = Instant::now();
     let (grid, mu) = (op.grid, scene.fluid.viscosity);
     let solid = state.phi.mapv(|p| 1.0 - p);
@@ -888,17 +1070,18 @@ fn advance<'s>(
             .map_err(Error::Usage)?;
         (new_solid.mapv(|s| 1.0 - s), b, new_solid, Some(map))
     } else {
-        let (phi, b) = carry_shared(
+        let (phi, b, taken) = carry_shared(
             scene,
             grid,
             slab,
             &flow,
             &state.b,
             &state.phi,
-            &solid,
             dt,
             state.step.is_multiple_of(2),
+            cuts,
         )?;
+        substeps = taken;
         let new_solid = phi.mapv(|p| 1.0 - p);
         (phi, b, new_solid, None)
     };
@@ -920,7 +1103,7 @@ fn advance<'s>(
     state.t += dt;
     state.step += 1;
     times.transport = t.elapsed().as_secs_f64();
-    Ok((report, times))
+    Ok((report, times, substeps))
 }
 
 #[cfg(test)]
@@ -962,6 +1145,66 @@ mod tests {
     }
 
     #[test]
+    fn a_step_may_store_the_drives_work_but_not_more() {
+        // Up to the work plus a tenth of the energy at the start.
+        assert!(within_energy_budget(1.9, 1.0, 10.0, 20.0, 0.5).is_ok());
+        assert!(within_energy_budget(-3.0, 0.0, 10.0, 20.0, 0.5).is_ok());
+        // Round-off of an energy that stays zero (no drive) is not a gain.
+        assert!(within_energy_budget(1e-14, 0.0, 0.0, 10.0, 1.0).is_ok());
+        let e = within_energy_budget(2.1, 1.0, 10.0, 20.0, 7.5e-4)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("more than the drive's work") && e.contains("7.50e-4"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn sub_steps_carry_phi_bounded_and_conserved_over_a_step_past_the_transport_bound() {
+        let (scene, grid, flow, b, phi) = bed_state();
+        let solid = phi.mapv(|p| 1.0 - p);
+        let h = grid.dx.min(grid.dy);
+        let cuts = Substeps {
+            most: 16,
+            courant: scene.time.cfl,
+        };
+        let carrier = phi_carrier(&scene, &grid, &flow, &solid, None);
+        let sp = speeds(&grid, &carrier, &solid, 0..grid.ny);
+        let one = motion_limit(&sp, h, cuts.courant);
+        // The flow's bound: the shape's motion, or 16 transport steps.
+        let flow_dt = flow_limit(&sp, h, cuts);
+        assert_eq!(
+            flow_dt,
+            (cuts.courant * h / sp.shape).min(16.0 * one),
+            "shape speed {:e}, transport bound {one:e}",
+            sp.shape
+        );
+        assert_eq!(flow_limit(&sp, h, Substeps { most: 1, ..cuts }), one);
+        let dt = 6.5 * one;
+        let (phi_n, b_n, taken) =
+            carry_shared(&scene, &grid, None, &flow, &b, &phi, dt, true, cuts).unwrap();
+        assert!((7..=32).contains(&taken), "{taken} sub-steps");
+        let (before, after) = (phi.sum(), phi_n.sum());
+        assert!(
+            (after - before).abs() <= 1e-12 * before,
+            "phi summed {before:e} before, {after:e} after"
+        );
+        let (lo, hi) = phi_n
+            .iter()
+            .fold((1.0f64, 0.0f64), |(l, u), &p| (l.min(p), u.max(p)));
+        assert!(lo >= -1e-12 && hi <= 1.0 + 1e-12, "phi in [{lo:e}, {hi}]");
+        let moved = phi_n.iter().zip(phi.iter()).filter(|(a, b)| a != b).count();
+        assert!(moved > 1000, "{moved} cells of phi changed");
+        for ((i, j), &p) in phi_n.indexed_iter() {
+            if 1.0 - p >= scene.solid.b_reset_below {
+                let e = b_n.at(i, j).eigenvalues().0;
+                assert!(e > 0.0, "B at ({i}, {j}): smallest eigenvalue {e:e}");
+            }
+        }
+    }
+
+    #[test]
     fn a_slab_updates_its_rows_as_the_whole_grid_does() {
         let (scene, grid, flow, b, phi) = bed_state();
         let solid = phi.mapv(|p| 1.0 - p);
@@ -969,31 +1212,40 @@ mod tests {
         let dt = 0.4 * grid.dx / top;
         // Three ranks: the middle one has a cut on either side.
         let owners = vec![0..50, 50..110, 110..grid.ny];
-        let whole_speeds = speeds(
-            &grid,
-            &phi_carrier(&scene, &grid, &flow, &solid, None),
-            &solid,
-            0..grid.ny,
-        );
-        let mut largest_interface: f64 = 0.0;
+        let whole_carrier = phi_carrier(&scene, &grid, &flow, &solid, None);
+        let whole_speeds = speeds(&grid, &whole_carrier, &solid, 0..grid.ny);
+        let (mut largest_interface, mut largest_shape): (f64, f64) = (0.0, 0.0);
         for x_first in [true, false] {
-            let (phi_w, b_w) = carry(&scene, &grid, &flow, &b, &phi, &solid, dt, x_first, None);
+            let (phi_w, b_w) = carry(
+                &scene,
+                &grid,
+                &flow,
+                &whole_carrier,
+                &b,
+                &phi,
+                &solid,
+                dt,
+                x_first,
+            );
             // The band's extension must have reached a slab's edge for the test to mean anything.
             let changed = phi_w.iter().zip(phi.iter()).filter(|(a, b)| a != b).count();
             assert!(changed > 1000, "{changed} cells of phi changed");
             for (rank, own) in owners.iter().enumerate() {
                 let sl = Slab::new(&grid, owners.clone(), rank).unwrap();
                 let stream = sl.stream(&Streamfunction::of(&grid, &flow));
+                let (window_solid, window_flow) = (sl.cells(&solid), sl.flow(&flow));
+                let carrier =
+                    phi_carrier(&scene, &sl.grid, &window_flow, &window_solid, Some(&stream));
                 let (phi_s, b_s) = carry(
                     &scene,
                     &sl.grid,
-                    &sl.flow(&flow),
+                    &window_flow,
+                    &carrier,
                     &sl.b(&b),
                     &sl.cells(&phi),
-                    &sl.cells(&solid),
+                    &window_solid,
                     dt,
                     x_first,
-                    Some(&stream),
                 );
                 let shift = sl.window.start;
                 for j in own.clone() {
@@ -1014,13 +1266,12 @@ mod tests {
                     }
                 }
                 // The interface's speeds on the own rows, for the next dt.
-                let (window_solid, window_flow) = (sl.cells(&solid), sl.flow(&flow));
-                let carrier =
-                    phi_carrier(&scene, &sl.grid, &window_flow, &window_solid, Some(&stream));
                 let own_speeds = speeds(&sl.grid, &carrier, &window_solid, sl.own_in_window());
                 largest_interface = largest_interface.max(own_speeds.interface);
+                largest_shape = largest_shape.max(own_speeds.shape);
             }
         }
         assert_eq!(largest_interface, whole_speeds.interface);
+        assert_eq!(largest_shape, whole_speeds.shape);
     }
 }

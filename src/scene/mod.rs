@@ -239,12 +239,15 @@ impl<'de> Deserialize<'de> for MaxTime {
     }
 }
 
+/// Most transport sub-steps a flow step may take (`time.transport_substeps`).
+pub const MAX_TRANSPORT_SUBSTEPS: usize = 1000;
+
 /// Time stepping of soft scenes.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct Time {
-    /// "auto": dt = min(dt_max, cfl dx / (interface speed), dx / (speed of traces of solid)),
-    /// growing by at most 1.5 per step (src/stepper.rs).
+    /// "auto": dt = min(dt_max, cfl dx / (speed of the solid's shape), transport_substeps x the
+    /// transport's bound), growing by at most 1.5 per step (src/stepper.rs).
     pub dt: TimeStep,
     /// Hard stop (a time, or "N mu/G"); a run that reaches it is reported as not steady.
     pub max_time: MaxTime,
@@ -256,6 +259,10 @@ pub struct Time {
     pub steady_tol: f64,
     /// Largest interface displacement per step, in cells (auto dt).
     pub cfl: f64,
+    /// Largest number of transport sub-steps per flow step: phi and B are carried by the step's
+    /// flow in sub-steps that keep the transport bounded, so that the flow's dt is bound only by
+    /// how far the solid's shape moves (1: one transport step per flow step, bound by both).
+    pub transport_substeps: usize,
     /// Write a VTK snapshot every this many steps (0: only the final state).
     pub output_every: usize,
     /// Write checkpoint.json every this many steps (0: only at the end, on failure and on SIGINT/SIGTERM).
@@ -327,6 +334,7 @@ impl Default for Time {
             max_steps: 0,
             steady_tol: 1e-4,
             cfl: 0.25,
+            transport_substeps: 16,
             output_every: 0,
             checkpoint_every: 50,
         }
@@ -647,6 +655,13 @@ pub fn validate(s: &Scene) -> Result<(), (String, String)> {
                     "= {}: must be in (0, 0.5] (the transport is bounded up to 1/2)",
                     s.time.cfl
                 ),
+            ));
+        }
+        let n = s.time.transport_substeps;
+        if !(1..=MAX_TRANSPORT_SUBSTEPS).contains(&n) {
+            return Err((
+                "time.transport_substeps".into(),
+                format!("= {n}: must be in 1..={MAX_TRANSPORT_SUBSTEPS}"),
             ));
         }
         if s.cylinders.is_empty() {
