@@ -80,6 +80,10 @@ fn two_ranks_give_the_one_rank_flux_of_a_soft_bed_point() {
         args.extend(["--set", &max_steps, "--set", &options_file]);
         let (q1, q2) = one_and_two(&d, &args);
         assert_eq!(summary(&d.join("two"))["steps"], steps);
+        // The transport took sub-steps (gathered after each on two ranks), the same ones on both.
+        let substeps = summary(&d.join("two"))["transport_substeps"].clone();
+        assert!(substeps.as_u64().unwrap() > steps as u64, "{substeps}");
+        assert_eq!(summary(&d.join("one"))["transport_substeps"], substeps);
         // Every step's solve may differ by one solve's allowance (1e-8, as above); they add up at most.
         let tol = steps as f64 * 1e-8;
         assert!((q1 - q2).abs() <= tol * q1.abs(), "{recipe}: {q1} vs {q2}");

@@ -28,6 +28,8 @@ const NAMED_CAUSES: &[&str] = &[
     "not finite",
     "positive definiteness",
     "reference map is inverted",
+    "the elastic energy jumped",
+    "the transport needed more than",
 ];
 
 /// Keeps the last good state it is handed on failure.
