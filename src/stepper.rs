@@ -556,8 +556,12 @@ pub fn run(
     let h = grid.dx.min(grid.dy);
     let area = grid.dx * grid.dy;
     let body_force = [scene.drive.pressure_drop / scene.domain.length, 0.0];
+    // The reference map is carried in one step, which its transport's bound then limits.
     let cuts = Substeps {
-        most: scene.time.transport_substeps,
+        most: match scene.solid.band {
+            BandTreatment::ReferenceMap => 1,
+            _ => scene.time.transport_substeps,
+        },
         courant: match scene.time.dt {
             TimeStep::Auto => scene.time.cfl,
             TimeStep::Fixed(_) => 0.45,
