@@ -48,14 +48,17 @@ fn one_and_two(d: &Path, args: &[&str]) -> (f64, f64) {
     (flux(&d.join("one")), flux(&d.join("two")))
 }
 
-/// A small soft bed: the default scene's 8 x 9 bed with neo-Hookean cylinders, 20 cells per D.
-const SOFT_BED: [&str; 6] = [
+/// A small soft bed: the default scene's 8 x 9 bed with neo-Hookean cylinders, 20 cells per D,
+/// with transport sub-steps as the bed configs take them.
+const SOFT_BED: [&str; 8] = [
     "--set",
     "solid.model=\"neo-hookean\"",
     "--set",
     "solid.shear_modulus=1",
     "--set",
     "output.vtk=false",
+    "--set",
+    "time.transport_substeps=16",
 ];
 
 #[test]

@@ -334,7 +334,7 @@ impl Default for Time {
             max_steps: 0,
             steady_tol: 1e-4,
             cfl: 0.25,
-            transport_substeps: 16,
+            transport_substeps: 1,
             output_every: 0,
             checkpoint_every: 50,
         }
