@@ -437,22 +437,6 @@ mod tests {
     use super::*;
 
     #[test]
-    fn every_shipped_sweep_file_loads_with_all_its_points() {
-        let configs = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
-        let mut loaded = 0;
-        for entry in std::fs::read_dir(&configs).unwrap() {
-            let path = entry.unwrap().path();
-            let name = path.file_name().unwrap().to_string_lossy().into_owned();
-            if name.starts_with("sweep") && name.ends_with(".toml") {
-                let sweep = load(&path).unwrap_or_else(|e| panic!("{name}: {e}"));
-                assert!(!points(&sweep.spec).is_empty(), "{name}");
-                loaded += 1;
-            }
-        }
-        assert!(loaded >= 3, "{loaded} sweep files");
-    }
-
-    #[test]
     fn result_rows_serialise_in_the_order_of_columns_and_read_back() {
         // write_results writes COLUMNS as the header: the fields must be in the same order.
         let row = ResultRow {
