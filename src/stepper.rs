@@ -253,6 +253,78 @@ fn next_substep(left: f64, speeds: &Speeds, h: f64, cuts: Substeps) -> (f64, boo
     }
 }
 
+/// This rank's part of the grid for the updates that need no solve: the slab's window, with the
+/// window's rows of a flow and of the whole grid's streamfunction, or the whole grid.
+struct Part<'a> {
+    grid: &'a MacGrid,
+    window: Option<(&'a Slab, Flow, Streamfunction)>,
+    flow: &'a Flow,
+}
+
+impl<'a> Part<'a> {
+    fn new(grid: &'a MacGrid, slab: Option<&'a Slab>, flow: &'a Flow) -> Self {
+        let window = slab.map(|sl| {
+            (
+                sl,
+                sl.flow(flow),
+                sl.stream(&Streamfunction::of(grid, flow)),
+            )
+        });
+        Part { grid, window, flow }
+    }
+
+    /// The grid the part's fields live on.
+    fn grid(&self) -> &MacGrid {
+        self.window.as_ref().map_or(self.grid, |(sl, ..)| &sl.grid)
+    }
+
+    /// The flow on the part.
+    fn flow(&self) -> &Flow {
+        self.window.as_ref().map_or(self.flow, |(_, f, _)| f)
+    }
+
+    /// The part's rows of a whole cell field.
+    fn cells<'f>(&self, a: &'f Array2<f64>) -> Cow<'f, Array2<f64>> {
+        match &self.window {
+            Some((sl, ..)) => Cow::Owned(sl.cells(a)),
+            None => Cow::Borrowed(a),
+        }
+    }
+
+    /// The part's rows of a whole B.
+    fn b<'f>(&self, b: &'f BField) -> Cow<'f, BField> {
+        match &self.window {
+            Some((sl, ..)) => Cow::Owned(sl.b(b)),
+            None => Cow::Borrowed(b),
+        }
+    }
+
+    /// The velocity that carries phi on the part, for its solid fraction `solid`.
+    fn carrier<'s>(&'s self, scene: &Scene, solid: &Array2<f64>) -> Cow<'s, Flow> {
+        let stream = self.window.as_ref().map(|(_, _, st)| st);
+        phi_carrier(scene, self.grid(), self.flow(), solid, stream)
+    }
+
+    /// The speeds of `carrier` on this rank's own rows, the largest over the ranks on a slab
+    /// (collective).
+    fn speeds(&self, carrier: &Flow, solid: &Array2<f64>) -> Result<Speeds> {
+        match &self.window {
+            Some((sl, ..)) => {
+                largest_over_ranks(speeds(&sl.grid, carrier, solid, sl.own_in_window()))
+            }
+            None => Ok(speeds(self.grid, carrier, solid, 0..self.grid.ny)),
+        }
+    }
+
+    /// Whole phi and B from the part's (on a slab: every rank's own rows, collective).
+    fn whole(&self, phi: Array2<f64>, b: BField) -> Result<(Array2<f64>, BField)> {
+        match &self.window {
+            Some((sl, ..)) => gather_carried(sl, &phi, &b),
+            None => Ok((phi, b)),
+        }
+    }
+}
+
 /// B and phi carried over one step by `flow`, in sub-steps of the transport's bound when
 /// `cuts.most` > 1 (the flow held): on this rank's slab, every rank's own rows then gathered
 /// after each sub-step (collective), or on the whole grid. Also the number of sub-steps.
@@ -270,55 +342,32 @@ fn carry_shared(
 ) -> Result<(Array2<f64>, BField, usize)> {
     let h = grid.dx.min(grid.dy);
     // The flow, its window and the whole grid's streamfunction are the same for every sub-step.
-    let window = slab.map(|sl| {
-        (
-            sl,
-            sl.flow(flow),
-            sl.stream(&Streamfunction::of(grid, flow)),
-        )
-    });
+    let part = Part::new(grid, slab, flow);
     let (mut phi, mut b) = (Cow::Borrowed(phi), Cow::Borrowed(b));
     let (mut left, mut taken) = (dt, 0usize);
     loop {
-        let solid = phi.mapv(|p| 1.0 - p);
-        let sweep_x = x_first == taken.is_multiple_of(2);
-        let (sub, last, next) = match &window {
-            None => {
-                let carrier = phi_carrier(scene, grid, flow, &solid, None);
-                let (sub, last) = if cuts.most == 1 {
-                    (left, true)
-                } else {
-                    let sp = speeds(grid, &carrier, &solid, 0..grid.ny);
-                    next_substep(left, &sp, h, cuts)
-                };
-                let next = carry(scene, grid, flow, &carrier, &b, &phi, &solid, sub, sweep_x);
-                (sub, last, next)
-            }
-            Some((sl, window_flow, stream)) => {
-                let window_solid = sl.cells(&solid);
-                let carrier =
-                    phi_carrier(scene, &sl.grid, window_flow, &window_solid, Some(stream));
-                let (sub, last) = if cuts.most == 1 {
-                    (left, true)
-                } else {
-                    let own = speeds(&sl.grid, &carrier, &window_solid, sl.own_in_window());
-                    next_substep(left, &largest_over_ranks(own)?, h, cuts)
-                };
-                let (p, bb) = carry(
-                    scene,
-                    &sl.grid,
-                    window_flow,
-                    &carrier,
-                    &sl.b(&b),
-                    &sl.cells(&phi),
-                    &window_solid,
-                    sub,
-                    sweep_x,
-                );
-                (sub, last, gather_carried(sl, &p, &bb)?)
-            }
+        let part_phi = part.cells(&phi);
+        let solid = part_phi.mapv(|p| 1.0 - p);
+        let carrier = part.carrier(scene, &solid);
+        let (sub, last) = if cuts.most == 1 {
+            (left, true)
+        } else {
+            next_substep(left, &part.speeds(&carrier, &solid)?, h, cuts)
         };
-        (phi, b) = (Cow::Owned(next.0), Cow::Owned(next.1));
+        let sweep_x = x_first == taken.is_multiple_of(2);
+        let (p, bb) = carry(
+            scene,
+            part.grid(),
+            part.flow(),
+            &carrier,
+            &part.b(&b),
+            &part_phi,
+            &solid,
+            sub,
+            sweep_x,
+        );
+        let (p, bb) = part.whole(p, bb)?;
+        (phi, b) = (Cow::Owned(p), Cow::Owned(bb));
         taken += 1;
         left -= sub;
         if last {
@@ -389,20 +438,9 @@ fn interface_speeds(
     flow: &Flow,
     solid: &Array2<f64>,
 ) -> Result<Speeds> {
-    let Some(sl) = slab else {
-        let carrier = phi_carrier(scene, grid, flow, solid, None);
-        return Ok(speeds(grid, &carrier, solid, 0..grid.ny));
-    };
-    let stream = sl.stream(&Streamfunction::of(grid, flow));
-    let window_solid = sl.cells(solid);
-    let window_flow = sl.flow(flow);
-    let carrier = phi_carrier(scene, &sl.grid, &window_flow, &window_solid, Some(&stream));
-    largest_over_ranks(speeds(
-        &sl.grid,
-        &carrier,
-        &window_solid,
-        sl.own_in_window(),
-    ))
+    let part = Part::new(grid, slab, flow);
+    let solid = part.cells(solid);
+    part.speeds(&part.carrier(scene, &solid), &solid)
 }
 
 /// Each speed's largest value over the ranks (collective).
