@@ -209,7 +209,9 @@ fn phi_carrier<'f>(
 }
 
 /// B and phi carried over one (sub-)step by `flow` (B stretched and advected, phi advected by
-/// `carrier`, the band's B extended from the solid).
+/// `carrier`), and with `extend` the band's B extended from the solid. The extension is run
+/// once per flow step, after its last sub-step: run after each of 16 sub-steps it let B's
+/// smallest eigenvalue in the soft channel at beta = 3 fall from 0.09 to 0.006 in six steps.
 #[allow(clippy::too_many_arguments)]
 fn carry(
     scene: &Scene,
@@ -221,12 +223,13 @@ fn carry(
     solid: &Array2<f64>,
     dt: f64,
     x_first: bool,
+    extend: bool,
 ) -> (Array2<f64>, BField) {
     let mut b = b.clone();
     transport::advance_b(grid, flow, &mut b, solid, dt, scene.solid.b_reset_below);
     let mut phi = phi.clone();
     transport::advect_phi(grid, carrier, &mut phi, dt, 2.0, x_first);
-    if scene.solid.band == BandTreatment::Extrapolate {
+    if extend && scene.solid.band == BandTreatment::Extrapolate {
         let new_solid = phi.mapv(|p| 1.0 - p);
         transport::extrapolate_band(grid, &mut b, &new_solid, scene.solid.b_reset_below, 3);
     }
@@ -365,6 +368,7 @@ fn carry_shared(
             &solid,
             sub,
             sweep_x,
+            last,
         );
         let (p, bb) = part.whole(p, bb)?;
         (phi, b) = (Cow::Owned(p), Cow::Owned(bb));
@@ -1268,6 +1272,7 @@ mod tests {
                 &solid,
                 dt,
                 x_first,
+                true,
             );
             // The band's extension must have reached a slab's edge for the test to mean anything.
             let changed = phi_w.iter().zip(phi.iter()).filter(|(a, b)| a != b).count();
@@ -1288,6 +1293,7 @@ mod tests {
                     &window_solid,
                     dt,
                     x_first,
+                    true,
                 );
                 let shift = sl.window.start;
                 for j in own.clone() {
