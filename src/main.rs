@@ -652,6 +652,18 @@ fn cmd_analyze(dir: &std::path::Path) -> softbed::Result<ExitCode> {
             d.shear_modulus, d.exponent, d.points, d.k_ratio
         );
     }
+    if !f.cut.is_empty() {
+        let list: Vec<String> = f
+            .cut
+            .iter()
+            .map(|(g, dp)| format!("G {g} Delta P {dp}"))
+            .collect();
+        println!(
+            "left out of the fits: {} points stopped at time.max_steps before time.max_time (transients): {}",
+            f.cut.len(),
+            list.join(", ")
+        );
+    }
     if c.groups.is_empty() {
         println!("collapse: no beta is reached by two values of G");
     } else {

@@ -54,6 +54,9 @@ impl Point {
 
 pub const COLUMNS: &str = "shear_modulus,pressure_drop,beta,darcy_flux,permeability,k_over_kt,porosity,steps,steady,sim_time,q_change,wall_seconds,ksp_iterations,seed,status";
 
+/// The status of a point that stopped at time.max_steps before time.max_time.
+pub const CUT: &str = "stopped at time.max_steps";
+
 /// One line of results.csv (the columns of `COLUMNS`, in order); empty fields for a failed point.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct ResultRow {
@@ -74,7 +77,8 @@ pub struct ResultRow {
     pub wall_seconds: Option<f64>,
     pub ksp_iterations: Option<u64>,
     pub seed: Option<u64>,
-    /// "ok", "not steady", or "failed: " and the reason.
+    /// "ok", "not steady" (stopped at time.max_time), `CUT` (stopped at time.max_steps, before
+    /// time.max_time: a transient, left out of the Darcy fits), or "failed: " and the reason.
     pub status: String,
 }
 
@@ -102,6 +106,11 @@ impl ResultRow {
 
     pub fn failed(&self) -> bool {
         self.status.starts_with("failed")
+    }
+
+    /// Stopped by time.max_steps before time.max_time.
+    pub fn cut(&self) -> bool {
+        self.status == CUT
     }
     fn point(&self) -> Point {
         Point {
@@ -340,7 +349,17 @@ fn run_point(
         q_change: summary["q_change"].as_f64(),
         wall_seconds: Some(num("wall_seconds")),
         ksp_iterations: Some(its),
-        status: if steady { "ok" } else { "not steady" }.into(),
+        status: if steady {
+            "ok"
+        } else if summary["stop_reason"]
+            .as_str()
+            .is_some_and(|r| r.contains("time.max_steps"))
+        {
+            CUT
+        } else {
+            "not steady"
+        }
+        .into(),
         ..row
     }
 }

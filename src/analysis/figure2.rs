@@ -32,7 +32,11 @@ pub struct DarcyFit {
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct Figure2 {
     pub collapse: Collapse,
+    /// Fitted over the points that ran to time.max_time (or to a steady state).
     pub darcy: Vec<DarcyFit>,
+    /// (G, Delta P) of the points stopped at time.max_steps before time.max_time: transients,
+    /// plotted apart and left out of the Darcy fits.
+    pub cut: Vec<(f64, f64)>,
 }
 
 /// The Darcy fit of each G with two or more values of Delta P; `points` are (G, Delta P, q).
@@ -77,6 +81,8 @@ struct Pt {
     beta: f64,
     q: f64,
     k_over_kt: f64,
+    /// Stopped at time.max_steps before time.max_time.
+    cut: bool,
 }
 
 fn read(dir: &Path) -> Result<(Vec<Pt>, f64)> {
@@ -96,6 +102,7 @@ fn read(dir: &Path) -> Result<(Vec<Pt>, f64)> {
             beta: r.beta,
             q: r.darcy_flux.unwrap_or(f64::NAN),
             k_over_kt: r.k_over_kt.unwrap_or(f64::NAN),
+            cut: r.cut(),
         })
         .collect();
     if pts.is_empty() {
@@ -149,6 +156,9 @@ pub fn collapse(points: &[(f64, f64, f64)]) -> Collapse {
     }
 }
 
+/// The legend of the points stopped at time.max_steps.
+const CUT_LABEL: &str = "stopped at max_steps (transient)";
+
 /// One line of figure2.csv.
 #[derive(serde::Serialize)]
 struct Figure2Row {
@@ -159,6 +169,8 @@ struct Figure2Row {
     beta: f64,
     k_over_kt: f64,
     theory_f_beta: f64,
+    /// Stopped at time.max_steps before time.max_time (a transient, not in the fits).
+    stopped_at_max_steps: bool,
 }
 
 /// Writes figure2.csv, figure2_q.png, figure2_k.png and figure2.json (the collapse measure and the
@@ -173,6 +185,7 @@ pub fn analyze(dir: &Path) -> Result<Figure2> {
         beta: p.beta,
         k_over_kt: p.k_over_kt,
         theory_f_beta: channel::f(p.beta),
+        stopped_at_max_steps: p.cut,
     });
     let csv = io::csv_bytes(rows, None, &dir.join("figure2.csv"))?;
     io::write_atomic(&dir.join("figure2.csv"), &csv)?;
@@ -183,14 +196,20 @@ pub fn analyze(dir: &Path) -> Result<Figure2> {
     let by_g = |f: &dyn Fn(&Pt) -> (f64, f64)| -> Vec<Vec<(f64, f64)>> {
         gs.iter()
             .map(|&g| {
-                let mut v: Vec<(f64, f64)> = pts.iter().filter(|p| p.g == g).map(f).collect();
+                let mut v: Vec<(f64, f64)> =
+                    pts.iter().filter(|p| p.g == g && !p.cut).map(f).collect();
                 v.sort_by(|a, b| a.0.total_cmp(&b.0));
                 v
             })
             .collect()
     };
+    let cut = |f: &dyn Fn(&Pt) -> (f64, f64)| plot::Series {
+        name: CUT_LABEL,
+        points: pts.iter().filter(|p| p.cut).map(f).collect(),
+        style: plot::Style::Points,
+    };
     let q_series = by_g(&|p: &Pt| (p.dp / length, p.q));
-    let series: Vec<plot::Series> = names
+    let mut series: Vec<plot::Series> = names
         .iter()
         .zip(&q_series)
         .map(|(n, v)| plot::Series {
@@ -199,6 +218,9 @@ pub fn analyze(dir: &Path) -> Result<Figure2> {
             style: plot::Style::Line,
         })
         .collect();
+    if pts.iter().any(|p| p.cut) {
+        series.push(cut(&|p: &Pt| (p.dp / length, p.q)));
+    }
     plot::png(
         &dir.join("figure2_q.png"),
         &plot::Figure {
@@ -223,6 +245,9 @@ pub fn analyze(dir: &Path) -> Result<Figure2> {
     let (bmin, bmax) = pts.iter().fold((f64::INFINITY, 0.0f64), |(a, b), p| {
         (a.min(p.beta), b.max(p.beta))
     });
+    if pts.iter().any(|p| p.cut) {
+        series.push(cut(&|p: &Pt| (p.beta, p.k_over_kt)));
+    }
     let theory: Vec<(f64, f64)> = (0..=60)
         .map(|i| bmin * (bmax / bmin).powf(i as f64 / 60.0))
         .map(|b| (b, channel::f(b)))
@@ -248,8 +273,18 @@ pub fn analyze(dir: &Path) -> Result<Figure2> {
             .map(|p| (p.g, p.beta, p.k_over_kt))
             .collect::<Vec<_>>(),
     );
-    let darcy = darcy_fits(&pts.iter().map(|p| (p.g, p.dp, p.q)).collect::<Vec<_>>());
-    let f = Figure2 { collapse: c, darcy };
+    let darcy = darcy_fits(
+        &pts.iter()
+            .filter(|p| !p.cut)
+            .map(|p| (p.g, p.dp, p.q))
+            .collect::<Vec<_>>(),
+    );
+    let cut = pts.iter().filter(|p| p.cut).map(|p| (p.g, p.dp)).collect();
+    let f = Figure2 {
+        collapse: c,
+        darcy,
+        cut,
+    };
     io::write_json(&dir.join("figure2.json"), &f)?;
     Ok(f)
 }
@@ -279,5 +314,34 @@ mod tests {
         assert_eq!(f.len(), 2, "G = 6 has one point only");
         assert!((f[0].exponent - 1.5).abs() < 1e-12 && (f[0].k_ratio - 2.0).abs() < 1e-12);
         assert!((f[1].exponent - 1.0).abs() < 1e-12 && (f[1].k_ratio - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn points_stopped_at_max_steps_are_left_out_of_the_fits() {
+        // q = dP at G = 1, and a transient at dP = 8 with ten times the flux.
+        let dir = std::env::temp_dir().join(format!("softbed-{}-figure2-cut", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut csv = format!("{}\n", crate::sweep::COLUMNS);
+        for (dp, q, status) in [
+            (1.0, 1.0, "not steady"),
+            (2.0, 2.0, "ok"),
+            (4.0, 4.0, "not steady"),
+        ]
+        .into_iter()
+        .chain([(8.0, 80.0, crate::sweep::CUT)])
+        {
+            csv += &format!("1,{dp},{dp},{q},{q},{q},0.4,10,false,40,0.001,1,5,1,{status}\n");
+        }
+        std::fs::write(dir.join("results.csv"), csv).unwrap();
+        let f = analyze(&dir).unwrap();
+        let _ = std::fs::remove_dir_all(&dir);
+        assert_eq!(f.cut, vec![(1.0, 8.0)]);
+        assert_eq!(f.darcy.len(), 1);
+        assert_eq!(f.darcy[0].points, 3);
+        assert!(
+            (f.darcy[0].exponent - 1.0).abs() < 1e-12,
+            "{}",
+            f.darcy[0].exponent
+        );
     }
 }
