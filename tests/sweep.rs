@@ -148,11 +148,12 @@ fn every_shipped_scene_and_sweep_loads() {
         let name = path.file_name().unwrap().to_string_lossy().into_owned();
         if name.starts_with("sweep_") {
             let s = softbed::sweep::load(&path).unwrap_or_else(|e| panic!("{name}: {e}"));
-            // The paper's 6 x 6, or its G = 1 and G = 50 rows up to Delta P = 10.
-            let expected = if name == "sweep_8x9_g1_g50.toml" {
-                10
-            } else {
-                36
+            // The paper's 6 x 6, its G = 1 and G = 50 rows up to Delta P = 10, or seven values
+            // of beta at G = 1 with small cores.
+            let expected = match name.as_str() {
+                "sweep_8x9_g1_g50.toml" => 10,
+                "sweep_8x9_34_core02.toml" => 7,
+                _ => 36,
             };
             assert_eq!(softbed::sweep::points(&s.spec).len(), expected, "{name}");
             sweeps += 1;
@@ -160,5 +161,5 @@ fn every_shipped_scene_and_sweep_loads() {
             softbed::scene::load(Some(&path), &[]).unwrap_or_else(|e| panic!("{name}: {e}"));
         }
     }
-    assert_eq!(sweeps, 3);
+    assert_eq!(sweeps, 4);
 }
