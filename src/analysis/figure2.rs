@@ -203,6 +203,7 @@ pub fn analyze(dir: &Path) -> Result<Figure2> {
             })
             .collect()
     };
+    let any_cut = pts.iter().any(|p| p.cut);
     let cut = |f: &dyn Fn(&Pt) -> (f64, f64)| plot::Series {
         name: CUT_LABEL,
         points: pts.iter().filter(|p| p.cut).map(f).collect(),
@@ -218,7 +219,7 @@ pub fn analyze(dir: &Path) -> Result<Figure2> {
             style: plot::Style::Line,
         })
         .collect();
-    if pts.iter().any(|p| p.cut) {
+    if any_cut {
         series.push(cut(&|p: &Pt| (p.dp / length, p.q)));
     }
     plot::png(
@@ -245,7 +246,7 @@ pub fn analyze(dir: &Path) -> Result<Figure2> {
     let (bmin, bmax) = pts.iter().fold((f64::INFINITY, 0.0f64), |(a, b), p| {
         (a.min(p.beta), b.max(p.beta))
     });
-    if pts.iter().any(|p| p.cut) {
+    if any_cut {
         series.push(cut(&|p: &Pt| (p.beta, p.k_over_kt)));
     }
     let theory: Vec<(f64, f64)> = (0..=60)
@@ -279,11 +280,10 @@ pub fn analyze(dir: &Path) -> Result<Figure2> {
             .map(|p| (p.g, p.dp, p.q))
             .collect::<Vec<_>>(),
     );
-    let cut = pts.iter().filter(|p| p.cut).map(|p| (p.g, p.dp)).collect();
     let f = Figure2 {
         collapse: c,
         darcy,
-        cut,
+        cut: cut(&|p: &Pt| (p.g, p.dp)).points,
     };
     io::write_json(&dir.join("figure2.json"), &f)?;
     Ok(f)
