@@ -335,6 +335,11 @@ impl<'a> Assembler<'a> {
         e.retain(|&(c, _)| c == row || !fixed[c]);
     }
 
+    /// Most entries of one cell's three rows: a momentum row couples its own component at five
+    /// faces, the other at four and two pressures (11); continuity four velocities. Reserved up
+    /// front, so that the rows are never reallocated (which would double them).
+    const ENTRIES_PER_CELL: usize = 11 + 11 + 4;
+
     /// The rows of the cell rows `cells` (all their unknowns), with velocity rows of the given
     /// form, and the diagonal of those rows and of the next cell row (which the Schur estimate of
     /// the last row needs); other diagonal entries are zero.
@@ -343,7 +348,7 @@ impl<'a> Assembler<'a> {
         let lay = self.lay;
         let n = 3 * g.cells();
         let local = 3 * g.nx * cells.len();
-        let mut rows = SparseRows::with_capacity(local, 17 * local);
+        let mut rows = SparseRows::with_capacity(local, Self::ENTRIES_PER_CELL * local / 3);
         let mut diagonal = vec![0.0; n];
         let mut e: Vec<(usize, f64)> = Vec::with_capacity(16);
         for j in cells.start..(cells.end + 1).min(g.ny) {
@@ -778,6 +783,12 @@ mod tests {
                 pen[[i, j]] = if (i + j) % 3 == 0 { 50.0 } else { 0.0 };
             }
             let a = problem_matrix(&g, &mu, &pen);
+            // The rows fit the space reserved for them.
+            let m = &a.system.matrix;
+            let most = (0..m.rows()).map(|r| m.row(r).0.len()).max().unwrap();
+            assert_eq!(most, 11, "{yb:?}");
+            assert!(m.cols.len() <= Assembler::ENTRIES_PER_CELL * g.cells());
+            assert_eq!(m.cols.capacity(), Assembler::ENTRIES_PER_CELL * g.cells());
             assert!(
                 a.system.matrix.asymmetry() < 1e-14,
                 "{yb:?}: {}",
