@@ -283,8 +283,13 @@ fn cmd_run(
     match &s.soft {
         Some(soft) => {
             let t = &soft.step_timings;
+            let restarts = if soft.run_wall_seconds > s.wall_seconds {
+                format!("{:.3} over the restarts, ", soft.run_wall_seconds)
+            } else {
+                String::new()
+            };
             println!(
-                "wall_seconds      {:.3}   ({:.4} per step; summed: assembly {:.3}, setup {:.3}, solve {:.3}, transport {:.3}, output {:.3})",
+                "wall_seconds      {:.3}   ({restarts}{:.4} per step; summed: assembly {:.3}, setup {:.3}, solve {:.3}, transport {:.3}, output {:.3})",
                 s.wall_seconds, soft.seconds_per_step, t.assembly, t.setup, t.solve, t.transport, t.output
             );
             println!(

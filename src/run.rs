@@ -55,6 +55,9 @@ pub struct Summary {
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct SoftSummary {
     pub steady: bool,
+    /// "steady", "max_time" (not steady at time.max_time) or "max_steps" (cut short by
+    /// time.max_steps: a transient).
+    pub stopped_by: stepper::Stop,
     pub stop_reason: String,
     pub steps: usize,
     pub sim_time: f64,
@@ -68,7 +71,12 @@ pub struct SoftSummary {
     /// Cylinders minus connected solid bodies at the end (0: none merged).
     pub solid_merges: i64,
     pub step_retries: usize,
+    /// Wall seconds of the whole run, over restarts: this process's, plus the time stepping of
+    /// the runs it continued (a sweep's `wall_seconds`).
+    pub run_wall_seconds: f64,
+    /// run_wall_seconds / steps.
     pub seconds_per_step: f64,
+    /// Krylov iterations over all steps, over restarts.
     pub total_ksp_iterations: usize,
     /// Preconditioner set-ups (fewer than the steps when `-softbed_pc_lag` keeps one for several).
     pub preconditioner_setups: usize,
@@ -377,7 +385,7 @@ fn write_history(out: &Path, rows: &[HistoryRow]) -> Result<()> {
 
 /// The columns of history.csv: HistoryRow's fields, in order.
 pub const HISTORY_COLUMNS: &str =
-    "step,t,dt,darcy_flux,max_solid_speed,min_eig_b,det_b_min,det_b_max,elastic_energy,ksp_iterations,transport_substeps";
+    "step,t,dt,darcy_flux,max_solid_speed,min_eig_b,det_b_min,det_b_max,elastic_energy,ksp_iterations,transport_substeps,wall_seconds";
 
 /// A field in unknown order (i fastest), serialised as it is read, without a copy.
 struct Flat<'a>(&'a Array2<f64>);
@@ -608,6 +616,7 @@ fn summarise(
         Outcome::Rigid(_) => None,
         Outcome::Soft(r) => Some(SoftSummary {
             steady: r.steady,
+            stopped_by: r.stop,
             stop_reason: r.reason.clone(),
             steps: r.state.step,
             sim_time: r.state.t,
@@ -619,7 +628,8 @@ fn summarise(
             solid_merges: s.cylinders.len() as i64
                 - crate::analysis::solid_bodies(grid, &r.state.phi) as i64,
             step_retries: r.retries,
-            seconds_per_step: r.wall_seconds / r.state.step.max(1) as f64,
+            run_wall_seconds: wall + r.earlier_wall_seconds,
+            seconds_per_step: (wall + r.earlier_wall_seconds) / r.state.step.max(1) as f64,
             total_ksp_iterations: r.total_ksp_iterations,
             preconditioner_setups: r.preconditioner_setups,
             transport_substeps: r.history.iter().map(|h| h.transport_substeps).sum(),
@@ -758,6 +768,7 @@ mod history_tests {
             elastic_energy: 0.0,
             ksp_iterations: 7,
             transport_substeps: 1,
+            wall_seconds: 2.5,
         };
         let mut w = csv::Writer::from_writer(Vec::new());
         w.serialize(&row).unwrap();

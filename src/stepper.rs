@@ -71,6 +71,10 @@ pub struct HistoryRow {
     /// Transport sub-steps the step took (`time.transport_substeps`; 1 in older checkpoints).
     #[serde(default = "one")]
     pub transport_substeps: usize,
+    /// Seconds of time stepping from the start of the run to the end of this step, summed over
+    /// restarts (0 in older checkpoints).
+    #[serde(default)]
+    pub wall_seconds: f64,
 }
 
 fn one() -> usize {
@@ -90,11 +94,24 @@ pub struct State {
     pub map: Option<ReferenceMap>,
 }
 
+/// What ended a soft run (summary.json `stopped_by`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Stop {
+    /// q steady over two windows with the solid at rest, or no flow at all.
+    Steady,
+    /// `time.max_time` reached: not steady.
+    MaxTime,
+    /// `time.max_steps` reached before `time.max_time`: not steady, a transient.
+    MaxSteps,
+}
+
 pub struct SoftSolution {
     pub grid: MacGrid,
     pub state: State,
     pub steady: bool,
-    /// Why the run ended.
+    pub stop: Stop,
+    /// Why the run ended, in words.
     pub reason: String,
     pub measures: FlowMeasures,
     pub permeability: f64,
@@ -106,9 +123,13 @@ pub struct SoftSolution {
     pub retries: usize,
     /// |q(t) - q(t - 2 mu/G)| / |q(t)| at the end: how far from steady (None before one window).
     pub q_change: Option<f64>,
+    /// Seconds of this process's time stepping.
     pub wall_seconds: f64,
-    /// Where the time went, summed over all steps.
+    /// Seconds of time stepping before the restart this process continued from (0 for a fresh run).
+    pub earlier_wall_seconds: f64,
+    /// Where the time went, summed over this process's steps.
     pub timings: StepTimings,
+    /// Krylov iterations of the whole run, over restarts (with this process's retried solves).
     pub total_ksp_iterations: usize,
     /// Preconditioner set-ups over the run (`-softbed_pc_lag` keeps one for several steps).
     pub preconditioner_setups: usize,
@@ -685,6 +706,8 @@ pub fn run(
         state.b.stagger(&grid);
     }
     let mut solver: Option<SaddlePointSolver> = None;
+    let earlier_wall = resumed_history.last().map_or(0.0, |r| r.wall_seconds);
+    let earlier_its: usize = resumed_history.iter().map(|r| r.ksp_iterations).sum();
     let mut history: Vec<HistoryRow> = resumed_history;
     let mut last_report = None;
     let (mut retries, mut total_its) = (0usize, 0usize);
@@ -696,7 +719,7 @@ pub fn run(
     let mut darcy_wanted = session
         .options()
         .flag(&format!("-{}{DARCY_OPTION}", setup.prefix))?;
-    let (steady, reason) = loop {
+    let (stop, reason) = loop {
         // The options may ask for the Darcy part while a later options file replaced the
         // composite Schur preconditioner that takes it: then it is left out, once and loudly.
         if darcy_wanted && solver.as_ref().is_some_and(|s| !s.takes_darcy) {
@@ -714,7 +737,7 @@ pub fn run(
             .flatten();
         if scene.time.max_steps > 0 && state.step >= scene.time.max_steps {
             break (
-                false,
+                Stop::MaxSteps,
                 format!(
                     "not steady: reached time.max_steps = {}",
                     scene.time.max_steps
@@ -723,7 +746,7 @@ pub fn run(
         }
         if state.t >= max_time * (1.0 - 1e-12) {
             break (
-                false,
+                Stop::MaxTime,
                 format!(
                     "not steady: reached time.max_time = {} (t = {max_time:.6e})",
                     scene.time.max_time
@@ -835,6 +858,7 @@ pub fn run(
             elastic_energy: energy,
             ksp_iterations: report.0.iterations,
             transport_substeps: report.2,
+            wall_seconds: earlier_wall + start.elapsed().as_secs_f64(),
         };
         // Next dt, before the observer sees the state, so that a checkpoint carries it.
         let by_motion = flow_limit(&moving, h, cuts);
@@ -874,11 +898,11 @@ pub fn run(
                     && (q1 - q2).abs() <= tol
                     && body_speed <= scene.time.steady_tol * interstitial.max(f64::MIN_POSITIVE)
                 {
-                    break (true, format!("steady: q changed by less than {} over two windows of 2 mu/G = {window:.4e}", scene.time.steady_tol));
+                    break (Stop::Steady, format!("steady: q changed by less than {} over two windows of 2 mu/G = {window:.4e}", scene.time.steady_tol));
                 }
             }
             if q == 0.0 && body_speed == 0.0 && state.t >= 2.0 * window {
-                break (true, "steady: no flow and the solid at rest".into());
+                break (Stop::Steady, "steady: no flow and the solid at rest".into());
             }
         }
     };
@@ -895,7 +919,8 @@ pub fn run(
     Ok(SoftSolution {
         grid,
         state,
-        steady,
+        steady: stop == Stop::Steady,
+        stop,
         reason,
         measures,
         permeability,
@@ -907,8 +932,9 @@ pub fn run(
         retries,
         q_change,
         wall_seconds: start.elapsed().as_secs_f64(),
+        earlier_wall_seconds: earlier_wall,
         timings,
-        total_ksp_iterations: total_its,
+        total_ksp_iterations: earlier_its + total_its,
         preconditioner_setups: solver.as_ref().map_or(0, |s| s.setups),
     })
 }

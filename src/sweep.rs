@@ -325,19 +325,34 @@ fn run_point(
             .unwrap_or("failed");
         return failed(last.trim_start_matches("error: ").to_string());
     }
-    let summary: serde_json::Value = match std::fs::read_to_string(dir.join("summary.json"))
+    match read_summary(&dir) {
+        Some(summary) => measured(row, &summary, sweep.diameter),
+        None => failed("no summary.json".into()),
+    }
+}
+
+fn read_summary(dir: &Path) -> Option<serde_json::Value> {
+    std::fs::read_to_string(dir.join("summary.json"))
         .ok()
         .and_then(|s| serde_json::from_str(&s).ok())
-    {
-        Some(v) => v,
-        None => return failed("no summary.json".into()),
-    };
+}
+
+/// A point's row from its run's summary.json (`diameter`: the lattice spacing of K_t).
+fn measured(row: ResultRow, summary: &serde_json::Value, diameter: f64) -> ResultRow {
     let num = |k: &str| summary[k].as_f64().unwrap_or(f64::NAN);
     let (q, k, phi) = (num("darcy_flux"), num("permeability"), num("porosity"));
-    let kt = C_AS_PUBLISHED * sweep.diameter * sweep.diameter * phi.powi(3);
+    let kt = C_AS_PUBLISHED * diameter * diameter * phi.powi(3);
     let steady = summary["steady"].as_bool().unwrap_or(true);
     let steps = summary["steps"].as_u64().unwrap_or(0);
-    let its = summary["ksp_iterations"].as_u64().unwrap_or(0);
+    // A soft point's iterations over all its steps (a rigid point has its one solve's) and its
+    // wall time over restarts.
+    let its = summary["total_ksp_iterations"]
+        .as_u64()
+        .or(summary["ksp_iterations"].as_u64())
+        .unwrap_or(0);
+    let wall = summary["run_wall_seconds"]
+        .as_f64()
+        .unwrap_or(num("wall_seconds"));
     ResultRow {
         darcy_flux: Some(q),
         permeability: Some(k),
@@ -347,14 +362,11 @@ fn run_point(
         steady: Some(steady),
         sim_time: summary["sim_time"].as_f64(),
         q_change: summary["q_change"].as_f64(),
-        wall_seconds: Some(num("wall_seconds")),
+        wall_seconds: Some(wall),
         ksp_iterations: Some(its),
         status: if steady {
             "ok"
-        } else if summary["stop_reason"]
-            .as_str()
-            .is_some_and(|r| r.contains("time.max_steps"))
-        {
+        } else if summary["stopped_by"] == "max_steps" {
             CUT
         } else {
             "not steady"
@@ -382,6 +394,18 @@ pub fn run(
     let results = out.join("results.csv");
     let order = points(&sweep.spec);
     let mut rows = existing(&results);
+    // A finished point's row is read again from its summary.json, so that results.csv follows
+    // what the runs wrote as this version of softbed reads it.
+    for p in &order {
+        if let (Some(row), Some(summary)) = (
+            rows.get_mut(&p.key()),
+            read_summary(&out.join("points").join(p.dir_name())),
+        ) {
+            if !row.failed() {
+                *row = measured(row.clone(), &summary, sweep.diameter);
+            }
+        }
+    }
     // A failed point (or one whose run was interrupted) is run again.
     let todo: VecDeque<Point> = order
         .iter()
@@ -482,5 +506,35 @@ mod tests {
             .unwrap();
         assert!(back.failed() && back.seed == Some(2) && back.darcy_flux.is_none());
         assert_eq!(back.point().key(), row.point().key());
+    }
+
+    #[test]
+    fn a_soft_points_row_counts_its_whole_run() {
+        let p = Point {
+            shear_modulus: 1.0,
+            pressure_drop: 50.0,
+            seed: None,
+        };
+        // A soft run continued from a checkpoint and cut by time.max_steps: `ksp_iterations` is
+        // the last solve's, `total_ksp_iterations` the run's; `run_wall_seconds` adds the part
+        // before the restart.
+        let soft = serde_json::json!({
+            "darcy_flux": 2e-4, "permeability": 1e-5, "porosity": 0.5, "steady": false,
+            "stopped_by": "max_steps", "steps": 300, "ksp_iterations": 9,
+            "total_ksp_iterations": 3100, "wall_seconds": 40.0, "run_wall_seconds": 100.0,
+        });
+        let r = measured(ResultRow::unmeasured(&p), &soft, 0.2);
+        assert_eq!(r.ksp_iterations, Some(3100));
+        assert_eq!(r.wall_seconds, Some(100.0));
+        assert!(r.cut() && r.steady == Some(false));
+        approx::assert_relative_eq!(r.k_over_kt.unwrap(), 1e-5 / (C_AS_PUBLISHED * 0.04 * 0.125));
+        // A rigid point: one solve, no restarts.
+        let rigid = serde_json::json!({
+            "darcy_flux": 2e-4, "permeability": 1e-5, "porosity": 0.5,
+            "ksp_iterations": 80, "wall_seconds": 3.0,
+        });
+        let r = measured(ResultRow::unmeasured(&p), &rigid, 0.2);
+        assert_eq!((r.ksp_iterations, r.wall_seconds), (Some(80), Some(3.0)));
+        assert_eq!(r.status, "ok");
     }
 }

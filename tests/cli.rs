@@ -385,6 +385,8 @@ fn soft_run_writes_history_checkpoint_and_soft_summary() {
     let s = summary(&d.join("o"));
     for key in [
         "steady",
+        "stopped_by",
+        "run_wall_seconds",
         "steps",
         "sim_time",
         "shear_modulus",
@@ -398,7 +400,7 @@ fn soft_run_writes_history_checkpoint_and_soft_summary() {
     assert_eq!(s["beta"], 5.0);
     assert_eq!(s["solid_merges"], 0);
     let history = fs::read_to_string(d.join("o/history.csv")).unwrap();
-    assert!(history.starts_with("step,t,dt,darcy_flux,max_solid_speed,min_eig_b,det_b_min,det_b_max,elastic_energy,ksp_iterations,transport_substeps\n"));
+    assert!(history.starts_with("step,t,dt,darcy_flux,max_solid_speed,min_eig_b,det_b_min,det_b_max,elastic_energy,ksp_iterations,transport_substeps,wall_seconds\n"));
     assert_eq!(
         history.lines().count() - 1,
         s["steps"].as_u64().unwrap() as usize
@@ -430,6 +432,7 @@ fn a_restarted_run_reaches_the_uninterrupted_answer() {
         assert!(softbed(&whole, &d).status.success());
         let first = small_soft(&sets, &["--set", "time.max_steps=15", "--out", "split"]);
         assert!(softbed(&first, &d).status.success());
+        let first_history = fs::read_to_string(d.join("split/history.csv")).unwrap();
         let o = softbed(
             &["run", "--restart", "split", "--set", "time.max_steps=0"],
             &d,
@@ -450,6 +453,34 @@ fn a_restarted_run_reaches_the_uninterrupted_answer() {
                 .count()
         };
         assert_eq!(rows("whole"), rows("split"), "{band}");
+        // The continued run's totals cover both parts: its iterations are the history's (no step
+        // was retried), its wall time this process's plus the first part's time stepping.
+        let history = fs::read_to_string(d.join("split/history.csv")).unwrap();
+        let column_of = |history: &str, name: &str| {
+            let head: Vec<&str> = history.lines().next().unwrap().split(',').collect();
+            let at = head.iter().position(|h| *h == name).unwrap();
+            history
+                .lines()
+                .skip(1)
+                .map(|l| l.split(',').nth(at).unwrap().parse::<f64>().unwrap())
+                .collect::<Vec<f64>>()
+        };
+        let column = |name: &str| column_of(&history, name);
+        assert_eq!(b["step_retries"], 0, "{band}");
+        let its: f64 = column("ksp_iterations").iter().sum();
+        assert_eq!(b["total_ksp_iterations"].as_f64(), Some(its), "{band}");
+        let wall = column("wall_seconds");
+        assert!(wall.windows(2).all(|w| w[1] >= w[0]), "{band}: {wall:?}");
+        let before = *column_of(&first_history, "wall_seconds").last().unwrap();
+        assert!(before > 0.0, "{band}");
+        let (run, process) = (
+            b["run_wall_seconds"].as_f64().unwrap(),
+            b["wall_seconds"].as_f64().unwrap(),
+        );
+        assert!(
+            (run - process - before).abs() <= 1e-9 * run,
+            "{band}: {run} {process} {before}"
+        );
     }
 }
 
@@ -483,6 +514,9 @@ fn sigint_leaves_a_checkpoint_to_restart_from() {
     // max_steps = 1 is already reached: the restart stops at once, reported as not steady.
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stderr(&o).contains("restarting from"));
+    let s = summary(&d.join("o"));
+    assert_eq!(s["steady"], false);
+    assert_eq!(s["stopped_by"], "max_steps");
 }
 
 #[test]

@@ -134,6 +134,29 @@ fn a_point_stopped_partway_continues_from_its_checkpoint() {
     // is cleared; 1e-8 on q, as in verify rigid-cylinder), and six steps add up at most.
     let (q1, q2) = (resumed.darcy_flux.unwrap(), whole.darcy_flux.unwrap());
     assert!((q1 - q2).abs() <= 6e-8 * q2.abs(), "{q1} vs {q2}");
+    // The row counts the whole run, both parts: its iterations are the history's, its wall time
+    // more than the continuation's alone.
+    let its: u64 = history
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(9).unwrap().parse::<u64>().unwrap())
+        .sum();
+    assert_eq!(resumed.ksp_iterations, Some(its));
+    let summary: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(point.join("summary.json")).unwrap()).unwrap();
+    assert!(resumed.wall_seconds.unwrap() > summary["wall_seconds"].as_f64().unwrap());
+    // A rerun with every point finished runs nothing and reads the rows again from the points'
+    // summaries: a row edited by hand comes back as the run wrote it.
+    let results = d.join("o/results.csv");
+    let text = fs::read_to_string(&results).unwrap();
+    let edited = text.replace(&format!(",{its},"), ",1,");
+    assert_ne!(edited, text);
+    fs::write(&results, edited).unwrap();
+    let o = softbed(&["sweep", "six.toml", "--out", "o"], &d);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.starts_with("0 points run, 1 already done"), "{out}");
+    assert_eq!(row("o").ksp_iterations, Some(its));
 }
 
 #[test]
