@@ -82,6 +82,10 @@ pub struct MpiRow {
     pub process_seconds: f64,
     /// KSPSolve seconds, summed over the run's solves.
     pub solve_seconds: Option<f64>,
+    /// A soft case's wall seconds from the end of its first step to the end of its last
+    /// (history.csv): the steps without the start-up (first assembly, PETSc's matrices and first
+    /// preconditioner, the cores' geometry).
+    pub later_steps_seconds: Option<f64>,
     /// Krylov iterations, summed over the run's solves.
     pub iterations: Option<usize>,
     pub darcy_flux: Option<f64>,
@@ -147,6 +151,7 @@ fn run_case(
             s["timings"]["solve"].as_f64()
         }
     });
+    let later_steps_seconds = soft.then(|| later_steps(dir)).flatten();
     let per_iteration = |label: &str| {
         let its = iterations? as f64;
         (ranks > 1)
@@ -161,6 +166,7 @@ fn run_case(
         ranks,
         process_seconds: done.seconds,
         solve_seconds,
+        later_steps_seconds,
         iterations,
         darcy_flux: s.and_then(|s| s["darcy_flux"].as_f64()),
         flux_difference: None,
@@ -171,10 +177,41 @@ fn run_case(
     })
 }
 
+/// Seconds from the end of the first step to the end of the last, from a soft run's history.csv.
+fn later_steps(dir: &Path) -> Option<f64> {
+    let rows: Vec<crate::stepper::HistoryRow> = csv::Reader::from_path(dir.join("history.csv"))
+        .ok()?
+        .deserialize()
+        .collect::<std::result::Result<_, _>>()
+        .ok()?;
+    match (rows.first(), rows.last()) {
+        (Some(a), Some(b)) if rows.len() > 1 => Some(b.wall_seconds - a.wall_seconds),
+        _ => None,
+    }
+}
+
 /// Runs every case on every rank count of `opts`.
 pub fn mpi(opts: &MpiOptions) -> Result<Vec<MpiRow>> {
     std::fs::create_dir_all(&opts.out).map_err(|e| Error::io(&opts.out, e))?;
     let mut rows = Vec::new();
+    // The memory a process takes whatever its size (MPI, PETSc, hypre and their libraries), from
+    // a bed of a few thousand cells on one rank: the estimate does not scale it with the unknowns.
+    let tiny = Case {
+        name: BASELINE,
+        scene: BED_8X9,
+        file: "bed_8x9.toml",
+        sets: rigid(8),
+    };
+    eprintln!("{} on 1 rank ...", tiny.name);
+    let scene = opts.out.join(tiny.file);
+    io::write_atomic(&scene, tiny.scene.as_bytes())?;
+    rows.push(run_case(
+        opts,
+        &tiny,
+        &scene,
+        1,
+        &opts.out.join("baseline"),
+    )?);
     for (k, case) in cases(opts.steps).iter().enumerate() {
         let scene = opts.out.join(case.file);
         io::write_atomic(&scene, case.scene.as_bytes())?;
@@ -214,6 +251,9 @@ const EXCHANGES_PER_LEVEL: f64 = 5.0;
 const NEIGHBOURS: f64 = 4.0;
 const ALLREDUCES: f64 = 3.0;
 
+/// The case that measures a process's fixed memory.
+const BASELINE: &str = "rigid 8 x 9, 8 cells/D (fixed memory)";
+
 /// The paper's largest bed: 32 x 36 at 68 cells per D.
 const BIG_CELLS: (usize, usize) = (32 * 68, 36 * 68);
 const BIG_RANKS: usize = 64;
@@ -226,24 +266,30 @@ pub fn report(rows: &[MpiRow], opts: &MpiOptions) -> String {
         machine(),
         opts.launcher.join(" ")
     );
-    t.push_str("| case | ranks | unknowns | process s | solve s | speed-up (process, solve) | iterations | q | rel. diff. to 1 rank | MiB per rank | PETSc msgs / it | PETSc KB / it | status |\n");
-    t.push_str("|---|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---|\n");
+    t.push_str("| case | ranks | unknowns | process s | solve s | steps 2.. s | speed-up (process, solve, steps 2..) | iterations | q | rel. diff. to 1 rank | MiB per rank | PETSc msgs / it | PETSc KB / it | status |\n");
+    t.push_str("|---|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---|\n");
     for r in rows {
         let one = rows.iter().find(|o| o.case == r.case && o.ranks == 1);
         let speed = one.map_or("-".into(), |o| {
-            let solve = match (o.solve_seconds, r.solve_seconds) {
+            let ratio = |a: Option<f64>, b: Option<f64>| match (a, b) {
                 (Some(a), Some(b)) if b > 0.0 => format!("{:.2}x", a / b),
                 _ => "-".into(),
             };
-            format!("{:.2}x, {solve}", o.process_seconds / r.process_seconds)
+            format!(
+                "{:.2}x, {}, {}",
+                o.process_seconds / r.process_seconds,
+                ratio(o.solve_seconds, r.solve_seconds),
+                ratio(o.later_steps_seconds, r.later_steps_seconds)
+            )
         });
         t.push_str(&format!(
-            "| {} | {} | {} | {:.2} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            "| {} | {} | {} | {:.2} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
             r.case,
             r.ranks,
             r.unknowns,
             r.process_seconds,
             cell(r.solve_seconds, |v| format!("{v:.2}")),
+            cell(r.later_steps_seconds, |v| format!("{v:.2}")),
             speed,
             cell(r.iterations, |v| v.to_string()),
             cell(r.darcy_flux, |v| format!("{v:.6e}")),
@@ -312,11 +358,27 @@ fn estimate(rows: &[MpiRow]) -> String {
     let comm = msgs * LATENCY + bytes / BANDWIDTH + reductions;
     let total = iterations * (compute + comm);
     // Memory: M(P) = R + D / P from the 1- and top-rank runs (R: held whole on every rank, D:
-    // shared out), both scaled with the unknowns.
-    let d = (m1 - mp) * p / (p - 1.0);
-    let r = m1 - d;
+    // shared out); R less a process's fixed memory F and D scale with the unknowns.
+    let fixed = find(BASELINE, 1)
+        .and_then(|b| b.peak_memory_per_rank_mib)
+        .unwrap_or(0.0);
     let scale = big_n / n;
-    let mem = scale * (r + d / BIG_RANKS as f64);
+    let (r, d, mem) = fitted_memory(m1, mp, p, fixed, scale);
+    let fixed = fixed.min(r);
+    // The same fit for a soft step (the soft case has the rigid 16 x 18 case's unknowns).
+    let soft = match (find("soft 16 x 18", 1), find("soft 16 x 18", top)) {
+        (Some(s1), Some(sp)) if top > 1 => s1
+            .peak_memory_per_rank_mib
+            .zip(sp.peak_memory_per_rank_mib)
+            .map(|(a, b)| fitted_memory(a, b, p, fixed, big_n / s1.unknowns.max(1) as f64)),
+        _ => None,
+    };
+    let soft = soft.map_or(String::new(), |(rs, ds, ms)| {
+        format!(
+            "- Memory per rank of a soft step, fitted the same way to the soft 16 x 18 case: R = {rs:.0} MiB ({:.0} MiB beside F: the state and the step's fields, whole on every rank), D = {ds:.0} MiB: about {ms:.0} MiB per rank on {BIG_RANKS} ranks, most of it the fields held whole.\n",
+            rs - fixed
+        )
+    });
     format!(
         "\n## Estimate: one steady rigid solve of the 32 x 36 bed at 68 cells per D on {BIG_RANKS} ranks\n\n\
          - Unknowns {big_n:.3e}, {per_rank:.3e} per rank (slabs of {:.0} cell rows).\n\
@@ -324,19 +386,44 @@ fn estimate(rows: &[MpiRow]) -> String {
          - Iterations: {ia:.0} (8 x 9, 34 cells/D) x g_L^2 x g_h with g_L = {gl:.3} per bed doubling and g_h = {gh:.3} per resolution doubling (measured above) = {iterations:.0}.\n\
          - Communication per iteration per rank: PETSc's own {petsc_msgs:.1} messages and {:.1} KB (measured on {top} ranks, bytes scaled by the slab width, {width_ratio:.1}x) plus hypre's, modelled as {V_CYCLES} V-cycles x {LEVELS} levels x {EXCHANGES_PER_LEVEL} halo exchanges x {NEIGHBOURS} neighbours = {hypre_msgs:.0} messages and {:.0} KB, plus {ALLREDUCES} all-reductions of log2({BIG_RANKS}) latencies; at an assumed {:.0} us latency and {:.0} GB/s per rank: {:.2e} s, against {compute:.2e} s of computation.\n\
          - Estimate: {iterations:.0} x ({compute:.2e} + {comm:.2e}) s = **{total:.0} s** per steady solve (a soft step costs about as much as a steady solve at the start of a run and less later, from the previous solution).\n\
-         - Memory per rank: M(P) = R + D/P fitted to the 1- and {top}-rank runs of the 16 x 18 bed (R = {r:.0} MiB held whole on every rank: the fields, the gathered solution, the outputs of rank 0; D = {d:.0} MiB shared out: PETSc's matrices, hypre, Krylov vectors), scaled by {scale:.1}x in unknowns: about {mem:.0} MiB per rank on {BIG_RANKS} ranks.\n",
+         - Memory per rank: M(P) = R + D/P fitted to the 1- and {top}-rank runs of the 16 x 18 bed (R = {r:.0} MiB on every rank: F = {fixed:.0} MiB a process takes whatever its size, the peak of the {BASELINE} run, and {:.0} MiB of fields held whole, the gathered solution, the outputs of rank 0; D = {d:.0} MiB shared out: PETSc's matrices, hypre, Krylov vectors), R - F and D scaled by {scale:.1}x in unknowns: about {mem:.0} MiB per rank on {BIG_RANKS} ranks.\n",
         BIG_CELLS.1 as f64 / BIG_RANKS as f64,
         petsc_bytes / 1024.0,
         hypre_bytes / 1024.0,
         LATENCY * 1e6,
         BANDWIDTH / 1e9,
         comm,
-    )
+        r - fixed,
+    ) + &soft
+}
+
+/// M(P) = R + D / P through the peak memories `m1` on one rank and `mp` on `p` ranks: (R, D, the
+/// memory per rank on BIG_RANKS ranks with R less the fixed memory `fixed` and D scaled by
+/// `scale`).
+fn fitted_memory(m1: f64, mp: f64, p: f64, fixed: f64, scale: f64) -> (f64, f64, f64) {
+    let d = (m1 - mp) * p / (p - 1.0);
+    let r = m1 - d;
+    let fixed = fixed.min(r);
+    (r, d, fixed + scale * (r - fixed + d / BIG_RANKS as f64))
 }
 
 #[cfg(test)]
 mod tests {
-    use super::log_view_total;
+    use super::{later_steps, log_view_total};
+
+    #[test]
+    fn later_steps_leave_out_the_first_step() {
+        let dir = std::env::temp_dir().join(format!("softbed-later-steps-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let head = crate::run::HISTORY_COLUMNS;
+        let row = |step: usize, wall: f64| format!("{step},0.1,0.1,1e-4,0,1,1,1,0,10,1,{wall}\n");
+        let text = format!("{head}\n{}{}{}", row(1, 4.0), row(2, 5.5), row(3, 7.25));
+        std::fs::write(dir.join("history.csv"), text).unwrap();
+        assert_eq!(later_steps(&dir), Some(3.25));
+        std::fs::write(dir.join("history.csv"), format!("{head}\n{}", row(1, 4.0))).unwrap();
+        assert_eq!(later_steps(&dir), None);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     #[test]
     fn log_view_totals_are_read_from_the_last_column() {
