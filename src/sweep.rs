@@ -366,7 +366,13 @@ fn measured(row: ResultRow, summary: &serde_json::Value, diameter: f64) -> Resul
         ksp_iterations: Some(its),
         status: if steady {
             "ok"
-        } else if summary["stopped_by"] == "max_steps" {
+        } else if summary["stopped_by"] == "max_steps"
+            // A summary written before `stopped_by` says it in words.
+            || summary["stopped_by"].is_null()
+                && summary["stop_reason"]
+                    .as_str()
+                    .is_some_and(|r| r.contains("time.max_steps"))
+        {
             CUT
         } else {
             "not steady"
@@ -528,6 +534,16 @@ mod tests {
         assert_eq!(r.wall_seconds, Some(100.0));
         assert!(r.cut() && r.steady == Some(false));
         approx::assert_relative_eq!(r.k_over_kt.unwrap(), 1e-5 / (C_AS_PUBLISHED * 0.04 * 0.125));
+        // The same from an older summary, without `stopped_by`.
+        let mut older = soft.clone();
+        older.as_object_mut().unwrap().remove("stopped_by");
+        older["stop_reason"] = "not steady: reached time.max_steps = 300".into();
+        assert!(measured(ResultRow::unmeasured(&p), &older, 0.2).cut());
+        older["stop_reason"] = "not steady: reached time.max_time = 40 mu/G".into();
+        assert_eq!(
+            measured(ResultRow::unmeasured(&p), &older, 0.2).status,
+            "not steady"
+        );
         // A rigid point: one solve, no restarts.
         let rigid = serde_json::json!({
             "darcy_flux": 2e-4, "permeability": 1e-5, "porosity": 0.5,
