@@ -462,6 +462,7 @@ pub fn run(
     }
     drop(tx);
     let mut failures = 0;
+    let started = std::time::Instant::now();
     for (p, row) in rx {
         if row.failed() {
             failures += 1;
@@ -471,6 +472,19 @@ pub fn run(
             p.shear_modulus, p.pressure_drop
         ));
         bar.inc(1);
+        if bar.is_hidden() {
+            // No terminal (a log file, a batch job): one line per finished point instead.
+            eprintln!(
+                "{}",
+                progress_line(
+                    &p,
+                    &row,
+                    bar.position() as usize,
+                    total,
+                    started.elapsed().as_secs_f64()
+                )
+            );
+        }
         rows.insert(p.key(), row);
         write_results(&results, &order, &rows)?;
     }
@@ -481,9 +495,53 @@ pub fn run(
     Ok((total, skipped, failures))
 }
 
+/// A finished point in words, with the sweep's progress after `done` of `total` points in
+/// `elapsed` seconds and the time left at that pace.
+fn progress_line(p: &Point, row: &ResultRow, done: usize, total: usize, elapsed: f64) -> String {
+    let result = match (row.k_over_kt, row.steps, row.wall_seconds) {
+        // A rigid point is one solve, without steps.
+        (Some(k), Some(0), Some(wall)) => format!("k/K_t {k:.4}, {wall:.0} s, {}", row.status),
+        (Some(k), Some(steps), Some(wall)) => {
+            format!("k/K_t {k:.4}, {steps} steps, {wall:.0} s, {}", row.status)
+        }
+        _ => row.status.clone(),
+    };
+    let left = elapsed / done.max(1) as f64 * total.saturating_sub(done) as f64;
+    format!(
+        "[{done}/{total}] G {} dP {}: {result} ({:.0} s so far, about {:.0} s left)",
+        p.shear_modulus, p.pressure_drop, elapsed, left
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_finished_point_is_reported_with_the_time_left() {
+        let p = Point {
+            shear_modulus: 1.0,
+            pressure_drop: 5.0,
+            seed: Some(1),
+        };
+        let row = ResultRow {
+            k_over_kt: Some(0.0618397),
+            steps: Some(59),
+            wall_seconds: Some(197.3),
+            status: "not steady".into(),
+            ..ResultRow::unmeasured(&p)
+        };
+        assert_eq!(
+            progress_line(&p, &row, 4, 36, 600.0),
+            "[4/36] G 1 dP 5: k/K_t 0.0618, 59 steps, 197 s, not steady (600 s so far, about 4800 s left)"
+        );
+        let failed = ResultRow {
+            status: "failed: the reason".into(),
+            ..ResultRow::unmeasured(&p)
+        };
+        assert!(progress_line(&p, &failed, 36, 36, 10.0)
+            .ends_with("failed: the reason (10 s so far, about 0 s left)"));
+    }
 
     #[test]
     fn result_rows_serialise_in_the_order_of_columns_and_read_back() {

@@ -14,6 +14,8 @@ fn rigid_bed_sweep_is_linear_and_resumes() {
     fs::write(d.join("s.toml"), sweep).unwrap();
     let o = softbed(&["sweep", "s.toml", "--out", "o", "--jobs", "2"], &d);
     assert!(o.status.success(), "{}", stderr(&o));
+    // Without a terminal the progress comes as one line per finished point.
+    assert!(stderr(&o).contains("[4/4] G "), "{}", stderr(&o));
     let csv = fs::read_to_string(d.join("o/results.csv")).unwrap();
     let mut lines = csv.lines();
     let header = lines.next().unwrap();
