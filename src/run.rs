@@ -614,27 +614,30 @@ fn summarise(
     };
     let soft = match result {
         Outcome::Rigid(_) => None,
-        Outcome::Soft(r) => Some(SoftSummary {
-            steady: r.steady,
-            stopped_by: r.stop,
-            stop_reason: r.reason.clone(),
-            steps: r.state.step,
-            sim_time: r.state.t,
-            q_change: r.q_change,
-            shear_modulus: r.shear_modulus,
-            beta: s.drive.pressure_drop / r.shear_modulus,
-            min_eig_b: r.min_eig_b,
-            max_det_b_error: r.max_det_b_error,
-            solid_merges: s.cylinders.len() as i64
-                - crate::analysis::solid_bodies(grid, &r.state.phi) as i64,
-            step_retries: r.retries,
-            run_wall_seconds: wall + r.earlier_wall_seconds,
-            seconds_per_step: (wall + r.earlier_wall_seconds) / r.state.step.max(1) as f64,
-            total_ksp_iterations: r.total_ksp_iterations,
-            preconditioner_setups: r.preconditioner_setups,
-            transport_substeps: r.history.iter().map(|h| h.transport_substeps).sum(),
-            step_timings: r.timings,
-        }),
+        Outcome::Soft(r) => {
+            let run_wall_seconds = wall + r.earlier_wall_seconds;
+            Some(SoftSummary {
+                steady: r.steady(),
+                stopped_by: r.stop,
+                stop_reason: r.reason.clone(),
+                steps: r.state.step,
+                sim_time: r.state.t,
+                q_change: r.q_change,
+                shear_modulus: r.shear_modulus,
+                beta: s.drive.pressure_drop / r.shear_modulus,
+                min_eig_b: r.min_eig_b,
+                max_det_b_error: r.max_det_b_error,
+                solid_merges: s.cylinders.len() as i64
+                    - crate::analysis::solid_bodies(grid, &r.state.phi) as i64,
+                step_retries: r.retries,
+                run_wall_seconds,
+                seconds_per_step: run_wall_seconds / r.state.step.max(1) as f64,
+                total_ksp_iterations: r.total_ksp_iterations,
+                preconditioner_setups: r.preconditioner_setups,
+                transport_substeps: r.history.iter().map(|h| h.transport_substeps).sum(),
+                step_timings: r.timings,
+            })
+        }
     };
     let report = report.unwrap_or_else(|| crate::petsc::SolveReport {
         iterations: 0,

@@ -109,7 +109,6 @@ pub enum Stop {
 pub struct SoftSolution {
     pub grid: MacGrid,
     pub state: State,
-    pub steady: bool,
     pub stop: Stop,
     /// Why the run ended, in words.
     pub reason: String,
@@ -133,6 +132,12 @@ pub struct SoftSolution {
     pub total_ksp_iterations: usize,
     /// Preconditioner set-ups over the run (`-softbed_pc_lag` keeps one for several steps).
     pub preconditioner_setups: usize,
+}
+
+impl SoftSolution {
+    pub fn steady(&self) -> bool {
+        self.stop == Stop::Steady
+    }
 }
 
 /// Seconds spent per part of a step, summed over the steps run.
@@ -919,7 +924,6 @@ pub fn run(
     Ok(SoftSolution {
         grid,
         state,
-        steady: stop == Stop::Steady,
         stop,
         reason,
         measures,

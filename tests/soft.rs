@@ -121,7 +121,7 @@ fn no_drive_means_rest_for_thousands_of_steps() {
         .chain(sol.state.flow.v.iter())
         .all(|&x| x.abs() < 1e-14));
     assert_same(&sol.state.phi, &phi0);
-    assert!(sol.steady, "{}", sol.reason);
+    assert!(sol.steady(), "{}", sol.reason);
 }
 
 #[test]

@@ -54,7 +54,7 @@ fn outcome(session: &Session, scene: &Scene, setup: &SolverSetup) -> (bool, Stri
         Ok(sol) => {
             let finite = sol.history.iter().all(|r| r.darcy_flux.is_finite());
             let spd = sol.history.iter().all(|r| r.min_eig_b > 0.0);
-            let how = if sol.steady { "steady" } else { "time limit" };
+            let how = if sol.steady() { "steady" } else { "time limit" };
             (
                 finite && spd,
                 format!(
