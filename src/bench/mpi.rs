@@ -45,6 +45,14 @@ fn cases(steps: usize) -> Vec<Case> {
         "time.checkpoint_every=0".into(),
     ];
     vec![
+        // The memory a process takes whatever its size (MPI, PETSc, hypre and their libraries),
+        // from a bed of a few thousand cells: the estimate does not scale it with the unknowns.
+        Case {
+            name: BASELINE,
+            scene: BED_8X9,
+            file: "bed_8x9.toml",
+            sets: rigid(8),
+        },
         Case {
             name: "rigid 8 x 9, 34 cells/D",
             scene: BED_8X9,
@@ -194,29 +202,17 @@ fn later_steps(dir: &Path) -> Option<f64> {
 pub fn mpi(opts: &MpiOptions) -> Result<Vec<MpiRow>> {
     std::fs::create_dir_all(&opts.out).map_err(|e| Error::io(&opts.out, e))?;
     let mut rows = Vec::new();
-    // The memory a process takes whatever its size (MPI, PETSc, hypre and their libraries), from
-    // a bed of a few thousand cells on one rank: the estimate does not scale it with the unknowns.
-    let tiny = Case {
-        name: BASELINE,
-        scene: BED_8X9,
-        file: "bed_8x9.toml",
-        sets: rigid(8),
-    };
-    eprintln!("{} on 1 rank ...", tiny.name);
-    let scene = opts.out.join(tiny.file);
-    io::write_atomic(&scene, tiny.scene.as_bytes())?;
-    rows.push(run_case(
-        opts,
-        &tiny,
-        &scene,
-        1,
-        &opts.out.join("baseline"),
-    )?);
     for (k, case) in cases(opts.steps).iter().enumerate() {
         let scene = opts.out.join(case.file);
         io::write_atomic(&scene, case.scene.as_bytes())?;
+        // The fixed memory is a one-rank figure.
+        let ranks: &[usize] = if case.name == BASELINE {
+            &[1]
+        } else {
+            &opts.ranks
+        };
         let mut first: Option<f64> = None;
-        for &p in &opts.ranks {
+        for &p in ranks {
             eprintln!("{} on {p} rank(s) ...", case.name);
             let dir = opts.out.join(format!("case{k}-n{p}"));
             let mut row = run_case(opts, case, &scene, p, &dir)?;
