@@ -557,16 +557,41 @@ fn flow_limit(speeds: &Speeds, h: f64, cuts: Substeps) -> f64 {
     }
 }
 
-/// Velocity rows of A x for x = (u, v, p = 0), for the rows `rows` holds (from global row `first_row`), zero elsewhere, in unknown order.
-fn apply_velocity(rows: &SparseRows, first_row: usize, grid: &MacGrid, flow: &Flow) -> Vec<f64> {
+/// Adds (A_main - A_mu) u^n, the explicit half of the elastic viscosity (and, with inertia, the
+/// old-time mass term), to the forces `f`, on the velocity rows this rank holds: `main` and `a_mu`
+/// are this rank's rows of the step's operator and of the fluid's alone, from global row
+/// `first_row`, and only those rows of the right-hand side are read.
+fn add_explicit_viscosity(
+    main: &SparseRows,
+    a_mu: &SparseRows,
+    first_row: usize,
+    grid: &MacGrid,
+    lay: &Layout,
+    flow: &Flow,
+    f: (&mut Array2<f64>, &mut Array2<f64>),
+) {
+    assert_eq!(
+        main.rows(),
+        a_mu.rows(),
+        "both operators hold the same rows"
+    );
     let mut zero_p = flow.clone();
     zero_p.p.fill(0.0);
     let x = stokes::pack(grid, &zero_p, 1.0);
-    let mut out = vec![0.0; x.len()];
-    for (k, v) in rows.mul(&x).into_iter().enumerate() {
-        out[first_row + k] = v;
+    drop(zero_p);
+    let (main_u, fluid_u) = (main.mul(&x), a_mu.mul(&x));
+    let held = first_row..first_row + main.rows();
+    let (fu, fv) = f;
+    for j in 0..grid.ny {
+        for i in 0..grid.nx {
+            for (row, force) in [(lay.u(i, j), &mut *fu), (lay.v(i, j), &mut *fv)] {
+                if held.contains(&row) {
+                    let k = row - first_row;
+                    force[[i, j]] += main_u[k] - fluid_u[k];
+                }
+            }
+        }
     }
-    out
 }
 
 /// `now + ratio (now - before)`: the flow one step of `ratio` times the last step's length ahead.
@@ -644,7 +669,11 @@ pub fn run(
         body_force,
         mu,
     };
-    let a_mu = op.assemble(&grid.filled(mu), 0.0, None, None, false).system;
+    // Only its rows are kept: the rest of the system (a whole right-hand side) is not read.
+    let a_mu = op
+        .assemble(&grid.filled(mu), 0.0, None, None, false)
+        .system
+        .matrix;
     // With several ranks, each carries B and phi on its own rows of the Stokes system (and a
     // halo) and gathers the others' (src/physics/slab.rs); the reference map is carried whole.
     let slab = if scene.solid.band == BandTreatment::ReferenceMap {
@@ -758,12 +787,14 @@ pub fn run(
                 ),
             );
         }
-        let good = state.clone();
+        // The state is left as it is until a step has passed every check, so a retry starts
+        // from it again without a copy.
+        let first_dt = state.dt;
         let (energy_before, q_before) = match history.last() {
             Some(r) => (r.elastic_energy, r.darcy_flux),
             None => {
-                let solid = good.phi.mapv(|p| 1.0 - p);
-                (b_diagnostics(&good.b, &solid, &model, area).3, 0.0)
+                let solid = state.phi.mapv(|p| 1.0 - p);
+                (b_diagnostics(&state.b, &solid, &model, area).3, 0.0)
             }
         };
         let mut attempt = 0;
@@ -781,7 +812,7 @@ pub fn run(
                 &mut solver,
                 session,
                 setup,
-                &mut state,
+                &state,
                 dt,
                 g_mod,
                 &rest,
@@ -790,10 +821,10 @@ pub fn run(
                 slab.as_ref(),
                 cuts,
             )
-            .and_then(|r| {
-                let measures = analysis::measure(&grid, &state.flow, &state.phi);
-                let solid = state.phi.mapv(|p| 1.0 - p);
-                let diagnostics = b_diagnostics(&state.b, &solid, &model, area);
+            .and_then(|(next, r)| {
+                let measures = analysis::measure(&grid, &next.flow, &next.phi);
+                let solid = next.phi.mapv(|p| 1.0 - p);
+                let diagnostics = b_diagnostics(&next.b, &solid, &model, area);
                 if !scene.fluid.inertia {
                     let q = measures.darcy_flux.abs().max(q_before.abs());
                     let work = scene.drive.pressure_drop * scene.domain.height * q * dt;
@@ -807,11 +838,15 @@ pub fn run(
                         diagnostics.0,
                     )?;
                 }
-                Ok((r, measures, solid, diagnostics))
+                Ok((next, (r, measures, solid, diagnostics)))
             }) {
-                Ok(r) => {
+                Ok((next, r)) => {
+                    let before = std::mem::replace(&mut state.flow, next.flow);
+                    (state.phi, state.b, state.map) = (next.phi, next.b, next.map);
                     // Not across the first step: the start from rest is no straight line.
-                    previous = (good.step > 0).then_some((dt, good.flow));
+                    previous = (state.step > 0).then_some((dt, before));
+                    state.t += dt;
+                    state.step += 1;
                     break r;
                 }
                 // A step that keeps failing at ever smaller dt is not an accuracy problem.
@@ -819,13 +854,13 @@ pub fn run(
                     attempt += 1;
                     retries += 1;
                     if crate::petsc::rank() == 0 {
-                        eprintln!("warning: step {} (t = {:.4e}, dt = {:.3e}) failed: {e}; retrying with dt / 4", good.step + 1, good.t, dt);
+                        eprintln!("warning: step {} (t = {:.4e}, dt = {:.3e}) failed: {e}; retrying with dt / 4", state.step + 1, state.t, dt);
                     }
-                    state = good.clone();
                     state.dt = dt / 4.0;
                 }
                 Err(e) => {
-                    observer.failed(&good, &grid)?;
+                    state.dt = first_dt;
+                    observer.failed(&state, &grid)?;
                     let why = if attempt < 4 {
                         format!("dt = {dt:.3e} is already below {MIN_DT_FRACTION:e} of its largest value")
                     } else {
@@ -833,7 +868,7 @@ pub fn run(
                     };
                     return Err(Error::Usage(format!(
                         "the run stopped at step {} (t = {:.4e}), {why}: {e}",
-                        good.step, good.t
+                        state.step, state.t
                     )));
                 }
             }
@@ -1047,18 +1082,18 @@ fn step_viscosity(
     viscosity
 }
 
-/// One step of length dt; on success the state holds the new time level.
+/// One step of length dt from `state`: the new time level's fields (the state itself is not changed).
 #[allow(clippy::too_many_arguments)]
 fn advance<'s>(
     scene: &Scene,
     op: &Operator,
     lay: &Layout,
     model: &Constitutive,
-    a_mu: &SaddlePointSystem,
+    a_mu: &SparseRows,
     solver: &mut Option<SaddlePointSolver<'s>>,
     session: &'s Session,
     setup: &SolverSetup,
-    state: &mut State,
+    state: &State,
     dt: f64,
     g_mod: f64,
     rest: &refmap::Bodies,
@@ -1066,7 +1101,7 @@ fn advance<'s>(
     darcy: Option<f64>,
     slab: Option<&Slab>,
     cuts: Substeps,
-) -> Result<(SolveReport, StepTimings, usize)> {
+) -> Result<(Fields, (SolveReport, StepTimings, usize))> {
     let mut times = StepTimings::default();
     let mut substeps = 1;
     let t = Instant::now();
@@ -1104,20 +1139,21 @@ fn advance<'s>(
     // The preconditioner's own matrices only when it is rebuilt (`-softbed_pc_lag`).
     let rebuild = solver.as_ref().is_none_or(|s| s.will_rebuild());
     let mut assembled = op.assemble(&viscosity, mass, None, None, rebuild);
-    // Only this rank's rows of the right-hand side are read, so only they are formed.
-    let sys = &assembled.system;
-    let main_u = apply_velocity(&sys.matrix, sys.first_row, grid, &state.flow);
-    let fluid_u = apply_velocity(&a_mu.matrix, a_mu.first_row, grid, &state.flow);
-    for j in 0..grid.ny {
-        for i in 0..grid.nx {
-            fu[[i, j]] += main_u[lay.u(i, j)] - fluid_u[lay.u(i, j)];
-            fv[[i, j]] += main_u[lay.v(i, j)] - fluid_u[lay.v(i, j)];
-        }
-    }
+    add_explicit_viscosity(
+        &assembled.system.matrix,
+        a_mu,
+        assembled.system.first_row,
+        grid,
+        lay,
+        &state.flow,
+        (&mut fu, &mut fv),
+    );
     op.refill_right_hand_side(&viscosity, mass, &fu, &fv, &mut assembled.system);
     assembled.system.darcy = darcy
         .filter(|_| rebuild)
         .map(|k| op.darcy(&viscosity, mass, k));
+    // The step's fields are in the system now; the memory goes back before the solve.
+    drop((fu, fv, viscosity, solid));
     times.assembly = t.elapsed().as_secs_f64();
     let t = Instant::now();
     if solver.is_none() {
@@ -1128,9 +1164,13 @@ fn advance<'s>(
     let solver = solver.as_mut().expect("solver built above");
     // Matrix creation (first step) or value transfer, plus the preconditioner.
     times.setup = t.elapsed().as_secs_f64();
+    // PETSc holds the matrices now: of the assembled system only the right-hand side is read
+    // below, so its rows (the largest thing this rank assembled) are let go before the solve.
+    let rhs = std::mem::take(&mut assembled.system).rhs;
     let guess = stokes::pack(grid, guess.unwrap_or(&state.flow), assembled.pressure_scale);
     let t = Instant::now();
-    let (x, report) = solver.solve(&assembled.system.rhs, Some(&guess))?;
+    let (x, report) = solver.solve(&rhs, Some(&guess))?;
+    drop((rhs, guess));
     times.solve = t.elapsed().as_secs_f64();
     let t = Instant::now();
     if x.iter().any(|v| !v.is_finite()) {
@@ -1172,14 +1212,16 @@ fn advance<'s>(
             )));
         }
     }
-    state.flow = flow;
-    state.b = b;
-    state.phi = phi;
-    state.map = map;
-    state.t += dt;
-    state.step += 1;
     times.transport = t.elapsed().as_secs_f64();
-    Ok((report, times, substeps))
+    Ok((Fields { flow, phi, b, map }, (report, times, substeps)))
+}
+
+/// A step's new fields, before the caller's checks take them into the state.
+struct Fields {
+    flow: Flow,
+    phi: Array2<f64>,
+    b: BField,
+    map: Option<ReferenceMap>,
 }
 
 #[cfg(test)]
