@@ -575,10 +575,13 @@ fn add_explicit_viscosity(
         a_mu.rows(),
         "both operators hold the same rows"
     );
-    let mut zero_p = flow.clone();
-    zero_p.p.fill(0.0);
-    let x = stokes::pack(grid, &zero_p, 1.0);
-    drop(zero_p);
+    // x = (u, v, p = 0).
+    let mut x = stokes::pack(grid, flow, 1.0);
+    for j in 0..grid.ny {
+        for i in 0..grid.nx {
+            x[lay.p(i, j)] = 0.0;
+        }
+    }
     let (main_u, fluid_u) = (main.mul(&x), a_mu.mul(&x));
     let held = first_row..first_row + main.rows();
     let (fu, fv) = f;
