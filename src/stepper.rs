@@ -1142,6 +1142,12 @@ fn advance<'s>(
     // The preconditioner's own matrices only when it is rebuilt (`-softbed_pc_lag`).
     let rebuild = solver.as_ref().is_none_or(|s| s.will_rebuild());
     let mut assembled = op.assemble(&viscosity, mass, None, None, rebuild);
+    // The right-hand side is formed again below with the step's forces, and only a new solver
+    // reads the null space: neither is kept through the explicit part's products.
+    assembled.system.rhs = Vec::new();
+    if solver.is_some() {
+        assembled.system.null_space = None;
+    }
     add_explicit_viscosity(
         &assembled.system.matrix,
         a_mu,
