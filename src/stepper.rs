@@ -19,7 +19,10 @@
 //! where that velocity is fast and the solid's weight small, then leaves the flow's step alone:
 //! dt "auto" = min(time.dt_max (mu / G by default), cfl h / u_shape, substeps x the sub-step
 //! bound), at most 1.5 x the previous step, where u_shape is the largest face speed next to cells
-//! with at least `SHAPE_SOLID` of solid (with one sub-step: the sub-step bound alone). A failed
+//! with at least `SHAPE_SOLID` of solid (with one sub-step: the sub-step bound alone); once q has
+//! changed by less than `SETTLED_CHANGE` over the last 2 mu / G, `time.dt_max_settled` (when
+//! given) takes the place of dt_max: the slow creep that follows the loading transient is
+//! followed in longer steps than the transient needs. A failed
 //! solve, a NaN, a B that is no longer positive definite or (without inertia) an elastic energy
 //! that grew by more than the drive's work restores the step's starting state and retries with
 //! dt / 4, at most four times and never below 1e-6 of the largest step; then the run stops,
@@ -46,6 +49,10 @@ use ndarray::Array2;
 use std::borrow::Cow;
 use std::ops::Range;
 use std::time::Instant;
+
+/// The flow counts as settled, and the automatic dt may grow to `time.dt_max_settled`, once q
+/// has changed by less than this fraction over the last window of 2 mu / G.
+const SETTLED_CHANGE: f64 = 0.01;
 
 /// A retry is refused below this fraction of the largest step (mu / G or the fixed dt).
 const MIN_DT_FRACTION: f64 = 1e-6;
@@ -609,8 +616,30 @@ fn extrapolate(now: &Flow, before: &Flow, ratio: f64) -> Flow {
 
 /// The relative change of q over the last `window` of the history (None if it is shorter).
 fn last_window_change(history: &[HistoryRow], window: f64) -> Option<f64> {
-    let last = history.last()?;
-    let then = history
+    let (last, earlier) = history.split_last()?;
+    window_change(earlier, last, window)
+}
+
+/// The largest automatic step after the step of `last` (the rows `earlier` before it):
+/// `dt_settled` once q has changed by less than `SETTLED_CHANGE` over the last `window`, else
+/// `dt_max`.
+fn step_cap(
+    earlier: &[HistoryRow],
+    last: &HistoryRow,
+    window: f64,
+    dt_max: f64,
+    dt_settled: f64,
+) -> f64 {
+    match window_change(earlier, last, window) {
+        Some(c) if c < SETTLED_CHANGE => dt_settled,
+        _ => dt_max,
+    }
+}
+
+/// The relative change of q from the rows `earlier` to `last` over the last `window` (None if
+/// they span less).
+fn window_change(earlier: &[HistoryRow], last: &HistoryRow, window: f64) -> Option<f64> {
+    let then = earlier
         .iter()
         .rev()
         .find(|r| r.t <= last.t - window + 1e-12)?;
@@ -648,6 +677,10 @@ pub fn run(
     let dt_max = match scene.time.dt {
         TimeStep::Fixed(dt) => dt,
         TimeStep::Auto => scene.time.dt_max.at(relax),
+    };
+    let dt_settled = match (scene.time.dt, scene.time.dt_max_settled) {
+        (TimeStep::Auto, Some(m)) => m.at(relax),
+        _ => dt_max,
     };
     let h = grid.dx.min(grid.dy);
     let area = grid.dx * grid.dy;
@@ -906,7 +939,8 @@ pub fn run(
         // Next dt, before the observer sees the state, so that a checkpoint carries it.
         let by_motion = flow_limit(&moving, h, cuts);
         if scene.time.dt == TimeStep::Auto {
-            state.dt = dt_max.min(by_motion).min(1.5 * state.dt);
+            let cap = step_cap(&history, &row, window, dt_max, dt_settled);
+            state.dt = cap.min(by_motion).min(1.5 * state.dt);
         } else {
             state.dt = dt_max
                 .min(by_motion)
@@ -1269,6 +1303,31 @@ mod tests {
         }
         b.sync_centres(&grid);
         (scene, grid, flow, b, phi)
+    }
+
+    #[test]
+    fn longer_steps_only_once_q_has_settled_over_a_window() {
+        let row = |t: f64, q: f64| HistoryRow {
+            step: 0,
+            t,
+            dt: 1.0,
+            darcy_flux: q,
+            max_solid_speed: 0.0,
+            min_eig_b: 1.0,
+            det_b_min: 1.0,
+            det_b_max: 1.0,
+            elastic_energy: 0.0,
+            ksp_iterations: 1,
+            transport_substeps: 1,
+            wall_seconds: 0.0,
+        };
+        let earlier = [row(1.0, 1.10), row(2.0, 1.05), row(3.0, 1.02)];
+        // q changed by 5% over the last window of 2: dt_max.
+        assert_eq!(step_cap(&earlier, &row(4.0, 1.0), 2.0, 1.0, 2.0), 1.0);
+        // By 0.5% over it: the settled cap.
+        assert_eq!(step_cap(&earlier, &row(4.0, 1.055), 2.0, 1.0, 2.0), 2.0);
+        // A history shorter than the window: dt_max.
+        assert_eq!(step_cap(&earlier, &row(2.5, 1.05), 2.0, 1.0, 2.0), 1.0);
     }
 
     #[test]

@@ -253,6 +253,9 @@ pub struct Time {
     pub max_time: MaxTime,
     /// Largest step of the automatic dt (a time, or "N mu/G").
     pub dt_max: MaxTime,
+    /// Largest automatic step once the flow has settled (q changed by less than 1% over the last
+    /// 2 mu / G; src/stepper.rs); none: `dt_max` throughout.
+    pub dt_max_settled: Option<MaxTime>,
     /// Hard stop after this many steps in all (0: none); reported as not steady.
     pub max_steps: usize,
     /// Relative change of q over a window of 2 mu / G (twice in a row) that counts as steady.
@@ -331,6 +334,7 @@ impl Default for Time {
             dt: TimeStep::Auto,
             max_time: MaxTime::Absolute(200.0),
             dt_max: MaxTime::Relaxations(1.0),
+            dt_max_settled: None,
             max_steps: 0,
             steady_tol: 1e-4,
             cfl: 0.25,
@@ -642,6 +646,9 @@ pub fn validate(s: &Scene) -> Result<(), (String, String)> {
         }
         positive("time.max_time", s.time.max_time.value())?;
         positive("time.dt_max", s.time.dt_max.value())?;
+        if let Some(m) = s.time.dt_max_settled {
+            positive("time.dt_max_settled", m.value())?;
+        }
         if !(s.time.steady_tol.is_finite() && s.time.steady_tol > 0.0 && s.time.steady_tol < 1.0) {
             return Err((
                 "time.steady_tol".into(),
@@ -883,6 +890,11 @@ mod tests {
         assert_eq!(s.time.dt_max, MaxTime::Relaxations(4.0));
         let e = load_str(soft, &["time.dt_max=0"]).unwrap_err();
         assert_eq!(e.key.as_deref(), Some("time.dt_max"), "{e}");
+        assert_eq!(load_str(soft, &[]).unwrap().time.dt_max_settled, None);
+        let s = load_str(soft, &["time.dt_max_settled=2 mu/G"]).unwrap();
+        assert_eq!(s.time.dt_max_settled, Some(MaxTime::Relaxations(2.0)));
+        let e = load_str(soft, &["time.dt_max_settled=-2"]).unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("time.dt_max_settled"), "{e}");
         let e = load_str(soft, &["time.max_time=-1 mu/G"]).unwrap_err();
         assert_eq!(e.key.as_deref(), Some("time.max_time"), "{e}");
     }
