@@ -11,9 +11,9 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 /// A saddle-point system assembled in Rust. Each rank owns a share of the rows (a [`Partition`] in
-/// whole `row_block`s); `matrix` and `preconditioner` hold either every row or exactly that share
-/// (from `first_row`), while the right-hand side and the split lists are whole on every rank (only
-/// the owned rows of `rhs` are read). Every rank gets the whole solution back.
+/// whole `row_block`s); `matrix`, `preconditioner`, `rhs` and `null_space` hold either every row
+/// or exactly that share (from `first_row`), while the split lists and the Schur diagonal are whole
+/// on every rank. Every rank gets the whole solution back.
 #[derive(Debug, Clone, Default)]
 pub struct SaddlePointSystem {
     pub matrix: SparseRows,
@@ -38,6 +38,8 @@ pub struct SaddlePointSystem {
     pub row_block: usize,
     /// Global row of `matrix`'s first row (0 when it holds every row).
     pub first_row: usize,
+    /// Rows of the whole system (0: `rhs.len()`, for a system that holds every row).
+    pub global_rows: usize,
 }
 
 /// Where the solver's options come from.
@@ -143,7 +145,11 @@ impl<'s> SaddlePointSolver<'s> {
         system: &SaddlePointSystem,
         setup: &SolverSetup,
     ) -> Result<Self> {
-        let n = system.rhs.len();
+        let n = if system.global_rows > 0 {
+            system.global_rows
+        } else {
+            system.rhs.len()
+        };
         if let Some(file) = &setup.options_file {
             let prefix = (!setup.prefix.is_empty()).then_some(setup.prefix.as_str());
             session.options().insert_file(file, prefix)?;
@@ -162,7 +168,7 @@ impl<'s> SaddlePointSolver<'s> {
             partition.rows.start,
         )?;
         if let Some(basis) = &system.null_space {
-            matrix.set_null_space(session, partition.local(basis))?;
+            matrix.set_null_space(session, own(basis, &partition)?)?;
         }
         let ksp = Ksp::new(session, &setup.prefix)?;
         ksp.set_operators(&matrix, &matrix)?;
@@ -289,13 +295,13 @@ impl<'s> SaddlePointSolver<'s> {
         Ok(())
     }
 
-    /// Solves for the right-hand side `rhs` (every row), from `guess` when given (the previous
-    /// step's solution); every rank gets the whole solution.
+    /// Solves for the right-hand side `rhs` (every row or this rank's), from `guess` when given
+    /// (the previous step's solution; every row or this rank's); every rank gets the whole solution.
     pub fn solve(&mut self, rhs: &[f64], guess: Option<&[f64]>) -> Result<(Vec<f64>, SolveReport)> {
-        self.rhs.copy_from(self.partition.local(rhs))?;
+        self.rhs.copy_from(own(rhs, &self.partition)?)?;
         match guess {
             Some(g) => {
-                self.solution.copy_from(self.partition.local(g))?;
+                self.solution.copy_from(own(g, &self.partition)?)?;
                 self.ksp.set_initial_guess_nonzero(true)?;
             }
             None => self.ksp.set_initial_guess_nonzero(false)?,
@@ -338,7 +344,7 @@ fn check_rows(system: &SaddlePointSystem, partition: &Partition) -> Result<()> {
             || (system.first_row == partition.rows.start && m.rows() == partition.len())
     };
     let pc_fits = system.preconditioner.as_ref().is_none_or(fits);
-    if fits(&system.matrix) && pc_fits && system.rhs.len() == partition.global {
+    if fits(&system.matrix) && pc_fits && system.rhs.len() == system.matrix.rows() {
         return Ok(());
     }
     Err(Error::Usage(format!(
@@ -350,6 +356,23 @@ fn check_rows(system: &SaddlePointSystem, partition: &Partition) -> Result<()> {
         partition.rows.end,
         partition.global
     )))
+}
+
+/// This process's rows of the vector `v`, which holds every row or exactly those.
+fn own<'a>(v: &'a [f64], partition: &Partition) -> Result<&'a [f64]> {
+    if v.len() == partition.global {
+        Ok(partition.local(v))
+    } else if v.len() == partition.len() {
+        Ok(v)
+    } else {
+        Err(Error::Usage(format!(
+            "a vector of {} rows; this rank owns rows {}..{} of {}",
+            v.len(),
+            partition.rows.start,
+            partition.rows.end,
+            partition.global
+        )))
+    }
 }
 
 /// This process's rows of `rows`: borrowed when it holds only those.

@@ -343,13 +343,17 @@ impl<'a> Assembler<'a> {
     /// The rows of the cell rows `cells` (all their unknowns), with velocity rows of the given
     /// form, and the diagonal of those rows and of the next cell row (which the Schur estimate of
     /// the last row needs); other diagonal entries are zero.
-    fn matrix(&self, form: ViscousForm, cells: Range<usize>) -> (SparseRows, Vec<f64>) {
+    fn matrix(&self, form: ViscousForm, cells: Range<usize>) -> (SparseRows, Diagonal) {
         let g = self.pb.grid;
         let lay = self.lay;
-        let n = 3 * g.cells();
         let local = 3 * g.nx * cells.len();
         let mut rows = SparseRows::with_capacity(local, Self::ENTRIES_PER_CELL * local / 3);
-        let mut diagonal = vec![0.0; n];
+        // The rows' cells and the next cell row, whose faces the Schur estimate reads.
+        let window = cells.start..(cells.end + 1).min(g.ny);
+        let mut diagonal = Diagonal {
+            first: 3 * g.nx * window.start,
+            values: vec![0.0; 3 * g.nx * window.len()],
+        };
         let mut e: Vec<(usize, f64)> = Vec::with_capacity(16);
         for j in cells.start..(cells.end + 1).min(g.ny) {
             for i in 0..g.nx {
@@ -366,7 +370,8 @@ impl<'a> Assembler<'a> {
                         }
                     }
                     self.close_row(row, &mut e);
-                    diagonal[row] = e.iter().filter(|c| c.0 == row).map(|c| c.1).sum();
+                    diagonal.values[row - diagonal.first] =
+                        e.iter().filter(|c| c.0 == row).map(|c| c.1).sum();
                     if j < cells.end {
                         rows.push_row(&mut e);
                     }
@@ -382,7 +387,7 @@ impl<'a> Assembler<'a> {
     /// -K_c^2 / mu times the ratio of that diagonal to its value for the cell's unobstructed viscous
     /// stencil, so it is exactly the mass matrix in the open fluid.
     /// One entry per cell, in unknown order; set for the cell rows `cells`, zero elsewhere.
-    fn schur_diagonal(&self, diagonal: &[f64], cells: Range<usize>) -> Vec<f64> {
+    fn schur_diagonal(&self, diagonal: &Diagonal, cells: Range<usize>) -> Vec<f64> {
         let (g, lay, mu, kc) = (self.pb.grid, self.lay, self.pb.viscosity, self.kc);
         let (dx, dy) = (g.dx, g.dy);
         let mut out = vec![0.0; g.cells()];
@@ -408,7 +413,7 @@ impl<'a> Assembler<'a> {
                 for (f, b, a_ref) in faces {
                     reference += b * b / a_ref;
                     if let Some(f) = f.filter(|&f| !self.fixed[f]) {
-                        actual += b * b / diagonal[f];
+                        actual += b * b / diagonal.values[f - diagonal.first];
                     }
                 }
                 *out = -kc * kc / m * (actual / reference).max(1e-12);
@@ -465,8 +470,8 @@ pub fn assemble(pb: &StokesProblem, preconditioner: bool) -> AssembledStokes {
     )
 }
 
-/// The rows of the system that one rank owns, in whole cell rows (see [`partition`]); the right-hand
-/// side and the split lists stay whole. `assemble` is the one-rank case.
+/// The rows of the system that one rank owns, in whole cell rows (see [`partition`]), with their
+/// right-hand side and null space; the split lists stay whole. `assemble` is the one-rank case.
 pub fn assemble_part(
     pb: &StokesProblem,
     preconditioner: bool,
@@ -531,8 +536,8 @@ fn assemble_form(
     let schur_diagonal = asm.schur_diagonal(&diagonal, cells.clone());
     let first_row = 3 * g.nx * cells.start;
     let n = 3 * g.cells();
-    let rhs = right_hand_side(pb, &asm.fixed);
-    let mut null_space = vec![0.0; n];
+    let rhs = right_hand_side(pb, &asm.fixed, cells.clone());
+    let mut null_space = vec![0.0; 3 * g.nx * cells.len()];
     let (mut velocity_rows, mut pressure_rows) = (
         Vec::with_capacity(2 * g.cells()),
         Vec::with_capacity(g.cells()),
@@ -540,8 +545,8 @@ fn assemble_form(
     for j in 0..g.ny {
         for i in 0..g.nx {
             let (u, v, p) = (lay.u(i, j), lay.v(i, j), lay.p(i, j));
-            if !asm.fixed[p] {
-                null_space[p] = 1.0;
+            if !asm.fixed[p] && cells.contains(&j) {
+                null_space[p - first_row] = 1.0;
             }
             velocity_rows.extend([u as i32, v as i32]);
             pressure_rows.push(p as i32);
@@ -563,27 +568,30 @@ fn assemble_form(
             // One row of cells: each rank owns a slab of the grid in y.
             row_block: 3 * g.nx,
             first_row,
+            global_rows: n,
         },
         pressure_scale: kc,
         pinned_pressure: (0..g.cells()).map(|c| asm.fixed[3 * c + 2]).collect(),
     }
 }
 
-/// The right-hand side: the body force plus the explicit force on every free velocity row, zero on
-/// fixed rows and continuity rows. `fixed` as from `fixed_unknowns`.
-fn right_hand_side(pb: &StokesProblem, fixed: &[bool]) -> Vec<f64> {
+/// The right-hand side on the rows of the cell rows `cells` (from the first of them): the body
+/// force plus the explicit force on every free velocity row, zero on fixed rows and continuity
+/// rows. `fixed` as from `fixed_unknowns`.
+fn right_hand_side(pb: &StokesProblem, fixed: &[bool], cells: Range<usize>) -> Vec<f64> {
     let g = pb.grid;
     let lay = Layout::new(g);
-    let mut rhs = vec![0.0; 3 * g.cells()];
+    let first = 3 * g.nx * cells.start;
+    let mut rhs = vec![0.0; 3 * g.nx * cells.len()];
     let at = |a: Option<&Array2<f64>>, i: usize, j: usize| a.map_or(0.0, |a| a[[i, j]]);
-    for j in 0..g.ny {
+    for j in cells {
         for i in 0..g.nx {
             let (u, v) = (lay.u(i, j), lay.v(i, j));
             if !fixed[u] {
-                rhs[u] = pb.body_force[0] + at(pb.force_u, i, j);
+                rhs[u - first] = pb.body_force[0] + at(pb.force_u, i, j);
             }
             if !fixed[v] {
-                rhs[v] = pb.body_force[1] + at(pb.force_v, i, j);
+                rhs[v - first] = pb.body_force[1] + at(pb.force_v, i, j);
             }
         }
     }
@@ -591,9 +599,19 @@ fn right_hand_side(pb: &StokesProblem, fixed: &[bool]) -> Vec<f64> {
 }
 
 /// Replaces the right-hand side of `system`, assembled for `pb` with other forces, by the one of
-/// `pb`: the matrix does not depend on the forces, so a new force needs no new assembly.
+/// `pb` on the same rows: the matrix does not depend on the forces, so a new force needs no new
+/// assembly.
 pub fn refill_right_hand_side(pb: &StokesProblem, system: &mut SaddlePointSystem) {
-    system.rhs = right_hand_side(pb, &fixed_unknowns(pb, &Layout::new(pb.grid)));
+    let block = 3 * pb.grid.nx;
+    let cells = system.first_row / block..(system.first_row + system.matrix.rows()) / block;
+    system.rhs = right_hand_side(pb, &fixed_unknowns(pb, &Layout::new(pb.grid)), cells);
+}
+
+/// The diagonal of the assembled rows and of the cell row after them (which the Schur estimate
+/// reads), from global row `first`.
+struct Diagonal {
+    first: usize,
+    values: Vec<f64>,
 }
 
 /// Reads u, v and p back from a solution vector.
