@@ -1062,6 +1062,11 @@ impl Operator<'_> {
         stokes::refill_right_hand_side(&self.problem(viscosity, mass, Some(fu), Some(fv)), system);
     }
 
+    /// This rank's rows of the preconditioner's matrix (`stokes::preconditioner_part`).
+    fn preconditioner(&self, viscosity: &Array2<f64>, mass: f64) -> Option<SparseRows> {
+        stokes::preconditioner_part(&self.problem(viscosity, mass, None, None), &self.part)
+    }
+
     /// This rank's rows of the Darcy operator of permeability `permeability` (`stokes::darcy_part`).
     fn darcy(&self, viscosity: &Array2<f64>, mass: f64, permeability: f64) -> SparseRows {
         stokes::darcy_part(
@@ -1173,9 +1178,10 @@ fn advance<'s>(
     };
     // Right-hand side: body force and elastic force, plus (A_main - A_mu) u^n, which is the
     // explicit half of the elastic viscosity and, with inertia, the old-time mass term.
-    // The preconditioner's own matrices only when it is rebuilt (`-softbed_pc_lag`).
+    // The preconditioner's own matrices only when it is rebuilt (`-softbed_pc_lag`); for an
+    // existing solver they are assembled after the operator's rows went to PETSc (below).
     let rebuild = solver.as_ref().is_none_or(|s| s.will_rebuild());
-    let mut assembled = op.assemble(&viscosity, mass, None, None, rebuild);
+    let mut assembled = op.assemble(&viscosity, mass, None, None, solver.is_none());
     // The right-hand side is formed again below with the step's forces, and only a new solver
     // reads the null space: neither is kept through the explicit part's products.
     assembled.system.rhs = Vec::new();
@@ -1195,21 +1201,41 @@ fn advance<'s>(
     assembled.system.darcy = darcy
         .filter(|_| rebuild)
         .map(|k| op.darcy(&viscosity, mass, k));
-    // The step's fields are in the system now; the memory goes back before the solve.
-    drop((fu, fv, viscosity, solid));
+    // The step's forces are in the system now; the memory goes back before the solve.
+    drop((fu, fv, solid));
     times.assembly = t.elapsed().as_secs_f64();
     let t = Instant::now();
-    if solver.is_none() {
-        *solver = Some(SaddlePointSolver::new(session, &assembled.system, setup)?);
-    } else if let Some(s) = solver.as_mut() {
-        s.update(&assembled.system)?;
-    }
+    // Matrix creation (first step), or value transfer and then the preconditioner: PETSc holds
+    // the operator's rows once they are transferred, so they (the largest thing this rank
+    // assembled) are let go before the preconditioner's rows are assembled and the solve; of
+    // the system only the right-hand side is read below.
+    let rhs = match solver.as_mut() {
+        None => {
+            *solver = Some(SaddlePointSolver::new(session, &assembled.system, setup)?);
+            std::mem::take(&mut assembled.system).rhs
+        }
+        Some(s) => {
+            s.set_matrix(&assembled.system)?;
+            let SaddlePointSystem {
+                rhs,
+                schur_diagonal,
+                darcy,
+                ..
+            } = std::mem::take(&mut assembled.system);
+            let t_pc = Instant::now();
+            let preconditioner = rebuild
+                .then(|| op.preconditioner(&viscosity, mass))
+                .flatten();
+            let pc_seconds = t_pc.elapsed().as_secs_f64();
+            times.assembly += pc_seconds;
+            s.set_up(preconditioner.as_ref(), &schur_diagonal, darcy.as_ref())?;
+            times.setup -= pc_seconds;
+            rhs
+        }
+    };
+    drop(viscosity);
     let solver = solver.as_mut().expect("solver built above");
-    // Matrix creation (first step) or value transfer, plus the preconditioner.
-    times.setup = t.elapsed().as_secs_f64();
-    // PETSc holds the matrices now: of the assembled system only the right-hand side is read
-    // below, so its rows (the largest thing this rank assembled) are let go before the solve.
-    let rhs = std::mem::take(&mut assembled.system).rhs;
+    times.setup += t.elapsed().as_secs_f64();
     let guess = stokes::pack(grid, guess.unwrap_or(&state.flow), assembled.pressure_scale);
     let t = Instant::now();
     let (x, report) = solver.solve(&rhs, Some(&guess))?;

@@ -253,11 +253,34 @@ impl<'s> SaddlePointSolver<'s> {
 
     /// Replaces the matrix values (same pattern) and, unless the [`Lag`] keeps the last one
     /// (`will_rebuild`), rebuilds the preconditioner (KSPSetUp), whose time becomes
-    /// `setup_seconds`.
+    /// `setup_seconds`: `set_matrix`, then `set_up` with the system's preconditioner parts.
     pub fn update(&mut self, system: &SaddlePointSystem) -> Result<()> {
+        self.set_matrix(system)?;
+        self.set_up(
+            system.preconditioner.as_ref(),
+            &system.schur_diagonal,
+            system.darcy.as_ref(),
+        )
+    }
+
+    /// Replaces the matrix values (same pattern) from `system`'s rows; `set_up` must follow
+    /// before the next solve. The caller may let the rows go in between.
+    pub fn set_matrix(&mut self, system: &SaddlePointSystem) -> Result<()> {
         check_rows(system, &self.partition)?;
         self.matrix
-            .set_values(&local_rows(&system.matrix, &self.partition))?;
+            .set_values(&local_rows(&system.matrix, &self.partition))
+    }
+
+    /// Prepares the preconditioner for the matrix `set_matrix` gave: keeps the last one unless
+    /// the [`Lag`] asks for a new one (`will_rebuild`), which is then built from the
+    /// preconditioner's matrix `preconditioner` (rows as the system's), the Schur diagonal and
+    /// the Darcy operator, as far as the recipe reads them. Its time becomes `setup_seconds`.
+    pub fn set_up(
+        &mut self,
+        preconditioner: Option<&SparseRows>,
+        schur_diagonal: &[f64],
+        darcy: Option<&SparseRows>,
+    ) -> Result<()> {
         let t = Instant::now();
         if !self.will_rebuild() {
             // The preconditioner's own matrices are read only when it is built.
@@ -266,19 +289,16 @@ impl<'s> SaddlePointSolver<'s> {
             self.setup_seconds = t.elapsed().as_secs_f64();
             return Ok(());
         }
-        if let (Some(m), Some(p)) = (&self.pmat, &system.preconditioner) {
+        if let (Some(m), Some(p)) = (&self.pmat, preconditioner) {
             m.set_values(&local_rows(p, &self.partition))?;
         }
         if let Some(m) = &self._schur {
-            m.set_values(&diagonal_rows(
-                &system.schur_diagonal,
-                self.schur_rows.clone(),
-            ))?;
+            m.set_values(&diagonal_rows(schur_diagonal, self.schur_rows.clone()))?;
         }
         self.ksp.set_reuse_preconditioner(false)?;
         self.ksp.set_up()?;
         // The Darcy operator may arrive after the first solves (its permeability is measured on one).
-        if let Some(d) = system.darcy.as_ref().filter(|_| self.takes_darcy) {
+        if let Some(d) = darcy.filter(|_| self.takes_darcy) {
             let m = match self.darcy.take() {
                 Some(m) => {
                     m.set_values(d)?;

@@ -482,6 +482,16 @@ pub fn assemble_part(
     assemble_form(pb, viscous_form(pb.viscosity), preconditioner, cells)
 }
 
+/// This rank's rows of the preconditioner's matrix that `assemble_part` builds with
+/// `preconditioner` (the Laplacian form of the viscous operator), on their own: None where the
+/// operator is that form already.
+pub fn preconditioner_part(pb: &StokesProblem, part: &Partition) -> Option<SparseRows> {
+    let block = 3 * pb.grid.nx;
+    let cells = part.rows.start / block..part.rows.end / block;
+    (viscous_form(pb.viscosity) == ViscousForm::Full)
+        .then(|| Assembler::new(pb).matrix(ViscousForm::Laplacian, cells).0)
+}
+
 /// This rank's rows (the cells of its slab) of a Darcy operator on the pressure unknowns,
 /// -K_c^2 (k / mu) Lap_h with no flux through fixed faces and walls, mu the mean of the two cells'
 /// viscosities at each face: on pressure modes that vary slowly over many pores the Schur
