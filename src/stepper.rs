@@ -1209,6 +1209,7 @@ fn advance<'s>(
     // the operator's rows once they are transferred, so they (the largest thing this rank
     // assembled) are let go before the preconditioner's rows are assembled and the solve; of
     // the system only the right-hand side is read below.
+    let mut pc_assembly = 0.0;
     let rhs = match solver.as_mut() {
         None => {
             *solver = Some(SaddlePointSolver::new(session, &assembled.system, setup)?);
@@ -1226,16 +1227,16 @@ fn advance<'s>(
             let preconditioner = rebuild
                 .then(|| op.preconditioner(&viscosity, mass))
                 .flatten();
-            let pc_seconds = t_pc.elapsed().as_secs_f64();
-            times.assembly += pc_seconds;
+            pc_assembly = t_pc.elapsed().as_secs_f64();
             s.set_up(preconditioner.as_ref(), &schur_diagonal, darcy.as_ref())?;
-            times.setup -= pc_seconds;
             rhs
         }
     };
     drop(viscosity);
     let solver = solver.as_mut().expect("solver built above");
-    times.setup += t.elapsed().as_secs_f64();
+    // The preconditioner's rows count as assembly, not set-up.
+    times.assembly += pc_assembly;
+    times.setup = t.elapsed().as_secs_f64() - pc_assembly;
     let guess = stokes::pack(grid, guess.unwrap_or(&state.flow), assembled.pressure_scale);
     let t = Instant::now();
     let (x, report) = solver.solve(&rhs, Some(&guess))?;

@@ -477,17 +477,21 @@ pub fn assemble_part(
     preconditioner: bool,
     part: &Partition,
 ) -> AssembledStokes {
-    let block = 3 * pb.grid.nx;
-    let cells = part.rows.start / block..part.rows.end / block;
+    let cells = cell_rows(pb.grid, part.rows.clone());
     assemble_form(pb, viscous_form(pb.viscosity), preconditioner, cells)
+}
+
+/// The cell rows of the unknowns `rows` (whole cell rows, three unknowns per cell).
+fn cell_rows(grid: &MacGrid, rows: Range<usize>) -> Range<usize> {
+    let block = 3 * grid.nx;
+    rows.start / block..rows.end / block
 }
 
 /// This rank's rows of the preconditioner's matrix that `assemble_part` builds with
 /// `preconditioner` (the Laplacian form of the viscous operator), on their own: None where the
 /// operator is that form already.
 pub fn preconditioner_part(pb: &StokesProblem, part: &Partition) -> Option<SparseRows> {
-    let block = 3 * pb.grid.nx;
-    let cells = part.rows.start / block..part.rows.end / block;
+    let cells = cell_rows(pb.grid, part.rows.clone());
     (viscous_form(pb.viscosity) == ViscousForm::Full)
         .then(|| Assembler::new(pb).matrix(ViscousForm::Laplacian, cells).0)
 }
@@ -501,12 +505,7 @@ pub fn preconditioner_part(pb: &StokesProblem, part: &Partition) -> Option<Spars
 pub fn darcy_part(pb: &StokesProblem, part: &Partition, permeability: f64) -> SparseRows {
     let g = pb.grid;
     let asm = Assembler::new(pb);
-    let block = 3 * g.nx;
-    asm.darcy_rows(
-        part.rows.start / block..part.rows.end / block,
-        permeability,
-        DARCY_SHIFT,
-    )
+    asm.darcy_rows(cell_rows(g, part.rows.clone()), permeability, DARCY_SHIFT)
 }
 
 /// The share of the viscous mass matrix in `darcy_part`: it bounds the Darcy part's inverse on the
@@ -612,8 +611,10 @@ fn right_hand_side(pb: &StokesProblem, fixed: &[bool], cells: Range<usize>) -> V
 /// `pb` on the same rows: the matrix does not depend on the forces, so a new force needs no new
 /// assembly.
 pub fn refill_right_hand_side(pb: &StokesProblem, system: &mut SaddlePointSystem) {
-    let block = 3 * pb.grid.nx;
-    let cells = system.first_row / block..(system.first_row + system.matrix.rows()) / block;
+    let cells = cell_rows(
+        pb.grid,
+        system.first_row..system.first_row + system.matrix.rows(),
+    );
     system.rhs = right_hand_side(pb, &fixed_unknowns(pb, &Layout::new(pb.grid)), cells);
 }
 
