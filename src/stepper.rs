@@ -40,7 +40,7 @@ use crate::petsc::{
 use crate::physics::interface::{self, Streamfunction};
 use crate::physics::refmap::{self, ReferenceMap};
 use crate::physics::rigid::RigidBodies;
-use crate::physics::slab::Slab;
+use crate::physics::slab::{Decomposition, Slab};
 use crate::physics::solid::{elastic_force, BField, Constitutive};
 use crate::physics::stokes::{self, Flow, Layout};
 use crate::physics::transport;
@@ -293,17 +293,17 @@ fn next_substep(left: f64, speeds: &Speeds, h: f64, cuts: Substeps) -> (f64, boo
 /// window's rows of a flow and of the whole grid's streamfunction, or the whole grid.
 struct Part<'a> {
     grid: &'a MacGrid,
-    window: Option<(&'a Slab, Flow, Streamfunction)>,
+    window: Option<(&'a Decomposition<'a>, Flow, Streamfunction)>,
     flow: &'a Flow,
 }
 
 impl<'a> Part<'a> {
-    fn new(grid: &'a MacGrid, slab: Option<&'a Slab>, flow: &'a Flow) -> Self {
-        let window = slab.map(|sl| {
+    fn new(grid: &'a MacGrid, slab: Option<&'a Decomposition<'a>>, flow: &'a Flow) -> Self {
+        let window = slab.map(|d| {
             (
-                sl,
-                sl.flow(flow),
-                sl.stream(&Streamfunction::of(grid, flow)),
+                d,
+                d.slab.flow(flow),
+                d.slab.stream(&Streamfunction::of(grid, flow)),
             )
         });
         Part { grid, window, flow }
@@ -311,7 +311,9 @@ impl<'a> Part<'a> {
 
     /// The grid the part's fields live on.
     fn grid(&self) -> &MacGrid {
-        self.window.as_ref().map_or(self.grid, |(sl, ..)| &sl.grid)
+        self.window
+            .as_ref()
+            .map_or(self.grid, |(d, ..)| &d.slab.grid)
     }
 
     /// The flow on the part.
@@ -322,7 +324,7 @@ impl<'a> Part<'a> {
     /// The part's rows of a whole cell field.
     fn cells<'f>(&self, a: &'f Array2<f64>) -> Cow<'f, Array2<f64>> {
         match &self.window {
-            Some((sl, ..)) => Cow::Owned(sl.cells(a)),
+            Some((d, ..)) => Cow::Owned(d.slab.cells(a)),
             None => Cow::Borrowed(a),
         }
     }
@@ -330,7 +332,7 @@ impl<'a> Part<'a> {
     /// The part's rows of a whole B.
     fn b<'f>(&self, b: &'f BField) -> Cow<'f, BField> {
         match &self.window {
-            Some((sl, ..)) => Cow::Owned(sl.b(b)),
+            Some((d, ..)) => Cow::Owned(d.slab.b(b)),
             None => Cow::Borrowed(b),
         }
     }
@@ -345,7 +347,8 @@ impl<'a> Part<'a> {
     /// (collective).
     fn speeds(&self, carrier: &Flow, solid: &Array2<f64>) -> Result<Speeds> {
         match &self.window {
-            Some((sl, ..)) => {
+            Some((d, ..)) => {
+                let sl = &d.slab;
                 largest_over_ranks(speeds(&sl.grid, carrier, solid, sl.own_in_window()))
             }
             None => Ok(speeds(self.grid, carrier, solid, 0..self.grid.ny)),
@@ -355,20 +358,33 @@ impl<'a> Part<'a> {
     /// Whole phi and B from the part's (on a slab: every rank's own rows, collective).
     fn whole(&self, phi: Array2<f64>, b: BField) -> Result<(Array2<f64>, BField)> {
         match &self.window {
-            Some((sl, ..)) => gather_carried(sl, &phi, &b),
+            Some((d, ..)) => gather_carried(&d.slab, &phi, &b),
             None => Ok((phi, b)),
         }
+    }
+
+    /// The part's phi and B with their halo rows from the ranks that own them (on a slab,
+    /// collective; on the whole grid as they are).
+    fn exchange(&self, mut phi: Array2<f64>, mut b: BField) -> Result<(Array2<f64>, BField)> {
+        if let Some((d, ..)) = &self.window {
+            d.exchange(
+                [&mut phi, &mut b.xx, &mut b.xy, &mut b.yy],
+                b.node_xy.as_mut(),
+            )?;
+        }
+        Ok((phi, b))
     }
 }
 
 /// B and phi carried over one step by `flow`, in sub-steps of the transport's bound when
-/// `cuts.most` > 1 (the flow held): on this rank's slab, every rank's own rows then gathered
-/// after each sub-step (collective), or on the whole grid. Also the number of sub-steps.
+/// `cuts.most` > 1 (the flow held): on this rank's slab, its halo rows exchanged after each
+/// sub-step and every rank's own rows gathered after the last (collective), or on the whole
+/// grid. Also the number of sub-steps.
 #[allow(clippy::too_many_arguments)]
 fn carry_shared(
     scene: &Scene,
     grid: &MacGrid,
-    slab: Option<&Slab>,
+    slab: Option<&Decomposition>,
     flow: &Flow,
     b: &BField,
     phi: &Array2<f64>,
@@ -379,10 +395,10 @@ fn carry_shared(
     let h = grid.dx.min(grid.dy);
     // The flow, its window and the whole grid's streamfunction are the same for every sub-step.
     let part = Part::new(grid, slab, flow);
-    let (mut phi, mut b) = (Cow::Borrowed(phi), Cow::Borrowed(b));
+    // The part's phi and B, carried from sub-step to sub-step.
+    let (mut part_phi, mut part_b) = (part.cells(phi), part.b(b));
     let (mut left, mut taken) = (dt, 0usize);
     loop {
-        let part_phi = part.cells(&phi);
         let solid = part_phi.mapv(|p| 1.0 - p);
         let carrier = part.carrier(scene, &solid);
         let (sub, last) = if cuts.most == 1 {
@@ -396,20 +412,21 @@ fn carry_shared(
             part.grid(),
             part.flow(),
             &carrier,
-            &part.b(&b),
+            &part_b,
             &part_phi,
             &solid,
             sub,
             sweep_x,
             last,
         );
-        let (p, bb) = part.whole(p, bb)?;
-        (phi, b) = (Cow::Owned(p), Cow::Owned(bb));
         taken += 1;
         left -= sub;
         if last {
-            return Ok((phi.into_owned(), b.into_owned(), taken));
+            let (phi, b) = part.whole(p, bb)?;
+            return Ok((phi, b, taken));
         }
+        let (p, bb) = part.exchange(p, bb)?;
+        (part_phi, part_b) = (Cow::Owned(p), Cow::Owned(bb));
         if taken >= 2 * cuts.most {
             return Err(Error::Usage(format!(
                 "the transport needed more than {} sub-steps (time.transport_substeps = {}): \
@@ -471,7 +488,7 @@ const ENERGY_JUMP: f64 = 0.1;
 fn interface_speeds(
     scene: &Scene,
     grid: &MacGrid,
-    slab: Option<&Slab>,
+    slab: Option<&Decomposition>,
     flow: &Flow,
     solid: &Array2<f64>,
 ) -> Result<Speeds> {
@@ -711,7 +728,8 @@ pub fn run(
         .system
         .matrix;
     // With several ranks, each carries B and phi on its own rows of the Stokes system (and a
-    // halo) and gathers the others' (src/physics/slab.rs); the reference map is carried whole.
+    // halo, exchanged between sub-steps) and gathers the others' after a step's last sub-step
+    // (src/physics/slab.rs); the reference map is carried whole.
     let slab = if scene.solid.band == BandTreatment::ReferenceMap {
         None
     } else {
@@ -720,6 +738,8 @@ pub fn run(
             stokes::cell_rows_of_ranks(&grid)?,
             crate::petsc::rank(),
         )
+        .map(|sl| Decomposition::new(session, sl))
+        .transpose()?
     };
 
     let rest = refmap::Bodies {
@@ -1141,7 +1161,7 @@ fn advance<'s>(
     rest: &refmap::Bodies,
     guess: Option<&Flow>,
     darcy: Option<f64>,
-    slab: Option<&Slab>,
+    slab: Option<&Decomposition>,
     cuts: Substeps,
 ) -> Result<(Fields, (SolveReport, StepTimings, usize))> {
     let mut times = StepTimings::default();
@@ -1151,7 +1171,7 @@ fn advance<'s>(
     let solid = state.phi.mapv(|p| 1.0 - p);
     // The elastic force and the stabilised viscosity, on this rank's slab (the assembly reads its
     // own rows and the next ones) or on the whole grid.
-    let (mut fu, mut fv, viscosity) = match slab {
+    let (mut fu, mut fv, viscosity) = match slab.map(|d| &d.slab) {
         None => {
             let (fu, fv) = elastic_force(grid, model, &solid, &state.b);
             (

@@ -19,7 +19,7 @@ pub use matrix::{Matrix, SparseRows};
 pub use options::Options;
 pub use partition::Partition;
 pub use saddle::{SaddlePointSolver, SaddlePointSystem, SolverSetup};
-pub use vector::{Gather, Vector};
+pub use vector::{Gather, RowScatter, Vector};
 
 use petsc_sys as sys;
 use std::cell::RefCell;
@@ -248,6 +248,10 @@ pub fn finalize() -> Result<()> {
 
 pub(crate) fn comm_world() -> sys::MPI_Comm {
     unsafe { sys::softbed_comm_world() }
+}
+
+pub(crate) fn comm_self() -> sys::MPI_Comm {
+    unsafe { sys::softbed_comm_self() }
 }
 
 /// Error handler pushed at initialisation: remembers the first message of an error's traceback and

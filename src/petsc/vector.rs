@@ -119,6 +119,91 @@ impl Drop for Gather<'_> {
     }
 }
 
+/// Rows of `width` values, each rank owning a run of them (in rank order, as a PETSc vector's
+/// rows are), copied from their owners into a run of rows every rank asks for (its window):
+/// PETSc's scatter from a distributed vector to a local one, which sends each rank only the rows
+/// of its window that others own.
+pub struct RowScatter<'s> {
+    owned: Vector<'s>,
+    window: sys::Vec,
+    scatter: sys::VecScatter,
+    len: usize,
+}
+
+impl<'s> RowScatter<'s> {
+    /// A scatter for rows of `width` values when this rank owns `own` and asks for `window`
+    /// (collective; every rank's `own` runs on from the last rank's).
+    pub fn new(
+        session: &'s Session,
+        width: usize,
+        own: std::ops::Range<usize>,
+        window: std::ops::Range<usize>,
+    ) -> Result<Self> {
+        let owned = Vector::new(session, width * own.len())?;
+        let len = width * window.len();
+        let mut s = RowScatter {
+            owned,
+            window: std::ptr::null_mut(),
+            scatter: std::ptr::null_mut(),
+            len,
+        };
+        let n = to_petsc_int(len)?;
+        call!(VecCreateSeq(super::comm_self(), n, &mut s.window))?;
+        let mut from: sys::IS = std::ptr::null_mut();
+        let first = to_petsc_int(width * window.start)?;
+        call!(ISCreateStride(super::comm_self(), n, first, 1, &mut from))?;
+        let created = call!(VecScatterCreate(
+            s.owned.raw,
+            from,
+            s.window,
+            std::ptr::null_mut(),
+            &mut s.scatter
+        ));
+        call!(ISDestroy(&mut from))?;
+        created?;
+        Ok(s)
+    }
+
+    /// The window's rows, given this rank's own rows `own` (collective). Takes `&self`: the
+    /// vectors written are the scatter's own PETSc objects, never handed out.
+    pub fn scatter(&self, own: &[f64]) -> Result<Vec<f64>> {
+        let n = self.owned.local_len()?;
+        if n != own.len() {
+            return Err(super::Error::Usage(format!(
+                "row scatter: this rank owns {n} values, {} given",
+                own.len()
+            )));
+        }
+        let mut ptr: *mut f64 = std::ptr::null_mut();
+        call!(VecGetArray(self.owned.raw, &mut ptr))?;
+        unsafe { std::slice::from_raw_parts_mut(ptr, n) }.copy_from_slice(own);
+        call!(VecRestoreArray(self.owned.raw, &mut ptr))?;
+        let (from, to) = (self.owned.raw, self.window);
+        let (insert, forward) = (sys::INSERT_VALUES, sys::SCATTER_FORWARD);
+        call!(VecScatterBegin(self.scatter, from, to, insert, forward))?;
+        call!(VecScatterEnd(self.scatter, from, to, insert, forward))?;
+        let mut ptr: *const f64 = std::ptr::null();
+        call!(VecGetArrayRead(self.window, &mut ptr))?;
+        let out = unsafe { std::slice::from_raw_parts(ptr, self.len) }.to_vec();
+        call!(VecRestoreArrayRead(self.window, &mut ptr))?;
+        Ok(out)
+    }
+}
+
+fn to_petsc_int(n: usize) -> Result<sys::PetscInt> {
+    sys::PetscInt::try_from(n)
+        .map_err(|_| super::Error::Usage(format!("{n} values: more than PETSc's index type holds")))
+}
+
+impl Drop for RowScatter<'_> {
+    fn drop(&mut self) {
+        unsafe {
+            sys::VecScatterDestroy(&mut self.scatter);
+            sys::VecDestroy(&mut self.window);
+        }
+    }
+}
+
 impl Drop for Vector<'_> {
     fn drop(&mut self) {
         unsafe { sys::VecDestroy(&mut self.raw) };

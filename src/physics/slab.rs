@@ -6,12 +6,14 @@
 //! (the band's streamfunction extension reaches 12 rows, phi's two sweeps 4 more, B's band
 //! extension 5 more), which are dropped; every rank then gets every rank's own rows back
 //! (MPI_Allgatherv), so the fields stay whole on every rank, as the solve and the outputs need.
+//! Between the sub-steps of one step's transport only the windows' halo rows are exchanged
+//! ([`Decomposition::exchange`], PETSc's scatter), the whole fields gathered after the last.
 //! Its own rows come out as on the whole grid, to the bit (the stepper's test
 //! `a_slab_updates_its_rows_as_the_whole_grid_does`). Where y is periodic the fields are updated
 //! whole on every rank.
 
 use crate::grid::{MacGrid, YBoundary};
-use crate::petsc::{self, Result};
+use crate::petsc::{self, Result, RowScatter, Session};
 use crate::physics::interface::Streamfunction;
 use crate::physics::solid::BField;
 use crate::physics::stokes::Flow;
@@ -168,5 +170,78 @@ impl Slab {
             }
         }
         Ok((whole_cells, whole_nodes))
+    }
+}
+
+/// The cell fields a step's transport carries: phi and B's three components.
+const CARRIED_CELLS: usize = 4;
+
+/// A rank's slab and the scatters that fill its window's halo rows from the ranks that own them
+/// (PETSc's VecScatter, which sends each rank only the rows of its window that others own; a
+/// vector of rows in rank order is how PETSc already lays out the Stokes system by cell rows).
+pub struct Decomposition<'s> {
+    pub slab: Slab,
+    cells: RowScatter<'s>,
+    nodes: RowScatter<'s>,
+}
+
+impl<'s> Decomposition<'s> {
+    /// The scatters for `slab` (collective).
+    pub fn new(session: &'s Session, slab: Slab) -> Result<Self> {
+        let nx = slab.grid.nx;
+        let cells = RowScatter::new(
+            session,
+            CARRIED_CELLS * nx,
+            slab.own.clone(),
+            slab.window.clone(),
+        )?;
+        let nodes = RowScatter::new(
+            session,
+            nx,
+            slab.own_nodes(&slab.own),
+            slab.window.start..slab.window.end + 1,
+        )?;
+        Ok(Decomposition { slab, cells, nodes })
+    }
+
+    /// Fills the halo rows of the window's phi and B (`cells`: phi, Bxx, Bxy, Byy; `node`: B's
+    /// node shear) with their owners' rows (collective: every rank passes a node field or none).
+    pub fn exchange(
+        &self,
+        mut cells: [&mut Array2<f64>; CARRIED_CELLS],
+        node: Option<&mut Array2<f64>>,
+    ) -> Result<()> {
+        let sl = &self.slab;
+        let nx = sl.grid.nx;
+        let own = sl.own_in_window();
+        let mut send = Vec::with_capacity(CARRIED_CELLS * nx * own.len());
+        for j in own {
+            for c in &cells {
+                send.extend((0..nx).map(|i| c[[i, j]]));
+            }
+        }
+        let got = self.cells.scatter(&send)?;
+        let mut k = 0;
+        for j in 0..sl.window.len() {
+            for c in cells.iter_mut() {
+                for i in 0..nx {
+                    c[[i, j]] = got[k];
+                    k += 1;
+                }
+            }
+        }
+        if let Some(n) = node {
+            let shift = sl.window.start;
+            let send: Vec<f64> = sl
+                .own_nodes(&sl.own)
+                .flat_map(|j| (0..nx).map(move |i| (i, j - shift)))
+                .map(|ij| n[ij])
+                .collect();
+            let got = self.nodes.scatter(&send)?;
+            for (k, v) in got.into_iter().enumerate() {
+                n[[k % nx, k / nx]] = v;
+            }
+        }
+        Ok(())
     }
 }
