@@ -72,6 +72,13 @@ int softbed_max_over_ranks(double x, double *max)
   return MPI_Allreduce(&x, max, 1, MPI_DOUBLE, MPI_MAX, PETSC_COMM_WORLD);
 }
 
+int softbed_allreduce_doubles(double *x, int n, int op)
+{
+  MPI_Op mpi_op = op == 0 ? MPI_SUM : op == 1 ? MPI_MAX : MPI_MIN;
+  if (op < 0 || op > 2) return MPI_ERR_OP;
+  return MPI_Allreduce(MPI_IN_PLACE, x, n, MPI_DOUBLE, mpi_op, PETSC_COMM_WORLD);
+}
+
 int softbed_allgather_doubles(const double *send, int count, double *recv, const int *counts,
                               const int *displs)
 {

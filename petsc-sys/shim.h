@@ -25,6 +25,10 @@ int softbed_any_rank(int flag, int *any);
 /* Largest x over PETSC_COMM_WORLD (MPI_Allreduce, MPI_DOUBLE, MPI_MAX). */
 int softbed_max_over_ranks(double x, double *max);
 
+/* x[0..n] replaced by its sum (op 0), largest (1) or smallest (2) value over PETSC_COMM_WORLD,
+   element by element (MPI_Allreduce in place; the operations are macros). */
+int softbed_allreduce_doubles(double *x, int n, int op);
+
 /* Every rank's count doubles from send, concatenated in rank order into recv on every rank
    (MPI_Allgatherv on PETSC_COMM_WORLD; counts and displs hold one entry per rank). */
 int softbed_allgather_doubles(const double *send, int count, double *recv, const int *counts,

@@ -308,11 +308,25 @@ impl RunObserver {
     }
 }
 
+impl RunObserver {
+    fn snapshot_due(&self, step: usize) -> bool {
+        self.every > 0 && step.is_multiple_of(self.every)
+    }
+
+    fn checkpoint_due(&self, step: usize) -> bool {
+        self.checkpoint_every > 0 && step.is_multiple_of(self.checkpoint_every)
+    }
+}
+
 impl stepper::Observer for RunObserver {
+    fn wants_state(&self, step: usize) -> bool {
+        self.snapshot_due(step) || self.checkpoint_due(step)
+    }
+
     fn step(
         &mut self,
         row: &HistoryRow,
-        state: &State,
+        state: Option<&State>,
         grid: &MacGrid,
         max_time: f64,
     ) -> Result<()> {
@@ -322,7 +336,17 @@ impl stepper::Observer for RunObserver {
             "step {} q {:.6e} dt {:.2e} its {}",
             row.step, row.darcy_flux, row.dt, row.ksp_iterations
         ));
-        if self.root && self.every > 0 && row.step.is_multiple_of(self.every) {
+        self.history.push(row.clone());
+        if !(self.root && self.wants_state(row.step)) {
+            return Ok(());
+        }
+        let state = state.ok_or_else(|| {
+            Error::Usage(format!(
+                "step {}: a snapshot or checkpoint is due, but the state was not handed over",
+                row.step
+            ))
+        })?;
+        if self.snapshot_due(row.step) {
             let name = format!("snapshots/step_{:07}.vtr", row.step);
             io::write_atomic(
                 &self.out.join(&name),
@@ -334,9 +358,7 @@ impl stepper::Observer for RunObserver {
             self.snapshots.push((row.t, name));
             self.write_pvd()?;
         }
-        self.history.push(row.clone());
-        if self.root && self.checkpoint_every > 0 && row.step.is_multiple_of(self.checkpoint_every)
-        {
+        if self.checkpoint_due(row.step) {
             write_checkpoint(
                 &self.out.join("checkpoint.json"),
                 state,

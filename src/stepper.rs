@@ -35,13 +35,14 @@ use crate::error::{Error, Result};
 use crate::geometry::{solid_fraction, Cylinder, Stagger};
 use crate::grid::MacGrid;
 use crate::petsc::{
-    Partition, SaddlePointSolver, SaddlePointSystem, Session, SolveReport, SolverSetup, SparseRows,
+    Partition, Reduce, SaddlePointSolver, SaddlePointSystem, Session, SolveReport, SolverSetup,
+    SparseRows,
 };
 use crate::physics::interface::{self, Streamfunction};
 use crate::physics::refmap::{self, ReferenceMap};
 use crate::physics::rigid::RigidBodies;
 use crate::physics::slab::{Decomposition, Slab};
-use crate::physics::solid::{elastic_force, BField, Constitutive};
+use crate::physics::solid::{elastic_force, BField, Constitutive, Sym2};
 use crate::physics::stokes::{self, Flow, Layout};
 use crate::physics::transport;
 use crate::scene::{BandTreatment, InterfaceVelocity, Scene, TimeStep};
@@ -88,7 +89,9 @@ fn one() -> usize {
     1
 }
 
-/// The state that a checkpoint holds.
+/// The state that a checkpoint holds. During a run on several ranks (a slab each, see
+/// src/physics/slab.rs) phi and B hold the rank's window of rows; a state handed out (to an
+/// observer, in a [`SoftSolution`]) is always whole.
 #[derive(Debug, Clone)]
 pub struct State {
     pub t: f64,
@@ -174,10 +177,16 @@ impl StepTimings {
 
 /// What the stepper reports as it goes (progress, snapshots, checkpoints).
 pub trait Observer {
+    /// Whether `step` needs the state (a snapshot, a checkpoint): on several ranks it is then
+    /// gathered whole, which every rank must agree on.
+    fn wants_state(&self, _step: usize) -> bool {
+        false
+    }
+    /// After every step; `state` is the whole state when `wants_state` asked for it.
     fn step(
         &mut self,
         _row: &HistoryRow,
-        _state: &State,
+        _state: Option<&State>,
         _grid: &MacGrid,
         _max_time: f64,
     ) -> Result<()> {
@@ -195,30 +204,84 @@ pub trait Observer {
 
 impl Observer for () {}
 
-/// Cell-wise B diagnostics where the solid fraction is at least 1/2.
+/// Cell-wise B diagnostics where the solid fraction is at least 1/2: smallest eigenvalue, det B
+/// range, elastic energy; on a slab over every rank's own rows (collective).
 fn b_diagnostics(
     b: &BField,
     solid: &Array2<f64>,
     model: &Constitutive,
     area: f64,
-) -> (f64, f64, f64, f64) {
+    slab: Option<&Decomposition>,
+) -> Result<(f64, f64, f64, f64)> {
+    let (nx, ny) = solid.dim();
+    let rows = slab.map_or(0..ny, |d| d.slab.own_in_window());
     let (mut min_eig, mut dmin, mut dmax, mut energy) =
         (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, 0.0);
-    for ((i, j), &s) in solid.indexed_iter() {
-        let bij = b.at(i, j);
-        energy += s * model.energy(bij) * area;
-        if s >= 0.5 {
-            min_eig = min_eig.min(bij.eigenvalues().0);
-            let d = bij.det();
-            dmin = dmin.min(d);
-            dmax = dmax.max(d);
+    for i in 0..nx {
+        for j in rows.clone() {
+            let s = solid[[i, j]];
+            let bij = b.at(i, j);
+            energy += s * model.energy(bij) * area;
+            if s >= 0.5 {
+                min_eig = min_eig.min(bij.eigenvalues().0);
+                let d = bij.det();
+                dmin = dmin.min(d);
+                dmax = dmax.max(d);
+            }
         }
     }
-    if !min_eig.is_finite() {
+    if slab.is_some() {
+        let mut small = [min_eig, dmin, -dmax];
+        crate::petsc::reduce_over_ranks(&mut small, Reduce::Min)?;
+        let mut sum = [energy];
+        crate::petsc::reduce_over_ranks(&mut sum, Reduce::Sum)?;
+        (min_eig, dmin, dmax, energy) = (small[0], small[1], -small[2], sum[0]);
+    }
+    Ok(if !min_eig.is_finite() {
         (1.0, 1.0, 1.0, energy)
     } else {
         (min_eig, dmin, dmax, energy)
+    })
+}
+
+/// The flow's measures, with the porosity of phi (on a slab: of every rank's own rows,
+/// collective).
+fn step_measures(
+    grid: &MacGrid,
+    flow: &Flow,
+    phi: &Array2<f64>,
+    slab: Option<&Decomposition>,
+) -> Result<FlowMeasures> {
+    let Some(d) = slab else {
+        return Ok(analysis::measure(grid, flow, phi));
+    };
+    let mut sum = [phi.slice(ndarray::s![.., d.slab.own_in_window()]).sum()];
+    crate::petsc::reduce_over_ranks(&mut sum, Reduce::Sum)?;
+    Ok(analysis::measure_with_porosity(
+        grid,
+        flow,
+        sum[0] / (grid.nx * grid.ny) as f64,
+    ))
+}
+
+/// The state as it is handed out: whole (on a slab gathered, collective).
+fn handed_out<'s>(state: &'s State, slab: Option<&Decomposition>) -> Result<Cow<'s, State>> {
+    match slab {
+        None => Ok(Cow::Borrowed(state)),
+        Some(d) => whole_state(state, d).map(Cow::Owned),
     }
+}
+
+/// The whole state from a slab's (collective): phi and B gathered from every rank's own rows.
+fn whole_state(state: &State, d: &Decomposition) -> Result<State> {
+    let (phi, b) = gather_carried(&d.slab, &state.phi, &state.b)?;
+    Ok(State {
+        flow: state.flow.clone(),
+        phi,
+        b,
+        map: state.map.clone(),
+        ..*state
+    })
 }
 
 /// The velocity that carries phi (`solid.interface_velocity`): the flow itself, or built from it
@@ -321,22 +384,6 @@ impl<'a> Part<'a> {
         self.window.as_ref().map_or(self.flow, |(_, f, _)| f)
     }
 
-    /// The part's rows of a whole cell field.
-    fn cells<'f>(&self, a: &'f Array2<f64>) -> Cow<'f, Array2<f64>> {
-        match &self.window {
-            Some((d, ..)) => Cow::Owned(d.slab.cells(a)),
-            None => Cow::Borrowed(a),
-        }
-    }
-
-    /// The part's rows of a whole B.
-    fn b<'f>(&self, b: &'f BField) -> Cow<'f, BField> {
-        match &self.window {
-            Some((d, ..)) => Cow::Owned(d.slab.b(b)),
-            None => Cow::Borrowed(b),
-        }
-    }
-
     /// The velocity that carries phi on the part, for its solid fraction `solid`.
     fn carrier<'s>(&'s self, scene: &Scene, solid: &Array2<f64>) -> Cow<'s, Flow> {
         let stream = self.window.as_ref().map(|(_, _, st)| st);
@@ -355,14 +402,6 @@ impl<'a> Part<'a> {
         }
     }
 
-    /// Whole phi and B from the part's (on a slab: every rank's own rows, collective).
-    fn whole(&self, phi: Array2<f64>, b: BField) -> Result<(Array2<f64>, BField)> {
-        match &self.window {
-            Some((d, ..)) => gather_carried(&d.slab, &phi, &b),
-            None => Ok((phi, b)),
-        }
-    }
-
     /// The part's phi and B with their halo rows from the ranks that own them (on a slab,
     /// collective; on the whole grid as they are).
     fn exchange(&self, mut phi: Array2<f64>, mut b: BField) -> Result<(Array2<f64>, BField)> {
@@ -377,9 +416,9 @@ impl<'a> Part<'a> {
 }
 
 /// B and phi carried over one step by `flow`, in sub-steps of the transport's bound when
-/// `cuts.most` > 1 (the flow held): on this rank's slab, its halo rows exchanged after each
-/// sub-step and every rank's own rows gathered after the last (collective), or on the whole
-/// grid. Also the number of sub-steps.
+/// `cuts.most` > 1 (the flow held): on this rank's slab (`phi`, `b` and the result its window),
+/// the halo rows exchanged after each sub-step (collective), or on the whole grid. Also the
+/// number of sub-steps.
 #[allow(clippy::too_many_arguments)]
 fn carry_shared(
     scene: &Scene,
@@ -395,8 +434,7 @@ fn carry_shared(
     let h = grid.dx.min(grid.dy);
     // The flow, its window and the whole grid's streamfunction are the same for every sub-step.
     let part = Part::new(grid, slab, flow);
-    // The part's phi and B, carried from sub-step to sub-step.
-    let (mut part_phi, mut part_b) = (part.cells(phi), part.b(b));
+    let (mut part_phi, mut part_b) = (Cow::Borrowed(phi), Cow::Borrowed(b));
     let (mut left, mut taken) = (dt, 0usize);
     loop {
         let solid = part_phi.mapv(|p| 1.0 - p);
@@ -421,11 +459,10 @@ fn carry_shared(
         );
         taken += 1;
         left -= sub;
-        if last {
-            let (phi, b) = part.whole(p, bb)?;
-            return Ok((phi, b, taken));
-        }
         let (p, bb) = part.exchange(p, bb)?;
+        if last {
+            return Ok((p, bb, taken));
+        }
         (part_phi, part_b) = (Cow::Owned(p), Cow::Owned(bb));
         if taken >= 2 * cuts.most {
             return Err(Error::Usage(format!(
@@ -438,7 +475,7 @@ fn carry_shared(
     }
 }
 
-/// Every rank's own rows of carried phi and B, from this rank's window (collective).
+/// Whole phi and B from every rank's own rows of its window's (collective).
 fn gather_carried(sl: &Slab, phi: &Array2<f64>, b: &BField) -> Result<(Array2<f64>, BField)> {
     let nodes: Vec<&Array2<f64>> = b.node_xy.iter().collect();
     let (cells, nodes) = sl.gather(&[phi, &b.xx, &b.xy, &b.yy], &nodes)?;
@@ -483,8 +520,8 @@ fn within_energy_budget(
 const ENERGY_JUMP: f64 = 0.1;
 
 /// The speeds of the interface carried by `flow` (the velocity that carries phi, built from it),
-/// for the next dt: on this rank's slab and then the largest over the ranks (collective), or on
-/// the whole grid.
+/// for the next dt, over the solid fraction `solid`: on this rank's slab (`solid` its window's)
+/// and then the largest over the ranks (collective), or on the whole grid.
 fn interface_speeds(
     scene: &Scene,
     grid: &MacGrid,
@@ -493,8 +530,24 @@ fn interface_speeds(
     solid: &Array2<f64>,
 ) -> Result<Speeds> {
     let part = Part::new(grid, slab, flow);
-    let solid = part.cells(solid);
-    part.speeds(&part.carrier(scene, &solid), &solid)
+    part.speeds(&part.carrier(scene, solid), solid)
+}
+
+/// The speeds of the mixture's velocity `flow` (whole) over the solid fraction `solid` (on a
+/// slab, its window's; then the largest over the ranks, collective).
+fn mixture_speeds(
+    grid: &MacGrid,
+    slab: Option<&Decomposition>,
+    flow: &Flow,
+    solid: &Array2<f64>,
+) -> Result<Speeds> {
+    match slab {
+        None => Ok(speeds(grid, flow, solid, 0..grid.ny)),
+        Some(d) => {
+            let sl = &d.slab;
+            largest_over_ranks(speeds(&sl.grid, &sl.flow(flow), solid, sl.own_in_window()))
+        }
+    }
 }
 
 /// Each speed's largest value over the ranks (collective).
@@ -795,6 +848,12 @@ pub fn run(
         // A checkpoint from before the shear moved to the nodes.
         state.b.stagger(&grid);
     }
+    // On a slab phi and B are held as the window's rows from here on.
+    if let Some(d) = &slab {
+        state.phi = d.slab.cells(&state.phi);
+        state.b = d.slab.b(&state.b);
+    }
+    let slab = slab.as_ref();
     let mut solver: Option<SaddlePointSolver> = None;
     let earlier_wall = resumed_history.last().map_or(0.0, |r| r.wall_seconds);
     let earlier_its: usize = resumed_history.iter().map(|r| r.ksp_iterations).sum();
@@ -850,7 +909,7 @@ pub fn run(
             Some(r) => (r.elastic_energy, r.darcy_flux),
             None => {
                 let solid = state.phi.mapv(|p| 1.0 - p);
-                (b_diagnostics(&state.b, &solid, &model, area).3, 0.0)
+                (b_diagnostics(&state.b, &solid, &model, area, slab)?.3, 0.0)
             }
         };
         let mut attempt = 0;
@@ -874,13 +933,13 @@ pub fn run(
                 &rest,
                 guess.as_ref(),
                 darcy,
-                slab.as_ref(),
+                slab,
                 cuts,
             )
             .and_then(|(next, r)| {
-                let measures = analysis::measure(&grid, &next.flow, &next.phi);
+                let measures = step_measures(&grid, &next.flow, &next.phi, slab)?;
                 let solid = next.phi.mapv(|p| 1.0 - p);
-                let diagnostics = b_diagnostics(&next.b, &solid, &model, area);
+                let diagnostics = b_diagnostics(&next.b, &solid, &model, area, slab)?;
                 if !scene.fluid.inertia {
                     let q = measures.darcy_flux.abs().max(q_before.abs());
                     let work = scene.drive.pressure_drop * scene.domain.height * q * dt;
@@ -916,7 +975,7 @@ pub fn run(
                 }
                 Err(e) => {
                     state.dt = first_dt;
-                    observer.failed(&state, &grid)?;
+                    observer.failed(&*handed_out(&state, slab)?, &grid)?;
                     let why = if attempt < 4 {
                         format!("dt = {dt:.3e} is already below {MIN_DT_FRACTION:e} of its largest value")
                     } else {
@@ -932,12 +991,12 @@ pub fn run(
         timings.add(&report.1);
         total_its += report.0.iterations;
         let t_out = Instant::now();
-        let mixture = speeds(&grid, &state.flow, &solid, 0..grid.ny);
+        let mixture = mixture_speeds(&grid, slab, &state.flow, &solid)?;
         let body_speed = mixture.body;
         // The interface moves with the velocity that carries phi (the map's: the mixture's).
         let moving = match (&state.map, scene.solid.interface_velocity) {
             (None, InterfaceVelocity::Solid) => {
-                interface_speeds(scene, &grid, slab.as_ref(), &state.flow, &solid)?
+                interface_speeds(scene, &grid, slab, &state.flow, &solid)?
             }
             _ => mixture,
         };
@@ -966,12 +1025,17 @@ pub fn run(
                 .min(by_motion)
                 .min(if attempt > 0 { state.dt * 2.0 } else { dt_max });
         }
-        observer.step(&row, &state, &grid, max_time)?;
+        let wanted = observer
+            .wants_state(row.step)
+            .then(|| handed_out(&state, slab))
+            .transpose()?;
+        observer.step(&row, wanted.as_deref(), &grid, max_time)?;
+        drop(wanted);
         timings.output += t_out.elapsed().as_secs_f64();
         history.push(row);
         last_report = Some(report.0);
         if observer.interrupted()? {
-            observer.failed(&state, &grid)?;
+            observer.failed(&*handed_out(&state, slab)?, &grid)?;
             return Err(Error::Usage(format!(
                 "interrupted at step {} (t = {:.4e}); restart with --restart",
                 state.step, state.t
@@ -1004,8 +1068,10 @@ pub fn run(
         }
     };
     let q_change = last_window_change(&history, window);
+    let state = handed_out(&state, slab)?.into_owned();
     let solid = state.phi.mapv(|p| 1.0 - p);
-    let (min_eig, dmin, dmax, _) = b_diagnostics(&state.b, &solid, &model, grid.dx * grid.dy);
+    let (min_eig, dmin, dmax, _) =
+        b_diagnostics(&state.b, &solid, &model, grid.dx * grid.dy, None)?;
     let measures = analysis::measure(&grid, &state.flow, &state.phi);
     let permeability = analysis::permeability(
         measures.darcy_flux,
@@ -1181,9 +1247,8 @@ fn advance<'s>(
             )
         }
         Some(sl) => {
-            let (solid, b) = (sl.cells(&solid), sl.b(&state.b));
-            let (fu, fv) = elastic_force(&sl.grid, model, &solid, &b);
-            let viscosity = step_viscosity(&sl.grid, &solid, &b, mu, g_mod, dt);
+            let (fu, fv) = elastic_force(&sl.grid, model, &solid, &state.b);
+            let viscosity = step_viscosity(&sl.grid, &solid, &state.b, mu, g_mod, dt);
             (
                 sl.embed(&fu, 0.0),
                 sl.embed(&fv, 0.0),
@@ -1291,19 +1356,61 @@ fn advance<'s>(
         let new_solid = phi.mapv(|p| 1.0 - p);
         (phi, b, new_solid, None)
     };
-    for ((i, j), &s) in new_solid.indexed_iter() {
-        let bij = b.at(i, j);
-        if !(bij.xx.is_finite() && bij.xy.is_finite() && bij.yy.is_finite()) {
-            return Err(Error::Usage(format!("B is not finite in cell ({i}, {j})")));
-        }
-        if s >= scene.solid.b_reset_below && bij.eigenvalues().0 <= 0.0 {
-            return Err(Error::Usage(format!(
-                "B lost positive definiteness in cell ({i}, {j}): {bij:?}"
-            )));
-        }
-    }
+    check_b(&b, &new_solid, scene.solid.b_reset_below, slab)?;
     times.transport = t.elapsed().as_secs_f64();
     Ok((Fields { flow, phi, b, map }, (report, times, substeps)))
+}
+
+/// Fails if B is not finite anywhere, or not positive definite where the solid fraction is at
+/// least `reset_below`; on a slab over every rank's own rows, the same on every rank
+/// (collective).
+fn check_b(
+    b: &BField,
+    solid: &Array2<f64>,
+    reset_below: f64,
+    slab: Option<&Decomposition>,
+) -> Result<()> {
+    let (nx, ny) = solid.dim();
+    let rows = slab.map_or(0..ny, |d| d.slab.own_in_window());
+    let shift = slab.map_or(0, |d| d.slab.window.start);
+    // The first bad cell, in the order of one process's scan, and whether B is not finite there.
+    let mut first: Option<(usize, usize, bool)> = None;
+    'scan: for i in 0..nx {
+        for j in rows.clone() {
+            let bij = b.at(i, j);
+            let finite = bij.xx.is_finite() && bij.xy.is_finite() && bij.yy.is_finite();
+            if !finite || (solid[[i, j]] >= reset_below && bij.eigenvalues().0 <= 0.0) {
+                first = Some((i, j, !finite));
+                break 'scan;
+            }
+        }
+    }
+    let describe = |i: usize, j: usize, not_finite: bool, b: Option<Sym2>| match (not_finite, b) {
+        (true, _) => format!("B is not finite in cell ({i}, {j})"),
+        (false, Some(bij)) => format!("B lost positive definiteness in cell ({i}, {j}): {bij:?}"),
+        (false, None) => format!("B lost positive definiteness in cell ({i}, {j})"),
+    };
+    let Some(d) = slab else {
+        return match first {
+            Some((i, j, nf)) => Err(Error::Usage(describe(i, j, nf, Some(b.at(i, j))))),
+            None => Ok(()),
+        };
+    };
+    // The first over the ranks: the smallest of (i ny + j) 2 + not finite.
+    let code = |(i, j, nf): (usize, usize, bool)| {
+        (((i * d.slab.whole_rows() + j + shift) * 2) + usize::from(nf)) as f64
+    };
+    let mut smallest = [first.map_or(f64::INFINITY, code)];
+    crate::petsc::reduce_over_ranks(&mut smallest, Reduce::Min)?;
+    if !smallest[0].is_finite() {
+        return Ok(());
+    }
+    let c = smallest[0] as usize;
+    let (cell, nf) = (c / 2, c % 2 == 1);
+    let (i, j) = (cell / d.slab.whole_rows(), cell % d.slab.whole_rows());
+    let mine = first.is_some_and(|f| code(f) == smallest[0]);
+    let values = mine.then(|| b.at(i, j - shift));
+    Err(Error::Usage(describe(i, j, nf, values)))
 }
 
 /// A step's new fields, before the caller's checks take them into the state.

@@ -30,6 +30,11 @@ pub fn section_fluxes(grid: &MacGrid, u: &Array2<f64>) -> Vec<f64> {
 }
 
 pub fn measure(grid: &MacGrid, flow: &Flow, phi: &Array2<f64>) -> FlowMeasures {
+    measure_with_porosity(grid, flow, phi.mean().unwrap_or(1.0))
+}
+
+/// The measures of `flow`, with a porosity found elsewhere.
+pub fn measure_with_porosity(grid: &MacGrid, flow: &Flow, porosity: f64) -> FlowMeasures {
     let q = section_fluxes(grid, &flow.u);
     let mean = q.iter().sum::<f64>() / q.len() as f64;
     let (lo, hi) = q
@@ -63,7 +68,7 @@ pub fn measure(grid: &MacGrid, flow: &Flow, phi: &Array2<f64>) -> FlowMeasures {
         } else {
             0.0
         },
-        porosity: phi.mean().unwrap_or(1.0),
+        porosity,
     }
 }
 

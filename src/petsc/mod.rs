@@ -181,6 +181,24 @@ pub fn max_over_ranks(x: f64) -> Result<f64> {
     Ok(max)
 }
 
+/// How [`reduce_over_ranks`] combines the ranks' values.
+#[derive(Debug, Clone, Copy)]
+pub enum Reduce {
+    Sum = 0,
+    Max = 1,
+    Min = 2,
+}
+
+/// Every entry of `x` replaced by its sum, largest or smallest value over the ranks (collective).
+pub fn reduce_over_ranks(x: &mut [f64], op: Reduce) -> Result<()> {
+    let n = c_int::try_from(x.len())
+        .map_err(|_| Error::Usage(format!("reduce_over_ranks: {} values", x.len())))?;
+    check(
+        unsafe { sys::softbed_allreduce_doubles(x.as_mut_ptr(), n, op as c_int) },
+        "MPI_Allreduce",
+    )
+}
+
 /// Every rank's `send`, concatenated in rank order, on every rank (collective); `counts` holds
 /// the length of every rank's part, this rank's being `send.len()`.
 pub fn all_gather(send: &[f64], counts: &[usize]) -> Result<Vec<f64>> {

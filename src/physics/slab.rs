@@ -65,6 +65,11 @@ impl Slab {
         })
     }
 
+    /// The whole grid's cell rows.
+    pub fn whole_rows(&self) -> usize {
+        self.ny
+    }
+
     /// This rank's own rows in the window's numbering.
     pub fn own_in_window(&self) -> Range<usize> {
         self.own.start - self.window.start..self.own.end - self.window.start
