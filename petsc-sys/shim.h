@@ -34,6 +34,10 @@ int softbed_allreduce_doubles(double *x, int n, int op);
 int softbed_allgather_doubles(const double *send, int count, double *recv, const int *counts,
                               const int *displs);
 
+/* MPI_Alltoallv of doubles on PETSC_COMM_WORLD (counts and displacements one entry per rank). */
+int softbed_alltoallv_doubles(const double *send, const int *send_counts, const int *send_displs,
+                              double *recv, const int *recv_counts, const int *recv_displs);
+
 /* MPI_Abort on PETSC_COMM_WORLD. */
 void softbed_abort(int code);
 

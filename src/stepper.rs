@@ -90,8 +90,8 @@ fn one() -> usize {
 }
 
 /// The state that a checkpoint holds. During a run on several ranks (a slab each, see
-/// src/physics/slab.rs) phi and B hold the rank's window of rows; a state handed out (to an
-/// observer, in a [`SoftSolution`]) is always whole.
+/// src/physics/slab.rs) the flow, phi and B hold the rank's window of rows; a state handed out
+/// (to an observer, in a [`SoftSolution`]) is always whole.
 #[derive(Debug, Clone)]
 pub struct State {
     pub t: f64,
@@ -244,8 +244,8 @@ fn b_diagnostics(
     })
 }
 
-/// The flow's measures, with the porosity of phi (on a slab: of every rank's own rows,
-/// collective).
+/// The flow's measures and the porosity of phi (on a slab: the window's, over every rank's own
+/// rows, collective).
 fn step_measures(
     grid: &MacGrid,
     flow: &Flow,
@@ -255,12 +255,27 @@ fn step_measures(
     let Some(d) = slab else {
         return Ok(analysis::measure(grid, flow, phi));
     };
-    let mut sum = [phi.slice(ndarray::s![.., d.slab.own_in_window()]).sum()];
-    crate::petsc::reduce_over_ranks(&mut sum, Reduce::Sum)?;
-    Ok(analysis::measure_with_porosity(
-        grid,
-        flow,
-        sum[0] / (grid.nx * grid.ny) as f64,
+    let (sl, nx) = (&d.slab, grid.nx);
+    let own = sl.own_in_window();
+    // Each column's u summed over the own rows, and phi.
+    let mut sums: Vec<f64> = (0..nx)
+        .map(|i| own.clone().map(|j| flow.u[[i, j]]).sum())
+        .collect();
+    sums.push(phi.slice(ndarray::s![.., own.clone()]).sum());
+    crate::petsc::reduce_over_ranks(&mut sums, Reduce::Sum)?;
+    let own_flow = |a: &Array2<f64>| {
+        a.slice(ndarray::s![.., own.clone()])
+            .fold(0.0f64, |m, x| m.max(x.abs()))
+    };
+    let mut largest = [
+        own_flow(&flow.u).max(own_flow(&flow.v)),
+        analysis::max_divergence(&sl.grid, flow, own.clone()),
+    ];
+    crate::petsc::reduce_over_ranks(&mut largest, Reduce::Max)?;
+    let q: Vec<f64> = sums[..nx].iter().map(|s| s * grid.dy).collect();
+    let porosity = sums[nx] / (grid.nx * grid.ny) as f64;
+    Ok(analysis::measures_from(
+        grid, &q, largest[0], largest[1], porosity,
     ))
 }
 
@@ -274,11 +289,25 @@ fn handed_out<'s>(state: &'s State, slab: Option<&Decomposition>) -> Result<Cow<
 
 /// The whole state from a slab's (collective): phi and B gathered from every rank's own rows.
 fn whole_state(state: &State, d: &Decomposition) -> Result<State> {
-    let (phi, b) = gather_carried(&d.slab, &state.phi, &state.b)?;
+    let (f, b) = (&state.flow, &state.b);
+    let nodes: Vec<&Array2<f64>> = b.node_xy.iter().collect();
+    let cells = [&f.u, &f.v, &f.p, &state.phi, &b.xx, &b.xy, &b.yy];
+    let (cells, nodes) = d.slab.gather(&cells, &nodes)?;
+    let mut cells = cells.into_iter();
+    let mut next = || cells.next().expect("seven cell fields gathered");
     Ok(State {
-        flow: state.flow.clone(),
-        phi,
-        b,
+        flow: Flow {
+            u: next(),
+            v: next(),
+            p: next(),
+        },
+        phi: next(),
+        b: BField {
+            xx: next(),
+            xy: next(),
+            yy: next(),
+            node_xy: nodes.into_iter().next(),
+        },
         map: state.map.clone(),
         ..*state
     })
@@ -353,23 +382,21 @@ fn next_substep(left: f64, speeds: &Speeds, h: f64, cuts: Substeps) -> (f64, boo
 }
 
 /// This rank's part of the grid for the updates that need no solve: the slab's window, with the
-/// window's rows of a flow and of the whole grid's streamfunction, or the whole grid.
+/// whole grid's streamfunction on its rows, or the whole grid; `flow` is the part's.
 struct Part<'a> {
     grid: &'a MacGrid,
-    window: Option<(&'a Decomposition<'a>, Flow, Streamfunction)>,
+    window: Option<(&'a Decomposition, Streamfunction)>,
     flow: &'a Flow,
 }
 
 impl<'a> Part<'a> {
-    fn new(grid: &'a MacGrid, slab: Option<&'a Decomposition<'a>>, flow: &'a Flow) -> Self {
-        let window = slab.map(|d| {
-            (
-                d,
-                d.slab.flow(flow),
-                d.slab.stream(&Streamfunction::of(grid, flow)),
-            )
-        });
-        Part { grid, window, flow }
+    /// Collective on a slab.
+    fn new(grid: &'a MacGrid, slab: Option<&'a Decomposition>, flow: &'a Flow) -> Result<Self> {
+        let window = match slab {
+            Some(d) => Some((d, d.stream(flow)?)),
+            None => None,
+        };
+        Ok(Part { grid, window, flow })
     }
 
     /// The grid the part's fields live on.
@@ -381,12 +408,12 @@ impl<'a> Part<'a> {
 
     /// The flow on the part.
     fn flow(&self) -> &Flow {
-        self.window.as_ref().map_or(self.flow, |(_, f, _)| f)
+        self.flow
     }
 
     /// The velocity that carries phi on the part, for its solid fraction `solid`.
     fn carrier<'s>(&'s self, scene: &Scene, solid: &Array2<f64>) -> Cow<'s, Flow> {
-        let stream = self.window.as_ref().map(|(_, _, st)| st);
+        let stream = self.window.as_ref().map(|(_, st)| st);
         phi_carrier(scene, self.grid(), self.flow(), solid, stream)
     }
 
@@ -433,7 +460,7 @@ fn carry_shared(
 ) -> Result<(Array2<f64>, BField, usize)> {
     let h = grid.dx.min(grid.dy);
     // The flow, its window and the whole grid's streamfunction are the same for every sub-step.
-    let part = Part::new(grid, slab, flow);
+    let part = Part::new(grid, slab, flow)?;
     let (mut part_phi, mut part_b) = (Cow::Borrowed(phi), Cow::Borrowed(b));
     let (mut left, mut taken) = (dt, 0usize);
     loop {
@@ -475,22 +502,6 @@ fn carry_shared(
     }
 }
 
-/// Whole phi and B from every rank's own rows of its window's (collective).
-fn gather_carried(sl: &Slab, phi: &Array2<f64>, b: &BField) -> Result<(Array2<f64>, BField)> {
-    let nodes: Vec<&Array2<f64>> = b.node_xy.iter().collect();
-    let (cells, nodes) = sl.gather(&[phi, &b.xx, &b.xy, &b.yy], &nodes)?;
-    let mut cells = cells.into_iter();
-    let mut next = || cells.next().expect("four cell fields gathered");
-    let phi = next();
-    let b = BField {
-        xx: next(),
-        xy: next(),
-        yy: next(),
-        node_xy: nodes.into_iter().next(),
-    };
-    Ok((phi, b))
-}
-
 /// Without inertia the elastic energy grows at most by the drive's work, Delta P L_y q per unit
 /// time, less what viscosity dissipates. The transport's resets and band extrapolation move it by
 /// a few per cent of itself per step either way (on a coarse soft cylinder 4% at any dt), so a
@@ -529,12 +540,12 @@ fn interface_speeds(
     flow: &Flow,
     solid: &Array2<f64>,
 ) -> Result<Speeds> {
-    let part = Part::new(grid, slab, flow);
+    let part = Part::new(grid, slab, flow)?;
     part.speeds(&part.carrier(scene, solid), solid)
 }
 
-/// The speeds of the mixture's velocity `flow` (whole) over the solid fraction `solid` (on a
-/// slab, its window's; then the largest over the ranks, collective).
+/// The speeds of the mixture's velocity `flow` over the solid fraction `solid` (on a slab, both
+/// the window's; then the largest over the ranks, collective).
 fn mixture_speeds(
     grid: &MacGrid,
     slab: Option<&Decomposition>,
@@ -545,7 +556,7 @@ fn mixture_speeds(
         None => Ok(speeds(grid, flow, solid, 0..grid.ny)),
         Some(d) => {
             let sl = &d.slab;
-            largest_over_ranks(speeds(&sl.grid, &sl.flow(flow), solid, sl.own_in_window()))
+            largest_over_ranks(speeds(&sl.grid, flow, solid, sl.own_in_window()))
         }
     }
 }
@@ -635,16 +646,18 @@ fn flow_limit(speeds: &Speeds, h: f64, cuts: Substeps) -> f64 {
 }
 
 /// Adds (A_main - A_mu) u^n, the explicit half of the elastic viscosity (and, with inertia, the
-/// old-time mass term), to the forces `f`, on the velocity rows this rank holds: `main` and `a_mu`
-/// are this rank's rows of the step's operator and of the fluid's alone, from global row
-/// `first_row`, and only those rows of the right-hand side are read.
+/// old-time mass term), to the forces `f` (whole-grid fields), on the velocity rows this rank
+/// holds: `main` and `a_mu` are this rank's rows of the step's operator and of the fluid's alone,
+/// from global row `first_row`, and only those rows of the right-hand side are read. `flow` holds
+/// the cell rows from `first_cell` on (the whole grid, or a slab's window, which holds every row
+/// the rank's rows reach).
 fn add_explicit_viscosity(
     main: &SparseRows,
     a_mu: &SparseRows,
     first_row: usize,
-    grid: &MacGrid,
     lay: &Layout,
     flow: &Flow,
+    first_cell: usize,
     f: (&mut Array2<f64>, &mut Array2<f64>),
 ) {
     assert_eq!(
@@ -652,18 +665,20 @@ fn add_explicit_viscosity(
         a_mu.rows(),
         "both operators hold the same rows"
     );
-    // x = (u, v, p = 0).
-    let mut x = stokes::pack(grid, flow, 1.0);
-    for j in 0..grid.ny {
-        for i in 0..grid.nx {
-            x[lay.p(i, j)] = 0.0;
+    let (nx, rows) = flow.u.dim();
+    // x = (u, v, p = 0) of the flow's cells, the unknowns from those of cell row `first_cell` on.
+    let mut x = Vec::with_capacity(3 * nx * rows);
+    for j in 0..rows {
+        for i in 0..nx {
+            x.extend([flow.u[[i, j]], flow.v[[i, j]], 0.0]);
         }
     }
-    let (main_u, fluid_u) = (main.mul(&x), a_mu.mul(&x));
+    let offset = lay.u(0, first_cell);
+    let (main_u, fluid_u) = (main.mul_window(&x, offset), a_mu.mul_window(&x, offset));
     let held = first_row..first_row + main.rows();
     let (fu, fv) = f;
-    for j in 0..grid.ny {
-        for i in 0..grid.nx {
+    for j in first_cell..first_cell + rows {
+        for i in 0..nx {
             for (row, force) in [(lay.u(i, j), &mut *fu), (lay.v(i, j), &mut *fv)] {
                 if held.contains(&row) {
                     let k = row - first_row;
@@ -791,8 +806,7 @@ pub fn run(
             stokes::cell_rows_of_ranks(&grid)?,
             crate::petsc::rank(),
         )
-        .map(|sl| Decomposition::new(session, sl))
-        .transpose()?
+        .map(Decomposition::new)
     };
 
     let rest = refmap::Bodies {
@@ -848,8 +862,9 @@ pub fn run(
         // A checkpoint from before the shear moved to the nodes.
         state.b.stagger(&grid);
     }
-    // On a slab phi and B are held as the window's rows from here on.
+    // On a slab the flow, phi and B are held as the window's rows from here on.
     if let Some(d) = &slab {
+        state.flow = d.slab.flow(&state.flow);
         state.phi = d.slab.cells(&state.phi);
         state.b = d.slab.b(&state.b);
     }
@@ -1068,7 +1083,13 @@ pub fn run(
         }
     };
     let q_change = last_window_change(&history, window);
-    let state = handed_out(&state, slab)?.into_owned();
+    // The solver, the operator's rows and the last flow go before the state is gathered whole.
+    let preconditioner_setups = solver.as_ref().map_or(0, |s| s.setups);
+    drop((solver, a_mu, previous));
+    let state = match slab {
+        Some(d) => whole_state(&state, d)?,
+        None => state,
+    };
     let solid = state.phi.mapv(|p| 1.0 - p);
     let (min_eig, dmin, dmax, _) =
         b_diagnostics(&state.b, &solid, &model, grid.dx * grid.dy, None)?;
@@ -1097,7 +1118,7 @@ pub fn run(
         earlier_wall_seconds: earlier_wall,
         timings,
         total_ksp_iterations: earlier_its + total_its,
-        preconditioner_setups: solver.as_ref().map_or(0, |s| s.setups),
+        preconditioner_setups,
     })
 }
 
@@ -1277,9 +1298,9 @@ fn advance<'s>(
         &assembled.system.matrix,
         a_mu,
         assembled.system.first_row,
-        grid,
         lay,
         &state.flow,
+        slab.map_or(0, |d| d.slab.window.start),
         (&mut fu, &mut fv),
     );
     op.refill_right_hand_side(&viscosity, mass, &fu, &fv, &mut assembled.system);
@@ -1322,16 +1343,34 @@ fn advance<'s>(
     // The preconditioner's rows count as assembly, not set-up.
     times.assembly += pc_assembly;
     times.setup = t.elapsed().as_secs_f64() - pc_assembly;
-    let guess = stokes::pack(grid, guess.unwrap_or(&state.flow), assembled.pressure_scale);
+    let (guess, scale) = (guess.unwrap_or(&state.flow), assembled.pressure_scale);
+    let guess = match slab {
+        None => stokes::pack(grid, guess, scale),
+        Some(d) => stokes::pack_rows(grid, guess, d.slab.own_in_window(), scale),
+    };
     let t = Instant::now();
-    let (x, report) = solver.solve(&rhs, Some(&guess))?;
+    // A rank's own rows are all a slab needs, and on one process they are the whole solution.
+    let (x, report) = if slab.is_some() || crate::petsc::size() == 1 {
+        solver.solve_own(&rhs, Some(&guess))?
+    } else {
+        solver.solve(&rhs, Some(&guess))?
+    };
     drop((rhs, guess));
     times.solve = t.elapsed().as_secs_f64();
     let t = Instant::now();
-    if x.iter().any(|v| !v.is_finite()) {
+    let not_finite = x.iter().any(|v| !v.is_finite());
+    let not_finite = match slab {
+        None => not_finite,
+        Some(_) => crate::petsc::any_rank(not_finite)?,
+    };
+    if not_finite {
         return Err(Error::Usage("the solution has NaN or Inf".into()));
     }
-    let flow = stokes::unpack(grid, &x, &assembled);
+    let flow = match slab {
+        None => stokes::unpack(grid, &x, &assembled),
+        Some(d) => window_flow(grid, d, &x, &assembled)?,
+    };
+    drop(x);
     let (phi, b, new_solid, map) = if let Some(map) = &state.map {
         let mut map = map.clone();
         map.advance(grid, &flow, rest, dt);
@@ -1359,6 +1398,31 @@ fn advance<'s>(
     check_b(&b, &new_solid, scene.solid.b_reset_below, slab)?;
     times.transport = t.elapsed().as_secs_f64();
     Ok((Fields { flow, phi, b, map }, (report, times, substeps)))
+}
+
+/// The window's flow from this rank's rows `own` of the solution (collective), its pressure
+/// with the mean over every rank's own free cells taken out, as [`stokes::unpack`] does.
+fn window_flow(
+    grid: &MacGrid,
+    d: &Decomposition,
+    own: &[f64],
+    assembled: &stokes::AssembledStokes,
+) -> Result<Flow> {
+    let sl = &d.slab;
+    let x = d.window_unknowns(own)?;
+    let mut flow = stokes::unpack_window(grid, sl.window.clone(), &x, assembled);
+    drop(x);
+    let (sum, count) =
+        stokes::free_pressure(grid, &flow, sl.window.start, sl.own_in_window(), assembled);
+    let mut totals = [sum, count as f64];
+    crate::petsc::reduce_over_ranks(&mut totals, Reduce::Sum)?;
+    let mean = if totals[1] > 0.0 {
+        totals[0] / totals[1]
+    } else {
+        0.0
+    };
+    stokes::shift_pressure(grid, &mut flow, sl.window.start, mean, assembled);
+    Ok(flow)
 }
 
 /// Fails if B is not finite anywhere, or not positive definite where the solid fraction is at

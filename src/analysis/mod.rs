@@ -36,19 +36,19 @@ pub fn measure(grid: &MacGrid, flow: &Flow, phi: &Array2<f64>) -> FlowMeasures {
 /// The measures of `flow`, with a porosity found elsewhere.
 pub fn measure_with_porosity(grid: &MacGrid, flow: &Flow, porosity: f64) -> FlowMeasures {
     let q = section_fluxes(grid, &flow.u);
-    let mean = q.iter().sum::<f64>() / q.len() as f64;
-    let (lo, hi) = q
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
-            (a.min(x), b.max(x))
-        });
     let umax = flow
         .u
         .iter()
         .chain(flow.v.iter())
         .fold(0.0f64, |m, x| m.max(x.abs()));
+    let div = max_divergence(grid, flow, 0..grid.ny);
+    measures_from(grid, &q, umax, div, porosity)
+}
+
+/// max |div u| over the cell rows `rows` of `flow` on `grid`.
+pub fn max_divergence(grid: &MacGrid, flow: &Flow, rows: std::ops::Range<usize>) -> f64 {
     let mut div = 0.0f64;
-    for j in 0..grid.ny {
+    for j in rows {
         let vn = |i: usize| grid.north(j).map_or(0.0, |jn| flow.v[[i, jn]]);
         for i in 0..grid.nx {
             let d = (flow.u[[grid.east(i), j]] - flow.u[[i, j]]) / grid.dx
@@ -56,6 +56,24 @@ pub fn measure_with_porosity(grid: &MacGrid, flow: &Flow, porosity: f64) -> Flow
             div = div.max(d.abs());
         }
     }
+    div
+}
+
+/// The measures from their parts: the section fluxes `q` of every x-face column, the largest
+/// |u| or |v| and |div u| of the whole grid `grid`, the porosity.
+pub fn measures_from(
+    grid: &MacGrid,
+    q: &[f64],
+    umax: f64,
+    div: f64,
+    porosity: f64,
+) -> FlowMeasures {
+    let mean = q.iter().sum::<f64>() / q.len() as f64;
+    let (lo, hi) = q
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+            (a.min(x), b.max(x))
+        });
     FlowMeasures {
         darcy_flux: mean / grid.ly,
         flux_spread: if mean != 0.0 {

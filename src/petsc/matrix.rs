@@ -72,6 +72,20 @@ impl SparseRows {
             .collect()
     }
 
+    /// The product with `x`, which holds the unknowns from global column `first` on: every
+    /// column these rows reference must lie within it.
+    pub fn mul_window(&self, x: &[f64], first: usize) -> Vec<f64> {
+        (0..self.rows())
+            .map(|r| {
+                let (c, v) = self.row(r);
+                c.iter()
+                    .zip(v)
+                    .map(|(&c, &v)| v * x[c as usize - first])
+                    .sum()
+            })
+            .collect()
+    }
+
     /// Largest |A_ij - A_ji| relative to the largest |A_ij|: zero for a symmetric assembly.
     pub fn asymmetry(&self) -> f64 {
         let mut scale = 0.0f64;

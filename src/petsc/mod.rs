@@ -19,11 +19,12 @@ pub use matrix::{Matrix, SparseRows};
 pub use options::Options;
 pub use partition::Partition;
 pub use saddle::{SaddlePointSolver, SaddlePointSystem, SolverSetup};
-pub use vector::{Gather, RowScatter, Vector};
+pub use vector::{Gather, Vector};
 
 use petsc_sys as sys;
 use std::cell::RefCell;
 use std::ffi::{c_char, c_int, c_void, CStr, CString};
+use std::ops::Range;
 use std::path::Path;
 use std::sync::{Mutex, MutexGuard};
 
@@ -202,13 +203,24 @@ pub fn reduce_over_ranks(x: &mut [f64], op: Reduce) -> Result<()> {
 /// Every rank's `send`, concatenated in rank order, on every rank (collective); `counts` holds
 /// the length of every rank's part, this rank's being `send.len()`.
 pub fn all_gather(send: &[f64], counts: &[usize]) -> Result<Vec<f64>> {
-    if counts.len() != size() || counts.get(rank()) != Some(&send.len()) {
+    let mut recv = vec![0.0; counts.iter().sum()];
+    all_gather_into(send, counts, &mut recv)?;
+    Ok(recv)
+}
+
+/// As [`all_gather`], into `recv` (of the counts' total length).
+pub fn all_gather_into(send: &[f64], counts: &[usize], recv: &mut [f64]) -> Result<()> {
+    if counts.len() != size()
+        || counts.get(rank()) != Some(&send.len())
+        || counts.iter().sum::<usize>() != recv.len()
+    {
         return Err(Error::Usage(format!(
-            "all_gather: {} counts for {} ranks, this rank's {:?} for {} values",
+            "all_gather: {} counts for {} ranks, this rank's {:?} for {} values, {} to receive",
             counts.len(),
             size(),
             counts.get(rank()),
-            send.len()
+            send.len(),
+            recv.len()
         )));
     }
     let to_int = |n: usize| {
@@ -223,7 +235,6 @@ pub fn all_gather(send: &[f64], counts: &[usize]) -> Result<Vec<f64>> {
             .checked_add(n)
             .ok_or_else(|| Error::Usage("all_gather: more than 2^31 values".into()))?;
     }
-    let mut recv = vec![0.0; total as usize];
     check(
         unsafe {
             sys::softbed_allgather_doubles(
@@ -235,6 +246,73 @@ pub fn all_gather(send: &[f64], counts: &[usize]) -> Result<Vec<f64>> {
             )
         },
         "MPI_Allgatherv",
+    )
+}
+
+/// Rows of `width` values, rank r owning rows `owners[r]` (one run after another, in rank order)
+/// and asking for rows `windows[r]` (a run): this rank's window from `own`, its own rows
+/// (collective, MPI_Alltoallv; each rank sends another only the rows of its window it owns).
+pub fn exchange_rows(
+    width: usize,
+    owners: &[Range<usize>],
+    windows: &[Range<usize>],
+    own: &[f64],
+) -> Result<Vec<f64>> {
+    let me = rank();
+    if owners.len() != size() || windows.len() != size() || own.len() != width * owners[me].len() {
+        return Err(Error::Usage(format!(
+            "exchange_rows: {} owners and {} windows for {} ranks, {} values for {} own rows of {width}",
+            owners.len(),
+            windows.len(),
+            size(),
+            own.len(),
+            owners.get(me).map_or(0, |o| o.len())
+        )));
+    }
+    let overlap = |a: &Range<usize>, b: &Range<usize>| {
+        a.start.max(b.start)..a.end.min(b.end).max(a.start.max(b.start))
+    };
+    let to_int = |n: usize| {
+        c_int::try_from(n).map_err(|_| Error::Usage(format!("exchange_rows: {n} values")))
+    };
+    // To rank r: the rows of its window this rank owns; from r: the rows of this window r owns.
+    let (mut send_counts, mut send_displs) = (Vec::new(), Vec::new());
+    let (mut recv_counts, mut recv_displs) = (Vec::new(), Vec::new());
+    let mut send = Vec::new();
+    let mut received = 0usize;
+    for r in 0..size() {
+        let out = overlap(&owners[me], &windows[r]);
+        send_displs.push(to_int(send.len())?);
+        send_counts.push(to_int(width * out.len())?);
+        if !out.is_empty() {
+            let first = width * (out.start - owners[me].start);
+            send.extend_from_slice(&own[first..first + width * out.len()]);
+        }
+        let inn = overlap(&owners[r], &windows[me]);
+        recv_displs.push(to_int(received)?);
+        recv_counts.push(to_int(width * inn.len())?);
+        received += width * inn.len();
+    }
+    if received != width * windows[me].len() {
+        return Err(Error::Usage(format!(
+            "exchange_rows: the owners' rows cover {} of the window's {}",
+            received / width.max(1),
+            windows[me].len()
+        )));
+    }
+    let mut recv = vec![0.0; received];
+    check(
+        unsafe {
+            sys::softbed_alltoallv_doubles(
+                send.as_ptr(),
+                send_counts.as_ptr(),
+                send_displs.as_ptr(),
+                recv.as_mut_ptr(),
+                recv_counts.as_ptr(),
+                recv_displs.as_ptr(),
+            )
+        },
+        "MPI_Alltoallv",
     )?;
     Ok(recv)
 }
@@ -266,10 +344,6 @@ pub fn finalize() -> Result<()> {
 
 pub(crate) fn comm_world() -> sys::MPI_Comm {
     unsafe { sys::softbed_comm_world() }
-}
-
-pub(crate) fn comm_self() -> sys::MPI_Comm {
-    unsafe { sys::softbed_comm_self() }
 }
 
 /// Error handler pushed at initialisation: remembers the first message of an error's traceback and

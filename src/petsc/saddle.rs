@@ -59,7 +59,9 @@ pub struct SaddlePointSolver<'s> {
     partition: Partition,
     /// The range of `pressure_rows` (and of the Schur diagonal) this process owns.
     schur_rows: std::ops::Range<usize>,
-    gather: Gather<'s>,
+    /// The scatter of the solution to every rank, made at the first [`Self::solve`] (a solve
+    /// that hands back only this rank's rows, [`Self::solve_own`], never needs its whole copy).
+    gather: Option<Gather<'s>>,
     matrix: Matrix<'s>,
     _schur: Option<Matrix<'s>>,
     darcy: Option<Matrix<'s>>,
@@ -215,12 +217,11 @@ impl<'s> SaddlePointSolver<'s> {
         let rhs = Vector::new(session, partition.len())?;
         let solution = Vector::new(session, partition.len())?;
         let residual = Vector::new(session, partition.len())?;
-        let gather = Gather::new(session, &solution)?;
         Ok(SaddlePointSolver {
             session,
             partition,
             schur_rows,
-            gather,
+            gather: None,
             matrix,
             _schur: schur,
             darcy,
@@ -318,6 +319,26 @@ impl<'s> SaddlePointSolver<'s> {
     /// Solves for the right-hand side `rhs` (every row or this rank's), from `guess` when given
     /// (the previous step's solution; every row or this rank's); every rank gets the whole solution.
     pub fn solve(&mut self, rhs: &[f64], guess: Option<&[f64]>) -> Result<(Vec<f64>, SolveReport)> {
+        let report = self.solve_in_place(rhs, guess)?;
+        if self.gather.is_none() {
+            self.gather = Some(Gather::new(self.session, &self.solution)?);
+        }
+        let gather = self.gather.as_ref().expect("made above");
+        Ok((gather.all(&self.solution)?, report))
+    }
+
+    /// As [`Self::solve`], but each rank gets only its own rows of the solution.
+    pub fn solve_own(
+        &mut self,
+        rhs: &[f64],
+        guess: Option<&[f64]>,
+    ) -> Result<(Vec<f64>, SolveReport)> {
+        let report = self.solve_in_place(rhs, guess)?;
+        Ok((self.solution.to_vec()?, report))
+    }
+
+    /// The solve, its solution left in `self.solution`.
+    fn solve_in_place(&mut self, rhs: &[f64], guess: Option<&[f64]>) -> Result<SolveReport> {
         self.rhs.copy_from(own(rhs, &self.partition)?)?;
         match guess {
             Some(g) => {
@@ -353,7 +374,7 @@ impl<'s> SaddlePointSolver<'s> {
         }
         (self.since_setup, self.last_iterations, self.failed) =
             (self.since_setup + 1, report.iterations, false);
-        Ok((self.gather.all(&self.solution)?, report))
+        Ok(report)
     }
 }
 

@@ -1,19 +1,20 @@
-//! A rank's share of the field updates that need no solve (the transport of phi and B, the
-//! interface's speed): its own slab of cell rows, the rows of its share of the Stokes system,
-//! widened by `HALO` rows on either side and cut out as a grid of its own with walls at both ends.
-//! The updates run there unchanged, with the whole grid's streamfunction (an integral from the
-//! bottom wall). The cut's artificial walls change only the rows within a few stencils of them
-//! (the band's streamfunction extension reaches 12 rows, phi's two sweeps 4 more, B's band
-//! extension 5 more), which are dropped; every rank then gets every rank's own rows back
-//! (MPI_Allgatherv), so the fields stay whole on every rank, as the solve and the outputs need.
-//! Between the sub-steps of one step's transport only the windows' halo rows are exchanged
-//! ([`Decomposition::exchange`], PETSc's scatter), the whole fields gathered after the last.
-//! Its own rows come out as on the whole grid, to the bit (the stepper's test
-//! `a_slab_updates_its_rows_as_the_whole_grid_does`). Where y is periodic the fields are updated
-//! whole on every rank.
+//! A rank's share of the fields and of the updates that need no solve (the transport of phi and
+//! B, the interface's speed): its own slab of cell rows, the rows of its share of the Stokes
+//! system, widened by `HALO` rows on either side and cut out as a grid of its own with walls at
+//! both ends. On several ranks the stepper holds the flow, phi and B as these windows only. The
+//! updates run there unchanged, with the whole grid's streamfunction (an integral from the bottom
+//! wall, started where the ranks below end it). The cut's artificial walls change only the rows
+//! within a few stencils of them (the band's streamfunction extension reaches 12 rows, phi's two
+//! sweeps 4 more, B's band extension 5 more); after each transport sub-step the halo rows are
+//! filled again from their owners ([`Decomposition::exchange`]), and after each solve the
+//! window's unknowns come from their owners' rows of the solution
+//! ([`Decomposition::window_unknowns`]). Its own rows come out as on the whole grid, to the bit
+//! (the stepper's test `a_slab_updates_its_rows_as_the_whole_grid_does`). The fields are
+//! gathered whole ([`Slab::gather`]) only for a snapshot, a checkpoint and the end. Where y is
+//! periodic the fields are updated whole on every rank.
 
 use crate::grid::{MacGrid, YBoundary};
-use crate::petsc::{self, Result, RowScatter, Session};
+use crate::petsc::{self, Result};
 use crate::physics::interface::Streamfunction;
 use crate::physics::solid::BField;
 use crate::physics::stokes::Flow;
@@ -22,6 +23,12 @@ use std::ops::Range;
 
 /// Rows added on either side of a rank's own rows.
 pub const HALO: usize = 24;
+
+/// The window of the own rows `own` of a grid of `ny` cell rows: widened by `HALO`, clipped at
+/// the walls.
+fn window_of(own: &Range<usize>, ny: usize) -> Range<usize> {
+    own.start.saturating_sub(HALO)..(own.end + HALO).min(ny)
+}
 
 /// Whole cell fields and whole node fields, in the order they were given.
 pub type Gathered = (Vec<Array2<f64>>, Vec<Array2<f64>>);
@@ -35,6 +42,8 @@ pub struct Slab {
     pub window: Range<usize>,
     /// Every rank's own rows, in rank order.
     owners: Vec<Range<usize>>,
+    /// This rank.
+    rank: usize,
     /// The window as a grid of its own, walls at both ends.
     pub grid: MacGrid,
     /// The whole grid's rows.
@@ -49,7 +58,7 @@ impl Slab {
             return None;
         }
         let own = owners[rank].clone();
-        let window = own.start.saturating_sub(HALO)..(own.end + HALO).min(grid.ny);
+        let window = window_of(&own, grid.ny);
         let rows = window.len();
         Some(Slab {
             own,
@@ -61,6 +70,7 @@ impl Slab {
             },
             window,
             owners,
+            rank,
             ny: grid.ny,
         })
     }
@@ -133,46 +143,39 @@ impl Slab {
 
     /// The whole fields from every rank's own rows of its window's fields (collective): cell
     /// fields `cells` and node fields `nodes`, each of the window's shape, come back whole, in
-    /// the same order.
+    /// the same order. One field at a time, each cell field received straight into its array
+    /// (its column-major memory is the ranks' rows in order).
     pub fn gather(&self, cells: &[&Array2<f64>], nodes: &[&Array2<f64>]) -> Result<Gathered> {
         let nx = self.grid.nx;
-        let per_rank = |own: &Range<usize>| {
-            nx * (cells.len() * own.len() + nodes.len() * self.own_nodes(own).len())
-        };
-        let mut send = Vec::with_capacity(per_rank(&self.own));
         let shift = self.window.start;
+        let own_rows = |a: &Array2<f64>, rows: Range<usize>| -> Vec<f64> {
+            rows.flat_map(|j| (0..nx).map(move |i| (i, j - shift)))
+                .map(|ij| a[ij])
+                .collect()
+        };
+        let cell_counts: Vec<usize> = self.owners.iter().map(|o| nx * o.len()).collect();
+        let mut whole_cells = Vec::with_capacity(cells.len());
         for c in cells {
-            for j in self.own.clone() {
-                send.extend((0..nx).map(|i| c[[i, j - shift]]));
-            }
+            let mut whole = Array2::zeros((nx, self.ny).f());
+            let memory = whole
+                .as_slice_memory_order_mut()
+                .expect("a new array is contiguous");
+            petsc::all_gather_into(&own_rows(c, self.own.clone()), &cell_counts, memory)?;
+            whole_cells.push(whole);
         }
+        let node_counts: Vec<usize> = self
+            .owners
+            .iter()
+            .map(|o| nx * self.own_nodes(o).len())
+            .collect();
+        let mut whole_nodes = Vec::with_capacity(nodes.len());
         for n in nodes {
-            for j in self.own_nodes(&self.own) {
-                send.extend((0..nx).map(|i| n[[i, j - shift]]));
+            let all = petsc::all_gather(&own_rows(n, self.own_nodes(&self.own)), &node_counts)?;
+            let mut whole = Array2::zeros((nx, self.ny + 1));
+            for (k, v) in all.into_iter().enumerate() {
+                whole[[k % nx, k / nx]] = v;
             }
-        }
-        let counts: Vec<usize> = self.owners.iter().map(per_rank).collect();
-        let all = petsc::all_gather(&send, &counts)?;
-        let mut whole_cells = vec![Array2::zeros((nx, self.ny).f()); cells.len()];
-        let mut whole_nodes = vec![Array2::zeros((nx, self.ny + 1)); nodes.len()];
-        let mut k = 0;
-        for own in &self.owners {
-            for c in whole_cells.iter_mut() {
-                for j in own.clone() {
-                    for i in 0..nx {
-                        c[[i, j]] = all[k];
-                        k += 1;
-                    }
-                }
-            }
-            for n in whole_nodes.iter_mut() {
-                for j in self.own_nodes(own) {
-                    for i in 0..nx {
-                        n[[i, j]] = all[k];
-                        k += 1;
-                    }
-                }
-            }
+            whole_nodes.push(whole);
         }
         Ok((whole_cells, whole_nodes))
     }
@@ -181,32 +184,57 @@ impl Slab {
 /// The cell fields a step's transport carries: phi and B's three components.
 const CARRIED_CELLS: usize = 4;
 
-/// A rank's slab and the scatters that fill its window's halo rows from the ranks that own them
-/// (PETSc's VecScatter, which sends each rank only the rows of its window that others own; a
-/// vector of rows in rank order is how PETSc already lays out the Stokes system by cell rows).
-pub struct Decomposition<'s> {
+/// A rank's slab and every rank's window: what the exchanges of halo rows need (MPI_Alltoallv,
+/// [`petsc::exchange_rows`]: each rank sends another only the rows of its window it owns, from
+/// buffers of those rows alone; PETSc's VecScatter does the same but keeps index arrays of every
+/// window entry, 34 MiB per rank on the soft 16 x 18 bed at 34 cells per D on two ranks).
+pub struct Decomposition {
     pub slab: Slab,
-    cells: RowScatter<'s>,
-    nodes: RowScatter<'s>,
+    /// Every rank's window of cell rows.
+    windows: Vec<Range<usize>>,
 }
 
-impl<'s> Decomposition<'s> {
-    /// The scatters for `slab` (collective).
-    pub fn new(session: &'s Session, slab: Slab) -> Result<Self> {
-        let nx = slab.grid.nx;
-        let cells = RowScatter::new(
-            session,
-            CARRIED_CELLS * nx,
-            slab.own.clone(),
-            slab.window.clone(),
-        )?;
-        let nodes = RowScatter::new(
-            session,
-            nx,
-            slab.own_nodes(&slab.own),
-            slab.window.start..slab.window.end + 1,
-        )?;
-        Ok(Decomposition { slab, cells, nodes })
+impl Decomposition {
+    pub fn new(slab: Slab) -> Self {
+        let windows = slab.owners.iter().map(|o| window_of(o, slab.ny)).collect();
+        Decomposition { slab, windows }
+    }
+
+    /// Rows of `width` values, owned by cell rows, from the own rows `own` to the window.
+    fn cell_rows(&self, width: usize, own: &[f64]) -> Result<Vec<f64>> {
+        petsc::exchange_rows(width, &self.slab.owners, &self.windows, own)
+    }
+
+    /// The window's unknowns (u, v, p of every cell, row by row) from this rank's own rows of a
+    /// solution (collective).
+    pub fn window_unknowns(&self, own: &[f64]) -> Result<Vec<f64>> {
+        self.cell_rows(3 * self.slab.grid.nx, own)
+    }
+
+    /// The whole grid's streamfunction ([`Streamfunction::of`]: zero on the bottom wall, up each
+    /// column from u) on the window's node rows, from the window's flow (collective: each rank's
+    /// flux across its own rows, to start the window's columns where the ranks below end them).
+    pub fn stream(&self, flow: &Flow) -> Result<Streamfunction> {
+        let sl = &self.slab;
+        let (nx, dy) = (sl.grid.nx, sl.grid.dy);
+        let own = sl.own_in_window();
+        let column = |i: usize, rows: Range<usize>| rows.map(|j| flow.u[[i, j]] * dy).sum::<f64>();
+        let mine: Vec<f64> = (0..nx).map(|i| column(i, own.clone())).collect();
+        let all = petsc::all_gather(&mine, &vec![nx; sl.owners.len()])?;
+        let mut psi = Array2::zeros((nx, sl.window.len() + 1));
+        for i in 0..nx {
+            let below: f64 = (0..sl.rank).map(|r| all[r * nx + i]).sum();
+            psi[[i, 0]] = below - column(i, 0..own.start);
+            for j in 0..sl.window.len() {
+                psi[[i, j + 1]] = psi[[i, j]] + flow.u[[i, j]] * dy;
+            }
+        }
+        Ok(Streamfunction {
+            psi,
+            // Walls in y (a slab has them): nothing crosses the bottom row of y-faces.
+            x_gain: 0.0,
+            y_gain: (0..sl.owners.len()).map(|r| all[r * nx]).sum(),
+        })
     }
 
     /// Fills the halo rows of the window's phi and B (`cells`: phi, Bxx, Bxy, Byy; `node`: B's
@@ -225,7 +253,7 @@ impl<'s> Decomposition<'s> {
                 send.extend((0..nx).map(|i| c[[i, j]]));
             }
         }
-        let got = self.cells.scatter(&send)?;
+        let got = self.cell_rows(CARRIED_CELLS * nx, &send)?;
         let mut k = 0;
         for j in 0..sl.window.len() {
             for c in cells.iter_mut() {
@@ -242,7 +270,10 @@ impl<'s> Decomposition<'s> {
                 .flat_map(|j| (0..nx).map(move |i| (i, j - shift)))
                 .map(|ij| n[ij])
                 .collect();
-            let got = self.nodes.scatter(&send)?;
+            let owners: Vec<Range<usize>> = sl.owners.iter().map(|o| sl.own_nodes(o)).collect();
+            let windows: Vec<Range<usize>> =
+                self.windows.iter().map(|w| w.start..w.end + 1).collect();
+            let got = petsc::exchange_rows(nx, &owners, &windows, &send)?;
             for (k, v) in got.into_iter().enumerate() {
                 n[[k % nx, k / nx]] = v;
             }

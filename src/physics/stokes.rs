@@ -23,7 +23,7 @@
 
 use crate::grid::MacGrid;
 use crate::petsc::{Partition, SaddlePointSystem, Session, SparseRows};
-use ndarray::Array2;
+use ndarray::{Array2, ShapeBuilder};
 use std::ops::Range;
 
 /// Coefficients of one Stokes-type solve.
@@ -666,6 +666,94 @@ pub fn unpack(grid: &MacGrid, x: &[f64], assembled: &AssembledStokes) -> Flow {
         }
     }
     Flow { u, v, p }
+}
+
+/// As [`unpack`] for the unknowns `x` of the cell rows `window` of `grid` (its cells' rows
+/// `window.start..`, in the layout's order), on a grid of those rows; the pressure is scaled but
+/// keeps the constant the solve left in it ([`free_pressure`], [`shift_pressure`] take it out).
+pub fn unpack_window(
+    grid: &MacGrid,
+    window: Range<usize>,
+    x: &[f64],
+    assembled: &AssembledStokes,
+) -> Flow {
+    let (nx, rows) = (grid.nx, window.len());
+    let lay = Layout::new(grid);
+    let shape = (nx, rows).f();
+    let (mut u, mut v, mut p) = (
+        Array2::zeros(shape),
+        Array2::zeros(shape),
+        Array2::zeros(shape),
+    );
+    for jw in 0..rows {
+        let j = jw + window.start;
+        for i in 0..nx {
+            u[[i, jw]] = x[lay.u(i, jw)];
+            v[[i, jw]] = if grid.v_on_wall(j) {
+                0.0
+            } else {
+                x[lay.v(i, jw)]
+            };
+            p[[i, jw]] = assembled.pressure_scale * x[lay.p(i, jw)];
+        }
+    }
+    Flow { u, v, p }
+}
+
+/// The sum of the pressure over the cells where it is free (not pinned inside bodies), and their
+/// number, over rows `rows` of a window's flow whose row 0 is the grid's cell row `first`.
+pub fn free_pressure(
+    grid: &MacGrid,
+    flow: &Flow,
+    first: usize,
+    rows: Range<usize>,
+    assembled: &AssembledStokes,
+) -> (f64, usize) {
+    let pinned = &assembled.pinned_pressure;
+    let (mut sum, mut count) = (0.0, 0usize);
+    for jw in rows {
+        for i in 0..grid.nx {
+            if !pinned[(jw + first) * grid.nx + i] {
+                sum += flow.p[[i, jw]];
+                count += 1;
+            }
+        }
+    }
+    (sum, count)
+}
+
+/// The pressure of a window's flow (row 0 the grid's cell row `first`) less `mean`, and zero
+/// where it is pinned, as [`unpack`] reports it.
+pub fn shift_pressure(
+    grid: &MacGrid,
+    flow: &mut Flow,
+    first: usize,
+    mean: f64,
+    assembled: &AssembledStokes,
+) {
+    let pinned = &assembled.pinned_pressure;
+    for ((i, jw), p) in flow.p.indexed_iter_mut() {
+        *p = if pinned[(jw + first) * grid.nx + i] {
+            0.0
+        } else {
+            *p - mean
+        };
+    }
+}
+
+/// Packs the cell rows `rows` of a flow into their unknowns (a rank's share of the initial guess).
+pub fn pack_rows(grid: &MacGrid, flow: &Flow, rows: Range<usize>, pressure_scale: f64) -> Vec<f64> {
+    let mut x = Vec::with_capacity(3 * grid.nx * rows.len());
+    for j in rows {
+        for i in 0..grid.nx {
+            x.extend([
+                flow.u[[i, j]],
+                flow.v[[i, j]],
+                flow.p[[i, j]] / pressure_scale,
+            ]);
+        }
+    }
+    x
 }
 
 /// Packs a flow into a solution vector (the initial guess of the next solve).
