@@ -83,7 +83,8 @@ fn two_ranks_give_the_one_rank_flux_of_a_soft_bed_point() {
         args.extend(["--set", &max_steps, "--set", &options_file]);
         let (q1, q2) = one_and_two(&d, &args);
         assert_eq!(summary(&d.join("two"))["steps"], steps);
-        // The transport took sub-steps (gathered after each on two ranks), the same ones on both.
+        // The transport took sub-steps (halos exchanged after each on two ranks), the same ones
+        // on both.
         let substeps = summary(&d.join("two"))["transport_substeps"].clone();
         assert!(substeps.as_u64().unwrap() > steps as u64, "{substeps}");
         assert_eq!(summary(&d.join("one"))["transport_substeps"], substeps);
@@ -91,6 +92,36 @@ fn two_ranks_give_the_one_rank_flux_of_a_soft_bed_point() {
         let tol = steps as f64 * 1e-8;
         assert!((q1 - q2).abs() <= tol * q1.abs(), "{recipe}: {q1} vs {q2}");
     }
+}
+
+#[test]
+fn eight_ranks_whose_halos_reach_past_their_neighbours_give_the_one_rank_flux() {
+    // 180 cell rows on 8 ranks: slabs of 22 or 23 rows, each rank's window of rows (its own and
+    // 24 on either side) reaching into the slabs of two ranks on each side.
+    let d = scratch("mpi-soft-bed-8");
+    let steps = 6;
+    let max_steps = format!("time.max_steps={steps}");
+    let mut args = vec!["run"];
+    args.extend(SOFT_BED);
+    args.extend([
+        "--set",
+        &max_steps,
+        "--set",
+        "solver.options_file=\"schur_darcy_bcgs.opts\"",
+    ]);
+    for (n, out) in [(1, "one"), (8, "eight")] {
+        let mut a = args.clone();
+        a.extend(["--out", out]);
+        let o = mpi(n, &a, &d);
+        assert!(o.status.success(), "{n} ranks: {}", stderr(&o));
+        assert_eq!(summary(&d.join(out))["mpi_ranks"], n);
+    }
+    let (one, eight) = (summary(&d.join("one")), summary(&d.join("eight")));
+    assert_eq!(one["transport_substeps"], eight["transport_substeps"]);
+    let (q1, q8) = (flux(&d.join("one")), flux(&d.join("eight")));
+    // As on two ranks: one solve's allowance per step.
+    let tol = steps as f64 * 1e-8;
+    assert!((q1 - q8).abs() <= tol * q1.abs(), "{q1} vs {q8}");
 }
 
 #[test]

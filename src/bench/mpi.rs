@@ -371,7 +371,7 @@ fn estimate(rows: &[MpiRow]) -> String {
     };
     let soft = soft.map_or(String::new(), |(rs, ds, ms)| {
         format!(
-            "- Memory per rank of a soft step, fitted the same way to the soft 16 x 18 case: R = {rs:.0} MiB ({:.0} MiB beside F: the state and the step's fields, whole on every rank), D = {ds:.0} MiB: about {ms:.0} MiB per rank on {BIG_RANKS} ranks, most of it the fields held whole.\n",
+            "- Memory per rank of a soft step, fitted the same way to the soft 16 x 18 case: R = {rs:.0} MiB ({:.0} MiB beside F: what every rank still holds whole, the step's forces and viscosity spread over the whole grid for the assembly and the cores' masks, and what the fit puts here of the windows, which hold a rank's rows and 48 more), D = {ds:.0} MiB: about {ms:.0} MiB per rank on {BIG_RANKS} ranks.\n",
             rs - fixed
         )
     });

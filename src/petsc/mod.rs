@@ -276,20 +276,30 @@ pub fn exchange_rows(
         c_int::try_from(n).map_err(|_| Error::Usage(format!("exchange_rows: {n} values")))
     };
     // To rank r: the rows of its window this rank owns; from r: the rows of this window r owns.
+    // This rank's own rows are not sent but copied into their place between the others'.
     let (mut send_counts, mut send_displs) = (Vec::new(), Vec::new());
     let (mut recv_counts, mut recv_displs) = (Vec::new(), Vec::new());
     let mut send = Vec::new();
     let mut received = 0usize;
+    let mut own_at = 0..0;
     for r in 0..size() {
         let out = overlap(&owners[me], &windows[r]);
+        let inn = overlap(&owners[r], &windows[me]);
         send_displs.push(to_int(send.len())?);
+        recv_displs.push(to_int(received)?);
+        if r == me {
+            send_counts.push(0);
+            recv_counts.push(0);
+            let first = width * (inn.start - owners[me].start);
+            own_at = first..first + width * inn.len();
+            received += width * inn.len();
+            continue;
+        }
         send_counts.push(to_int(width * out.len())?);
         if !out.is_empty() {
             let first = width * (out.start - owners[me].start);
             send.extend_from_slice(&own[first..first + width * out.len()]);
         }
-        let inn = overlap(&owners[r], &windows[me]);
-        recv_displs.push(to_int(received)?);
         recv_counts.push(to_int(width * inn.len())?);
         received += width * inn.len();
     }
@@ -314,6 +324,8 @@ pub fn exchange_rows(
         },
         "MPI_Alltoallv",
     )?;
+    let gap = recv_displs[me] as usize;
+    recv[gap..gap + own_at.len()].copy_from_slice(&own[own_at]);
     Ok(recv)
 }
 
