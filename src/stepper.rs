@@ -43,7 +43,7 @@ use crate::physics::refmap::{self, ReferenceMap};
 use crate::physics::rigid::RigidBodies;
 use crate::physics::slab::{Decomposition, Slab};
 use crate::physics::solid::{elastic_force, BField, Constitutive, Sym2};
-use crate::physics::stokes::{self, Flow, Layout};
+use crate::physics::stokes::{self, Flow, Layout, ViscousForm};
 use crate::physics::transport;
 use crate::scene::{BandTreatment, InterfaceVelocity, Scene, TimeStep};
 use ndarray::Array2;
@@ -789,6 +789,7 @@ pub fn run(
         bodies: &bodies,
         body_force,
         mu,
+        form: std::cell::Cell::new(None),
     };
     // Only its rows are kept: the rest of the system (a whole right-hand side) is not read.
     let a_mu = op
@@ -1130,6 +1131,9 @@ struct Operator<'a> {
     bodies: &'a RigidBodies<'a>,
     body_force: [f64; 2],
     mu: f64,
+    /// The viscous form every rank assembles this step (None: from the viscosity, which is then
+    /// whole); set by the step.
+    form: std::cell::Cell<Option<ViscousForm>>,
 }
 
 impl Operator<'_> {
@@ -1141,8 +1145,12 @@ impl Operator<'_> {
         fu: Option<&'p Array2<f64>>,
         fv: Option<&'p Array2<f64>>,
     ) -> stokes::StokesProblem<'p> {
-        self.bodies
-            .stokes_problem(viscosity, mass, self.body_force, fu, fv, self.mu)
+        stokes::StokesProblem {
+            form: self.form.get(),
+            ..self
+                .bodies
+                .stokes_problem(viscosity, mass, self.body_force, fu, fv, self.mu)
+        }
     }
 
     fn assemble(
@@ -1277,6 +1285,20 @@ fn advance<'s>(
             )
         }
     };
+    // On a slab the viscosity is known near the rank's rows only (mu elsewhere): the full form
+    // wherever any rank's window holds solid, so that every rank assembles the same operator (a
+    // rank whose window held none took the Laplacian form and, without the preconditioner's
+    // second matrix the others built, left them waiting).
+    op.form.set(match slab {
+        None => None,
+        Some(_) => Some(
+            if crate::petsc::any_rank(viscosity.iter().any(|&m| m != mu))? {
+                ViscousForm::Full
+            } else {
+                ViscousForm::Laplacian
+            },
+        ),
+    });
     let mass = if scene.fluid.inertia {
         scene.fluid.density / dt
     } else {

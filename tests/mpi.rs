@@ -16,10 +16,17 @@ fn in_mpi_env<'a>(cmd: &'a mut Command, dir: &Path) -> &'a mut Command {
         .env("OMPI_MCA_btl_vader_single_copy_mechanism", "none")
 }
 
-/// `softbed ARGS` on `ranks` MPI ranks in `dir`.
+/// `softbed ARGS` on `ranks` MPI ranks in `dir`; a job that hangs (ranks waiting on each other)
+/// is ended after 10 minutes and fails its test.
 fn mpi(ranks: usize, args: &[&str], dir: &Path) -> Output {
     in_mpi_env(
-        Command::new("mpiexec").args(["-n", &ranks.to_string(), "--oversubscribe"]),
+        Command::new("mpiexec").args([
+            "-n",
+            &ranks.to_string(),
+            "--oversubscribe",
+            "--timeout",
+            "600",
+        ]),
         dir,
     )
     .arg(env!("CARGO_BIN_EXE_softbed"))
@@ -122,6 +129,36 @@ fn eight_ranks_whose_halos_reach_past_their_neighbours_give_the_one_rank_flux() 
     // As on two ranks: one solve's allowance per step.
     let tol = steps as f64 * 1e-8;
     assert!((q1 - q8).abs() <= tol * q1.abs(), "{q1} vs {q8}");
+}
+
+#[test]
+fn ranks_whose_windows_hold_no_solid_assemble_the_same_operator() {
+    // One soft cylinder low in a tall channel on 4 ranks: the top rank's window holds fluid only,
+    // yet it must assemble the full viscous form (and the preconditioner's second matrix) as the
+    // others do. It once took the Laplacian form and left the others waiting.
+    let d = scratch("mpi-soft-cylinder-4");
+    let scene = format!("{}/configs/soft_cylinder.toml", repo().display());
+    let args = [
+        "run",
+        scene.as_str(),
+        "--set",
+        "domain.height=3",
+        "--set",
+        "domain.cells_y=204",
+        "--set",
+        "time.max_steps=3",
+        "--set",
+        "output.vtk=false",
+    ];
+    for (n, out) in [(1, "one"), (4, "four")] {
+        let mut a = args.to_vec();
+        a.extend(["--out", out]);
+        let o = mpi(n, &a, &d);
+        assert!(o.status.success(), "{n} ranks: {}", stderr(&o));
+    }
+    let (q1, q4) = (flux(&d.join("one")), flux(&d.join("four")));
+    // Its solves stop at relative residual 1e-9: one solve's allowance per step, as above.
+    assert!((q1 - q4).abs() <= 3e-8 * q1.abs(), "{q1} vs {q4}");
 }
 
 #[test]

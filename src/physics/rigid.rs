@@ -201,6 +201,7 @@ impl RigidBodies<'_> {
             force_u,
             force_v,
             viscosity_scale,
+            form: None,
         }
     }
 }

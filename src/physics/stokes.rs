@@ -51,6 +51,17 @@ pub struct StokesProblem<'a> {
     pub force_v: Option<&'a Array2<f64>>,
     /// Reference viscosity of the row scaling.
     pub viscosity_scale: f64,
+    /// The viscous operator's form; None: from `viscosity` ([`viscous_form`]). A rank that holds
+    /// the viscosity only near its own rows takes the form all ranks agreed on, so that every
+    /// rank assembles the same operator.
+    pub form: Option<ViscousForm>,
+}
+
+impl StokesProblem<'_> {
+    /// The form of the viscous operator this problem assembles.
+    pub fn form(&self) -> ViscousForm {
+        self.form.unwrap_or_else(|| viscous_form(self.viscosity))
+    }
 }
 
 /// Velocity component of a face.
@@ -462,12 +473,7 @@ impl<'a> Assembler<'a> {
 /// Assembles the system; with `preconditioner`, also the Laplacian-form matrix from which the
 /// velocity-block preconditioner is built (used by fieldsplit recipes only).
 pub fn assemble(pb: &StokesProblem, preconditioner: bool) -> AssembledStokes {
-    assemble_form(
-        pb,
-        viscous_form(pb.viscosity),
-        preconditioner,
-        0..pb.grid.ny,
-    )
+    assemble_form(pb, pb.form(), preconditioner, 0..pb.grid.ny)
 }
 
 /// The rows of the system that one rank owns, in whole cell rows (see [`partition`]), with their
@@ -478,7 +484,7 @@ pub fn assemble_part(
     part: &Partition,
 ) -> AssembledStokes {
     let cells = cell_rows(pb.grid, part.rows.clone());
-    assemble_form(pb, viscous_form(pb.viscosity), preconditioner, cells)
+    assemble_form(pb, pb.form(), preconditioner, cells)
 }
 
 /// The cell rows of the unknowns `rows` (whole cell rows, three unknowns per cell).
@@ -492,7 +498,7 @@ fn cell_rows(grid: &MacGrid, rows: Range<usize>) -> Range<usize> {
 /// operator is that form already.
 pub fn preconditioner_part(pb: &StokesProblem, part: &Partition) -> Option<SparseRows> {
     let cells = cell_rows(pb.grid, part.rows.clone());
-    (viscous_form(pb.viscosity) == ViscousForm::Full)
+    (pb.form() == ViscousForm::Full)
         .then(|| Assembler::new(pb).matrix(ViscousForm::Laplacian, cells).0)
 }
 
@@ -790,6 +796,7 @@ mod tests {
             force_u: None,
             force_v: None,
             viscosity_scale: mu[[0, 0]],
+            form: None,
         }
     }
 
