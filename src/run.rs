@@ -136,10 +136,13 @@ pub fn run(
     drop(temp);
     let session = Session::get()?;
     let s = &loaded.scene;
-    // Every rank holds the whole state; rank 0 alone prints and writes files.
+    // Rank 0 alone prints and writes files.
     let root = petsc::rank() == 0;
     let ranks = petsc::size();
     if root {
+        for w in loaded.warnings() {
+            eprintln!("warning: {w}");
+        }
         eprintln!(
             "softbed: {} | {} x {} cells, {} cylinders ({:?}), Delta P = {} | solver {}",
             loaded.name(),

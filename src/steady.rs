@@ -45,7 +45,7 @@ pub fn solve(
     let viscosity = grid.filled(mu);
     let bodies = rigid::RigidBodies::new(&grid, &scene.cylinders);
     let body_force = [scene.drive.pressure_drop / scene.domain.length, 0.0];
-    let assembled = stokes::assemble_part(
+    let mut assembled = stokes::assemble_part(
         &bodies.stokes_problem(&viscosity, 0.0, body_force, None, None, mu),
         true,
         &stokes::partition(session, &grid)?,
@@ -54,10 +54,14 @@ pub fn solve(
 
     let t1 = Instant::now();
     let mut solver = SaddlePointSolver::new(session, &assembled.system, setup)?;
+    // PETSc holds the rows now: of the system only the right-hand side is read below.
+    let rhs = std::mem::take(&mut assembled.system).rhs;
     let setup_time = t1.elapsed().as_secs_f64();
     let t2 = Instant::now();
-    let (x, report) = solver.solve(&assembled.system.rhs, None)?;
+    let (x, report) = solver.solve(&rhs, None)?;
     let solve_time = t2.elapsed().as_secs_f64();
+    // Its matrices, hypre and Krylov vectors go before the solution is unpacked.
+    drop((rhs, solver));
 
     let true_relative_residual = report.true_relative_residual;
     let flow = stokes::unpack(&grid, &x, &assembled);

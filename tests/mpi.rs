@@ -43,16 +43,18 @@ fn flux(dir: &Path) -> f64 {
     summary(dir)["darcy_flux"].as_f64().unwrap()
 }
 
-/// Runs `args` on 1 and on 2 ranks (outputs in `one` and `two`) and returns both fluxes.
-fn one_and_two(d: &Path, args: &[&str]) -> (f64, f64) {
-    for (n, out) in [(1, "one"), (2, "two")] {
+/// Runs `args` on 1 and on `ranks` ranks (outputs in `one` and `n{ranks}`) and returns both
+/// fluxes.
+fn one_and(ranks: usize, d: &Path, args: &[&str]) -> (f64, f64) {
+    let many = format!("n{ranks}");
+    for (n, out) in [(1, "one"), (ranks, many.as_str())] {
         let mut a = args.to_vec();
         a.extend(["--out", out]);
         let o = mpi(n, &a, d);
         assert!(o.status.success(), "{n} ranks: {}", stderr(&o));
         assert_eq!(summary(&d.join(out))["mpi_ranks"], n);
     }
-    (flux(&d.join("one")), flux(&d.join("two")))
+    (flux(&d.join("one")), flux(&d.join(many)))
 }
 
 /// A small soft bed: the default scene's 8 x 9 bed with neo-Hookean cylinders, 20 cells per D,
@@ -71,7 +73,7 @@ const SOFT_BED: [&str; 8] = [
 #[test]
 fn two_ranks_give_the_one_rank_flux_of_a_rigid_bed() {
     let d = scratch("mpi-rigid");
-    let (q1, q2) = one_and_two(&d, &["run"]);
+    let (q1, q2) = one_and(2, &d, &["run"]);
     // Each solve stops at relative residual 1e-9; 1e-8 allows a factor 10 from residual to q
     // (the allowance of verify rigid-cylinder between recipes).
     assert!((q1 - q2).abs() <= 1e-8 * q1.abs(), "{q1} vs {q2}");
@@ -88,11 +90,11 @@ fn two_ranks_give_the_one_rank_flux_of_a_soft_bed_point() {
         let mut args = vec!["run"];
         args.extend(SOFT_BED);
         args.extend(["--set", &max_steps, "--set", &options_file]);
-        let (q1, q2) = one_and_two(&d, &args);
-        assert_eq!(summary(&d.join("two"))["steps"], steps);
+        let (q1, q2) = one_and(2, &d, &args);
+        assert_eq!(summary(&d.join("n2"))["steps"], steps);
         // The transport took sub-steps (halos exchanged after each on two ranks), the same ones
         // on both.
-        let substeps = summary(&d.join("two"))["transport_substeps"].clone();
+        let substeps = summary(&d.join("n2"))["transport_substeps"].clone();
         assert!(substeps.as_u64().unwrap() > steps as u64, "{substeps}");
         assert_eq!(summary(&d.join("one"))["transport_substeps"], substeps);
         // Every step's solve may differ by one solve's allowance (1e-8, as above); they add up at most.
@@ -116,16 +118,9 @@ fn eight_ranks_whose_halos_reach_past_their_neighbours_give_the_one_rank_flux() 
         "--set",
         "solver.options_file=\"schur_darcy_bcgs.opts\"",
     ]);
-    for (n, out) in [(1, "one"), (8, "eight")] {
-        let mut a = args.clone();
-        a.extend(["--out", out]);
-        let o = mpi(n, &a, &d);
-        assert!(o.status.success(), "{n} ranks: {}", stderr(&o));
-        assert_eq!(summary(&d.join(out))["mpi_ranks"], n);
-    }
-    let (one, eight) = (summary(&d.join("one")), summary(&d.join("eight")));
+    let (q1, q8) = one_and(8, &d, &args);
+    let (one, eight) = (summary(&d.join("one")), summary(&d.join("n8")));
     assert_eq!(one["transport_substeps"], eight["transport_substeps"]);
-    let (q1, q8) = (flux(&d.join("one")), flux(&d.join("eight")));
     // As on two ranks: one solve's allowance per step.
     let tol = steps as f64 * 1e-8;
     assert!((q1 - q8).abs() <= tol * q1.abs(), "{q1} vs {q8}");
@@ -150,13 +145,7 @@ fn ranks_whose_windows_hold_no_solid_assemble_the_same_operator() {
         "--set",
         "output.vtk=false",
     ];
-    for (n, out) in [(1, "one"), (4, "four")] {
-        let mut a = args.to_vec();
-        a.extend(["--out", out]);
-        let o = mpi(n, &a, &d);
-        assert!(o.status.success(), "{n} ranks: {}", stderr(&o));
-    }
-    let (q1, q4) = (flux(&d.join("one")), flux(&d.join("four")));
+    let (q1, q4) = one_and(4, &d, &args);
     // Its solves stop at relative residual 1e-9: one solve's allowance per step, as above.
     assert!((q1 - q4).abs() <= 3e-8 * q1.abs(), "{q1} vs {q4}");
 }

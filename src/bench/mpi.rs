@@ -371,7 +371,7 @@ fn estimate(rows: &[MpiRow]) -> String {
     };
     let soft = soft.map_or(String::new(), |(rs, ds, ms)| {
         format!(
-            "- Memory per rank of a soft step, fitted the same way to the soft 16 x 18 case: R = {rs:.0} MiB ({:.0} MiB beside F: what every rank still holds whole, the step's forces and viscosity spread over the whole grid for the assembly and the cores' masks, and what the fit puts here of the windows, which hold a rank's rows and 48 more), D = {ds:.0} MiB: about {ms:.0} MiB per rank on {BIG_RANKS} ranks.\n",
+            "- Memory per rank of a soft step, fitted the same way to the soft 16 x 18 case: R = {rs:.0} MiB ({:.0} MiB beside F, what did not halve from 1 to {top} ranks: the first step's set-up, as for the rigid solve, the windows' 48 rows beyond a rank's own, and what a rank still holds whole, the step's forces and viscosity spread over the grid for the assembly and the cores' masks), D = {ds:.0} MiB: about {ms:.0} MiB per rank on {BIG_RANKS} ranks.\n",
             rs - fixed
         )
     });
@@ -382,7 +382,7 @@ fn estimate(rows: &[MpiRow]) -> String {
          - Iterations: {ia:.0} (8 x 9, 34 cells/D) x g_L^2 x g_h with g_L = {gl:.3} per bed doubling and g_h = {gh:.3} per resolution doubling (measured above) = {iterations:.0}.\n\
          - Communication per iteration per rank: PETSc's own {petsc_msgs:.1} messages and {:.1} KB (measured on {top} ranks, bytes scaled by the slab width, {width_ratio:.1}x) plus hypre's, modelled as {V_CYCLES} V-cycles x {LEVELS} levels x {EXCHANGES_PER_LEVEL} halo exchanges x {NEIGHBOURS} neighbours = {hypre_msgs:.0} messages and {:.0} KB, plus {ALLREDUCES} all-reductions of log2({BIG_RANKS}) latencies; at an assumed {:.0} us latency and {:.0} GB/s per rank: {:.2e} s, against {compute:.2e} s of computation.\n\
          - Estimate: {iterations:.0} x ({compute:.2e} + {comm:.2e}) s = **{total:.0} s** per steady solve (a soft step costs about as much as a steady solve at the start of a run and less later, from the previous solution).\n\
-         - Memory per rank: M(P) = R + D/P fitted to the 1- and {top}-rank runs of the 16 x 18 bed (R = {r:.0} MiB on every rank: F = {fixed:.0} MiB a process takes whatever its size, the peak of the {BASELINE} run, and {:.0} MiB of fields held whole, the gathered solution, the outputs of rank 0; D = {d:.0} MiB shared out: PETSc's matrices, hypre, Krylov vectors), R - F and D scaled by {scale:.1}x in unknowns: about {mem:.0} MiB per rank on {BIG_RANKS} ranks.\n",
+         - Memory per rank: M(P) = R + D/P fitted to the 1- and {top}-rank runs of the 16 x 18 bed (R = {r:.0} MiB on every rank: F = {fixed:.0} MiB a process takes whatever its size, the peak of the {BASELINE} run, and {:.0} MiB that did not halve from 1 to {top} ranks: mostly hypre's set-up and PETSc's matrices, whose share of the ranks' common rows grows with the ranks, beside the few fields a rank holds whole; D = {d:.0} MiB shared out: PETSc's matrices, hypre, Krylov vectors), R - F and D scaled by {scale:.1}x in unknowns: about {mem:.0} MiB per rank on {BIG_RANKS} ranks.\n",
         BIG_CELLS.1 as f64 / BIG_RANKS as f64,
         petsc_bytes / 1024.0,
         hypre_bytes / 1024.0,

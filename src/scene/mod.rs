@@ -405,6 +405,18 @@ pub struct LoadedScene {
 }
 
 impl LoadedScene {
+    /// What the scene may run with but should not (a run prints them once, before it starts).
+    pub fn warnings(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        if let Some(l) = &self.scene.lattice {
+            let gap_cells = l.gap * l.cells_per_diameter as f64;
+            if gap_cells < GAP_CELLS_WARN {
+                out.push(format!("the narrowest gap of the bed gets {gap_cells:.2} cells (fewer than {GAP_CELLS_WARN}); channel fluxes there are under-resolved"));
+            }
+        }
+        out
+    }
+
     /// The scene as run, as TOML that loads back to the same scene: a generated bed is written as
     /// its domain and cylinders, with the lattice that made it in a comment.
     pub fn as_run_toml(&self) -> String {
@@ -547,9 +559,6 @@ fn expand_lattice(
             "lattice.cells_per_diameter".into(),
             format!("= {}: the narrowest gap (gap x D) gets {gap_cells:.2} cells, at least {GAP_CELLS_MIN} is needed", l.cells_per_diameter),
         ));
-    }
-    if gap_cells < GAP_CELLS_WARN {
-        eprintln!("warning: the narrowest gap of the bed gets {gap_cells:.2} cells (fewer than {GAP_CELLS_WARN}); channel fluxes there are under-resolved");
     }
     let bed = l.generate();
     if bed.sites == 0 {
