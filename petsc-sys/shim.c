@@ -79,6 +79,13 @@ int softbed_allreduce_doubles(double *x, int n, int op)
   return MPI_Allreduce(MPI_IN_PLACE, x, n, MPI_DOUBLE, mpi_op, PETSC_COMM_WORLD);
 }
 
+int softbed_gather_doubles(const double *send, int count, double *recv, const int *counts,
+                           const int *displs)
+{
+  return MPI_Gatherv(send, count, MPI_DOUBLE, recv, counts, displs, MPI_DOUBLE, 0,
+                     PETSC_COMM_WORLD);
+}
+
 int softbed_alltoallv_doubles(const double *send, const int *send_counts, const int *send_displs,
                               double *recv, const int *recv_counts, const int *recv_displs)
 {

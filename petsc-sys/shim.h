@@ -34,6 +34,11 @@ int softbed_allreduce_doubles(double *x, int n, int op);
 int softbed_allgather_doubles(const double *send, int count, double *recv, const int *counts,
                               const int *displs);
 
+/* Every rank's count doubles from send, concatenated in rank order into recv on rank 0 alone
+   (MPI_Gatherv on PETSC_COMM_WORLD; counts and displs, one entry per rank, are read on rank 0). */
+int softbed_gather_doubles(const double *send, int count, double *recv, const int *counts,
+                           const int *displs);
+
 /* MPI_Alltoallv of doubles on PETSC_COMM_WORLD (counts and displacements one entry per rank). */
 int softbed_alltoallv_doubles(const double *send, const int *send_counts, const int *send_displs,
                               double *recv, const int *recv_counts, const int *recv_displs);

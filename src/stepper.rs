@@ -182,7 +182,8 @@ pub trait Observer {
     fn wants_state(&self, _step: usize) -> bool {
         false
     }
-    /// After every step; `state` is the whole state when `wants_state` asked for it.
+    /// After every step; `state` is the whole state when `wants_state` asked for it (on several
+    /// ranks on rank 0 alone, which writes; None on the others).
     fn step(
         &mut self,
         _row: &HistoryRow,
@@ -289,13 +290,29 @@ fn handed_out<'s>(state: &'s State, slab: Option<&Decomposition>) -> Result<Cow<
 
 /// The whole state from a slab's (collective): phi and B gathered from every rank's own rows.
 fn whole_state(state: &State, d: &Decomposition) -> Result<State> {
+    Ok(gathered_state(state, d, false)?.expect("every rank receives"))
+}
+
+/// The whole state on rank 0 alone (collective; None on the others).
+fn whole_state_on_root(state: &State, d: &Decomposition) -> Result<Option<State>> {
+    gathered_state(state, d, true)
+}
+
+fn gathered_state(state: &State, d: &Decomposition, to_root: bool) -> Result<Option<State>> {
     let (f, b) = (&state.flow, &state.b);
     let nodes: Vec<&Array2<f64>> = b.node_xy.iter().collect();
     let cells = [&f.u, &f.v, &f.p, &state.phi, &b.xx, &b.xy, &b.yy];
-    let (cells, nodes) = d.slab.gather(&cells, &nodes)?;
+    let gathered = if to_root {
+        d.slab.gather_to_root(&cells, &nodes)?
+    } else {
+        Some(d.slab.gather(&cells, &nodes)?)
+    };
+    let Some((cells, nodes)) = gathered else {
+        return Ok(None);
+    };
     let mut cells = cells.into_iter();
     let mut next = || cells.next().expect("seven cell fields gathered");
-    Ok(State {
+    Ok(Some(State {
         flow: Flow {
             u: next(),
             v: next(),
@@ -310,7 +327,7 @@ fn whole_state(state: &State, d: &Decomposition) -> Result<State> {
         },
         map: state.map.clone(),
         ..*state
-    })
+    }))
 }
 
 /// The velocity that carries phi (`solid.interface_velocity`): the flow itself, or built from it
@@ -1041,10 +1058,12 @@ pub fn run(
                 .min(by_motion)
                 .min(if attempt > 0 { state.dt * 2.0 } else { dt_max });
         }
-        let wanted = observer
-            .wants_state(row.step)
-            .then(|| handed_out(&state, slab))
-            .transpose()?;
+        // Gathered to rank 0 alone, which writes.
+        let wanted = match (observer.wants_state(row.step), slab) {
+            (false, _) => None,
+            (true, None) => Some(Cow::Borrowed(&state)),
+            (true, Some(d)) => whole_state_on_root(&state, d)?.map(Cow::Owned),
+        };
         observer.step(&row, wanted.as_deref(), &grid, max_time)?;
         drop(wanted);
         timings.output += t_out.elapsed().as_secs_f64();

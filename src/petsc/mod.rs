@@ -208,11 +208,23 @@ pub fn all_gather(send: &[f64], counts: &[usize]) -> Result<Vec<f64>> {
     Ok(recv)
 }
 
+/// As [`all_gather_into`], but only rank 0 receives (`recv` is read there alone; the others may
+/// pass an empty one).
+pub fn gather_to_root_into(send: &[f64], counts: &[usize], recv: &mut [f64]) -> Result<()> {
+    gather_doubles(send, counts, recv, true)
+}
+
 /// As [`all_gather`], into `recv` (of the counts' total length).
 pub fn all_gather_into(send: &[f64], counts: &[usize], recv: &mut [f64]) -> Result<()> {
+    gather_doubles(send, counts, recv, false)
+}
+
+/// MPI_Allgatherv, or with `to_root` MPI_Gatherv to rank 0, of doubles.
+fn gather_doubles(send: &[f64], counts: &[usize], recv: &mut [f64], to_root: bool) -> Result<()> {
+    let receives = !to_root || rank() == 0;
     if counts.len() != size()
         || counts.get(rank()) != Some(&send.len())
-        || counts.iter().sum::<usize>() != recv.len()
+        || (receives && counts.iter().sum::<usize>() != recv.len())
     {
         return Err(Error::Usage(format!(
             "all_gather: {} counts for {} ranks, this rank's {:?} for {} values, {} to receive",
@@ -235,18 +247,19 @@ pub fn all_gather_into(send: &[f64], counts: &[usize], recv: &mut [f64]) -> Resu
             .checked_add(n)
             .ok_or_else(|| Error::Usage("all_gather: more than 2^31 values".into()))?;
     }
-    check(
-        unsafe {
-            sys::softbed_allgather_doubles(
-                send.as_ptr(),
-                to_int(send.len())?,
-                recv.as_mut_ptr(),
-                counts.as_ptr(),
-                displs.as_ptr(),
-            )
-        },
-        "MPI_Allgatherv",
-    )
+    let (send_ptr, n, recv_ptr) = (send.as_ptr(), to_int(send.len())?, recv.as_mut_ptr());
+    let (counts, displs) = (counts.as_ptr(), displs.as_ptr());
+    if to_root {
+        check(
+            unsafe { sys::softbed_gather_doubles(send_ptr, n, recv_ptr, counts, displs) },
+            "MPI_Gatherv",
+        )
+    } else {
+        check(
+            unsafe { sys::softbed_allgather_doubles(send_ptr, n, recv_ptr, counts, displs) },
+            "MPI_Allgatherv",
+        )
+    }
 }
 
 /// Rows of `width` values, rank r owning rows `owners[r]` (one run after another, in rank order)

@@ -10,7 +10,8 @@
 //! window's unknowns come from their owners' rows of the solution
 //! ([`Decomposition::window_unknowns`]). Its own rows come out as on the whole grid, to the bit
 //! (the stepper's test `a_slab_updates_its_rows_as_the_whole_grid_does`). The fields are
-//! gathered whole ([`Slab::gather`]) only for a snapshot, a checkpoint and the end. Where y is
+//! gathered whole only to be written: to rank 0 for a snapshot or a checkpoint
+//! ([`Slab::gather_to_root`]), to every rank ([`Slab::gather`]) at a failure and the end. Where y is
 //! periodic the fields are updated whole on every rank.
 
 use crate::grid::{MacGrid, YBoundary};
@@ -146,8 +147,36 @@ impl Slab {
     /// the same order. One field at a time, each cell field received straight into its array
     /// (its column-major memory is the ranks' rows in order).
     pub fn gather(&self, cells: &[&Array2<f64>], nodes: &[&Array2<f64>]) -> Result<Gathered> {
+        Ok(self
+            .gather_fields(cells, nodes, false)?
+            .expect("every rank receives"))
+    }
+
+    /// As [`Self::gather`], on rank 0 alone (None on the others).
+    pub fn gather_to_root(
+        &self,
+        cells: &[&Array2<f64>],
+        nodes: &[&Array2<f64>],
+    ) -> Result<Option<Gathered>> {
+        self.gather_fields(cells, nodes, true)
+    }
+
+    fn gather_fields(
+        &self,
+        cells: &[&Array2<f64>],
+        nodes: &[&Array2<f64>],
+        to_root: bool,
+    ) -> Result<Option<Gathered>> {
         let nx = self.grid.nx;
         let shift = self.window.start;
+        let receives = !to_root || self.rank == 0;
+        let gather = |send: &[f64], counts: &[usize], recv: &mut [f64]| {
+            if to_root {
+                petsc::gather_to_root_into(send, counts, recv)
+            } else {
+                petsc::all_gather_into(send, counts, recv)
+            }
+        };
         let own_rows = |a: &Array2<f64>, rows: Range<usize>| -> Vec<f64> {
             rows.flat_map(|j| (0..nx).map(move |i| (i, j - shift)))
                 .map(|ij| a[ij])
@@ -156,12 +185,17 @@ impl Slab {
         let cell_counts: Vec<usize> = self.owners.iter().map(|o| nx * o.len()).collect();
         let mut whole_cells = Vec::with_capacity(cells.len());
         for c in cells {
-            let mut whole = Array2::zeros((nx, self.ny).f());
-            let memory = whole
-                .as_slice_memory_order_mut()
-                .expect("a new array is contiguous");
-            petsc::all_gather_into(&own_rows(c, self.own.clone()), &cell_counts, memory)?;
-            whole_cells.push(whole);
+            let send = own_rows(c, self.own.clone());
+            if receives {
+                let mut whole = Array2::zeros((nx, self.ny).f());
+                let memory = whole
+                    .as_slice_memory_order_mut()
+                    .expect("a new array is contiguous");
+                gather(&send, &cell_counts, memory)?;
+                whole_cells.push(whole);
+            } else {
+                gather(&send, &cell_counts, &mut [])?;
+            }
         }
         let node_counts: Vec<usize> = self
             .owners
@@ -170,14 +204,22 @@ impl Slab {
             .collect();
         let mut whole_nodes = Vec::with_capacity(nodes.len());
         for n in nodes {
-            let all = petsc::all_gather(&own_rows(n, self.own_nodes(&self.own)), &node_counts)?;
-            let mut whole = Array2::zeros((nx, self.ny + 1));
-            for (k, v) in all.into_iter().enumerate() {
-                whole[[k % nx, k / nx]] = v;
+            let send = own_rows(n, self.own_nodes(&self.own));
+            let mut all = if receives {
+                vec![0.0; node_counts.iter().sum()]
+            } else {
+                Vec::new()
+            };
+            gather(&send, &node_counts, &mut all)?;
+            if receives {
+                let mut whole = Array2::zeros((nx, self.ny + 1));
+                for (k, v) in all.into_iter().enumerate() {
+                    whole[[k % nx, k / nx]] = v;
+                }
+                whole_nodes.push(whole);
             }
-            whole_nodes.push(whole);
         }
-        Ok((whole_cells, whole_nodes))
+        Ok(receives.then_some((whole_cells, whole_nodes)))
     }
 }
 
