@@ -42,7 +42,8 @@ pub struct Summary {
     pub flux_spread: f64,
     pub timings: Timings,
     pub wall_seconds: f64,
-    /// MPI ranks of the run (each holds the whole state and solves its slab's rows).
+    /// MPI ranks of the run (each solves its slab's rows; a soft run holds only its window of
+    /// the fields).
     pub mpi_ranks: usize,
     /// Peak resident memory (VmHWM) of the largest rank, MiB; 0 where /proc is not available.
     pub peak_memory_mib: f64,

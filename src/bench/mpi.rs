@@ -353,7 +353,7 @@ fn estimate(rows: &[MpiRow]) -> String {
     let bytes = petsc_bytes + hypre_bytes;
     let comm = msgs * LATENCY + bytes / BANDWIDTH + reductions;
     let total = iterations * (compute + comm);
-    // Memory: M(P) = R + D / P from the 1- and top-rank runs (R: held whole on every rank, D:
+    // Memory: M(P) = R + D / P from the 1- and top-rank runs (R: what does not shrink with P, D:
     // shared out); R less a process's fixed memory F and D scale with the unknowns.
     let fixed = find(BASELINE, 1)
         .and_then(|b| b.peak_memory_per_rank_mib)
