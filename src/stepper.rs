@@ -437,13 +437,12 @@ impl<'a> Part<'a> {
     /// The speeds of `carrier` on this rank's own rows, the largest over the ranks on a slab
     /// (collective).
     fn speeds(&self, carrier: &Flow, solid: &Array2<f64>) -> Result<Speeds> {
-        match &self.window {
-            Some((d, ..)) => {
-                let sl = &d.slab;
-                largest_over_ranks(speeds(&sl.grid, carrier, solid, sl.own_in_window()))
-            }
-            None => Ok(speeds(self.grid, carrier, solid, 0..self.grid.ny)),
-        }
+        speeds_over_ranks(
+            self.grid,
+            self.window.as_ref().map(|(d, _)| *d),
+            carrier,
+            solid,
+        )
     }
 
     /// The part's phi and B with their halo rows from the ranks that own them (on a slab,
@@ -561,9 +560,9 @@ fn interface_speeds(
     part.speeds(&part.carrier(scene, solid), solid)
 }
 
-/// The speeds of the mixture's velocity `flow` over the solid fraction `solid` (on a slab, both
-/// the window's; then the largest over the ranks, collective).
-fn mixture_speeds(
+/// The speeds of the velocity `flow` over the solid fraction `solid` (on a slab, both the
+/// window's, over the own rows; then the largest over the ranks, collective).
+fn speeds_over_ranks(
     grid: &MacGrid,
     slab: Option<&Decomposition>,
     flow: &Flow,
@@ -813,9 +812,9 @@ pub fn run(
         .assemble(&grid.filled(mu), 0.0, None, None, false)
         .system
         .matrix;
-    // With several ranks, each carries B and phi on its own rows of the Stokes system (and a
-    // halo, exchanged between sub-steps) and gathers the others' after a step's last sub-step
-    // (src/physics/slab.rs); the reference map is carried whole.
+    // With several ranks, each holds the flow, B and phi on its own rows of the Stokes system and
+    // a halo, exchanged after each solve and transport sub-step (src/physics/slab.rs); the
+    // reference map is carried whole.
     let slab = if scene.solid.band == BandTreatment::ReferenceMap {
         None
     } else {
@@ -1024,7 +1023,7 @@ pub fn run(
         timings.add(&report.1);
         total_its += report.0.iterations;
         let t_out = Instant::now();
-        let mixture = mixture_speeds(&grid, slab, &state.flow, &solid)?;
+        let mixture = speeds_over_ranks(&grid, slab, &state.flow, &solid)?;
         let body_speed = mixture.body;
         // The interface moves with the velocity that carries phi (the map's: the mixture's).
         let moving = match (&state.map, scene.solid.interface_velocity) {

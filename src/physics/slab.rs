@@ -76,6 +76,13 @@ impl Slab {
         })
     }
 
+    /// The rows `rows` (the whole grid's numbering) of a window's field, row by row.
+    fn rows_of(&self, a: &Array2<f64>, rows: Range<usize>) -> Vec<f64> {
+        let (nx, shift) = (self.grid.nx, self.window.start);
+        rows.flat_map(|j| (0..nx).map(move |i| a[[i, j - shift]]))
+            .collect()
+    }
+
     /// The whole grid's cell rows.
     pub fn whole_rows(&self) -> usize {
         self.ny
@@ -168,7 +175,6 @@ impl Slab {
         to_root: bool,
     ) -> Result<Option<Gathered>> {
         let nx = self.grid.nx;
-        let shift = self.window.start;
         let receives = !to_root || self.rank == 0;
         let gather = |send: &[f64], counts: &[usize], recv: &mut [f64]| {
             if to_root {
@@ -177,15 +183,10 @@ impl Slab {
                 petsc::all_gather_into(send, counts, recv)
             }
         };
-        let own_rows = |a: &Array2<f64>, rows: Range<usize>| -> Vec<f64> {
-            rows.flat_map(|j| (0..nx).map(move |i| (i, j - shift)))
-                .map(|ij| a[ij])
-                .collect()
-        };
         let cell_counts: Vec<usize> = self.owners.iter().map(|o| nx * o.len()).collect();
         let mut whole_cells = Vec::with_capacity(cells.len());
         for c in cells {
-            let send = own_rows(c, self.own.clone());
+            let send = self.rows_of(c, self.own.clone());
             if receives {
                 let mut whole = Array2::zeros((nx, self.ny).f());
                 let memory = whole
@@ -204,7 +205,7 @@ impl Slab {
             .collect();
         let mut whole_nodes = Vec::with_capacity(nodes.len());
         for n in nodes {
-            let send = own_rows(n, self.own_nodes(&self.own));
+            let send = self.rows_of(n, self.own_nodes(&self.own));
             let mut all = if receives {
                 vec![0.0; node_counts.iter().sum()]
             } else {
@@ -306,12 +307,7 @@ impl Decomposition {
             }
         }
         if let Some(n) = node {
-            let shift = sl.window.start;
-            let send: Vec<f64> = sl
-                .own_nodes(&sl.own)
-                .flat_map(|j| (0..nx).map(move |i| (i, j - shift)))
-                .map(|ij| n[ij])
-                .collect();
+            let send = sl.rows_of(n, sl.own_nodes(&sl.own));
             let owners: Vec<Range<usize>> = sl.owners.iter().map(|o| sl.own_nodes(o)).collect();
             let windows: Vec<Range<usize>> =
                 self.windows.iter().map(|w| w.start..w.end + 1).collect();
