@@ -17,7 +17,7 @@
 //! cells with at least `transport::INTERFACE_SOLID` of solid and below 1 on cells with a trace of
 //! it (down to `transport::COURANT_TRACE`), where THINC is bounded. The band's outer fringe,
 //! where that velocity is fast and the solid's weight small, then leaves the flow's step alone:
-//! dt "auto" = min(time.dt_max (mu / G by default), cfl h / u_shape, substeps x the sub-step
+//! dt "auto" = min(time.dt_max (mu / G by default), shape_cfl h / u_shape, substeps x the sub-step
 //! bound), at most 1.5 x the previous step, where u_shape is the largest face speed next to cells
 //! with at least `SHAPE_SOLID` of solid (with one sub-step: the sub-step bound alone); once q has
 //! changed by less than `SETTLED_CHANGE` over the last 2 mu / G, `time.dt_max_settled` (when
@@ -385,6 +385,8 @@ struct Substeps {
     most: usize,
     /// The interface's Courant number per sub-step (a trace's is 1).
     courant: f64,
+    /// With sub-steps: the solid shape's Courant number per flow step (`time.shape_cfl`).
+    shape_courant: f64,
 }
 
 /// The next sub-step out of `left` of the step: the rest cut into equal parts that keep
@@ -650,14 +652,14 @@ fn motion_limit(speeds: &Speeds, h: f64, courant: f64) -> f64 {
 }
 
 /// The largest flow step: the transport's bound with one transport step per flow step, or with
-/// `cuts.most` sub-steps, the solid's shape (`SHAPE_SOLID`) moving at most `cuts.courant` cells
-/// and the transport's bound `cuts.most` times over.
+/// `cuts.most` sub-steps, the solid's shape (`SHAPE_SOLID`) moving at most `cuts.shape_courant`
+/// cells and the transport's bound `cuts.most` times over.
 fn flow_limit(speeds: &Speeds, h: f64, cuts: Substeps) -> f64 {
     let one = motion_limit(speeds, h, cuts.courant);
     if cuts.most == 1 {
         one
     } else {
-        courant_limit(speeds.shape, h, cuts.courant).min(cuts.most as f64 * one)
+        courant_limit(speeds.shape, h, cuts.shape_courant).min(cuts.most as f64 * one)
     }
 }
 
@@ -796,6 +798,7 @@ pub fn run(
             TimeStep::Auto => scene.time.cfl,
             TimeStep::Fixed(_) => 0.45,
         },
+        shape_courant: scene.time.shape_cfl.unwrap_or(scene.time.cfl),
     };
 
     // A_mu: the viscous operator of the fluid alone, for the explicit half of the stabilisation.
@@ -1612,6 +1615,7 @@ mod tests {
         let cuts = Substeps {
             most: 16,
             courant: scene.time.cfl,
+            shape_courant: 4.0 * scene.time.cfl,
         };
         let carrier = phi_carrier(&scene, &grid, &flow, &solid, None);
         let sp = speeds(&grid, &carrier, &solid, 0..grid.ny);
@@ -1620,7 +1624,7 @@ mod tests {
         let flow_dt = flow_limit(&sp, h, cuts);
         assert_eq!(
             flow_dt,
-            (cuts.courant * h / sp.shape).min(16.0 * one),
+            (cuts.shape_courant * h / sp.shape).min(16.0 * one),
             "shape speed {:e}, transport bound {one:e}",
             sp.shape
         );

@@ -416,6 +416,7 @@ fn soft_run_writes_history_checkpoint_and_soft_summary() {
 fn bad_soft_keys() {
     fails_cleanly("shear", "[solid]\nmodel = \"neo-hookean\"\nshear_modulus = -1.0\n[[cylinders]]\nx = 0.5\ny = 0.5\nradius = 0.2\n", &[], &["solid.shear_modulus", "> 0"]);
     fails_cleanly("cfl", "[solid]\nmodel = \"neo-hookean\"\n[time]\ncfl = 0.9\n[[cylinders]]\nx = 0.5\ny = 0.5\nradius = 0.2\n", &[], &["time.cfl", "(0, 0.5]"]);
+    fails_cleanly("shapecfl", "[solid]\nmodel = \"neo-hookean\"\n[time]\nshape_cfl = 3.0\n[[cylinders]]\nx = 0.5\ny = 0.5\nradius = 0.2\n", &[], &["time.shape_cfl", "(0, 2]"]);
     fails_cleanly("dt", "[solid]\nmodel = \"neo-hookean\"\n[time]\ndt = \"fast\"\n[[cylinders]]\nx = 0.5\ny = 0.5\nradius = 0.2\n", &[], &["dt", "auto"]);
 }
 

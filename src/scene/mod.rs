@@ -242,6 +242,9 @@ impl<'de> Deserialize<'de> for MaxTime {
 /// Most transport sub-steps a flow step may take (`time.transport_substeps`).
 pub const MAX_TRANSPORT_SUBSTEPS: usize = 1000;
 
+/// Largest `time.shape_cfl`: the solid's shape moves at most this many cells in one flow step.
+pub const MAX_SHAPE_CFL: f64 = 2.0;
+
 /// Time stepping of soft scenes.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
@@ -262,6 +265,9 @@ pub struct Time {
     pub steady_tol: f64,
     /// Largest interface displacement per step, in cells (auto dt).
     pub cfl: f64,
+    /// With transport sub-steps: the largest displacement of the solid's shape per flow step, in
+    /// cells (auto dt); each sub-step keeps `cfl`. None: `cfl`.
+    pub shape_cfl: Option<f64>,
     /// Largest number of transport sub-steps per flow step: phi and B are carried by the step's
     /// flow in sub-steps that keep the transport bounded, so that the flow's dt is bound only by
     /// how far the solid's shape moves (1: one transport step per flow step, bound by both).
@@ -338,6 +344,7 @@ impl Default for Time {
             max_steps: 0,
             steady_tol: 1e-4,
             cfl: 0.25,
+            shape_cfl: None,
             transport_substeps: 1,
             output_every: 0,
             checkpoint_every: 50,
@@ -672,6 +679,14 @@ pub fn validate(s: &Scene) -> Result<(), (String, String)> {
                     s.time.cfl
                 ),
             ));
+        }
+        if let Some(c) = s.time.shape_cfl {
+            if !(c.is_finite() && c > 0.0 && c <= MAX_SHAPE_CFL) {
+                return Err((
+                    "time.shape_cfl".into(),
+                    format!("= {c}: must be in (0, {MAX_SHAPE_CFL}] (cells per flow step)"),
+                ));
+            }
         }
         let n = s.time.transport_substeps;
         if !(1..=MAX_TRANSPORT_SUBSTEPS).contains(&n) {
