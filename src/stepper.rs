@@ -789,16 +789,17 @@ pub fn run(
     let area = grid.dx * grid.dy;
     let body_force = [scene.drive.pressure_drop / scene.domain.length, 0.0];
     // The reference map is carried in one step, which its transport's bound then limits.
+    let courant = match scene.time.dt {
+        TimeStep::Auto => scene.time.cfl,
+        TimeStep::Fixed(_) => 0.45,
+    };
     let cuts = Substeps {
         most: match scene.solid.band {
             BandTreatment::ReferenceMap => 1,
             _ => scene.time.transport_substeps,
         },
-        courant: match scene.time.dt {
-            TimeStep::Auto => scene.time.cfl,
-            TimeStep::Fixed(_) => 0.45,
-        },
-        shape_courant: scene.time.shape_cfl.unwrap_or(scene.time.cfl),
+        courant,
+        shape_courant: scene.time.shape_cfl.unwrap_or(courant),
     };
 
     // A_mu: the viscous operator of the fluid alone, for the explicit half of the stabilisation.

@@ -266,7 +266,7 @@ pub struct Time {
     /// Largest interface displacement per step, in cells (auto dt).
     pub cfl: f64,
     /// With transport sub-steps: the largest displacement of the solid's shape per flow step, in
-    /// cells (auto dt); each sub-step keeps `cfl`. None: `cfl`.
+    /// cells; each sub-step keeps `cfl`. None: as the sub-steps (`cfl`, or 0.45 with a fixed dt).
     pub shape_cfl: Option<f64>,
     /// Largest number of transport sub-steps per flow step: phi and B are carried by the step's
     /// flow in sub-steps that keep the transport bounded, so that the flow's dt is bound only by
