@@ -222,12 +222,17 @@ pub fn all_gather_into(send: &[f64], counts: &[usize], recv: &mut [f64]) -> Resu
 /// MPI_Allgatherv, or with `to_root` MPI_Gatherv to rank 0, of doubles.
 fn gather_doubles(send: &[f64], counts: &[usize], recv: &mut [f64], to_root: bool) -> Result<()> {
     let receives = !to_root || rank() == 0;
+    let what = if to_root {
+        "gather to rank 0"
+    } else {
+        "all_gather"
+    };
     if counts.len() != size()
         || counts.get(rank()) != Some(&send.len())
         || (receives && counts.iter().sum::<usize>() != recv.len())
     {
         return Err(Error::Usage(format!(
-            "all_gather: {} counts for {} ranks, this rank's {:?} for {} values, {} to receive",
+            "{what}: {} counts for {} ranks, this rank's {:?} for {} values, {} to receive",
             counts.len(),
             size(),
             counts.get(rank()),
@@ -236,7 +241,7 @@ fn gather_doubles(send: &[f64], counts: &[usize], recv: &mut [f64], to_root: boo
         )));
     }
     let to_int = |n: usize| {
-        c_int::try_from(n).map_err(|_| Error::Usage(format!("all_gather: {n} values per rank")))
+        c_int::try_from(n).map_err(|_| Error::Usage(format!("{what}: {n} values per rank")))
     };
     let counts: Vec<c_int> = counts.iter().map(|&n| to_int(n)).collect::<Result<_>>()?;
     let mut displs = Vec::with_capacity(counts.len());
@@ -245,7 +250,7 @@ fn gather_doubles(send: &[f64], counts: &[usize], recv: &mut [f64], to_root: boo
         displs.push(total);
         total = total
             .checked_add(n)
-            .ok_or_else(|| Error::Usage("all_gather: more than 2^31 values".into()))?;
+            .ok_or_else(|| Error::Usage(format!("{what}: more than 2^31 values")))?;
     }
     let (send_ptr, n, recv_ptr) = (send.as_ptr(), to_int(send.len())?, recv.as_mut_ptr());
     let (counts, displs) = (counts.as_ptr(), displs.as_ptr());
