@@ -27,8 +27,9 @@
 //! that grew by more than the drive's work restores the step's starting state and retries with
 //! dt / 4, at most four times and never below 1e-6 of the largest step; then the run stops,
 //! keeping a checkpoint of the last good state. Steady: the relative change of q over a window of
-//! 2 mu / G below `steady_tol` in two consecutive windows, and the solid speed below steady_tol
-//! times the mean interstitial speed.
+//! 2 mu / G below `steady_tol` in two consecutive windows, and the solid's speed (the largest
+//! face speed between two cells of solid interior) below steady_tol times the mean interstitial
+//! speed.
 
 use crate::analysis::{self, FlowMeasures};
 use crate::error::{Error, Result};
@@ -591,7 +592,7 @@ fn largest_over_ranks(own: Speeds) -> Result<Speeds> {
 
 /// The speeds that bound dt.
 struct Speeds {
-    /// Largest speed at the centres of solid-interior cells.
+    /// Largest speed on the faces between two solid-interior cells.
     body: f64,
     /// Largest face speed next to a cell with at least `SHAPE_SOLID` of solid.
     shape: f64,
@@ -627,9 +628,20 @@ fn speeds(grid: &MacGrid, flow: &Flow, solid: &Array2<f64>, rows: Range<usize>) 
             } else {
                 out.trace = out.trace.max(face);
             }
+            // The solid's own motion: the faces between two solid-interior cells. A centre
+            // velocity of the outermost interior ring averages in a face on the band, which
+            // carries the fluid's slip past the solid whether the solid moves or not.
             if s >= transport::INTERIOR {
-                let (uc, vc) = flow.centre_velocity(grid, i, j);
-                out.body = out.body.max(uc.hypot(vc));
+                let east = grid.east(i);
+                if solid[[east, j]] >= transport::INTERIOR {
+                    out.body = out.body.max(ue.abs());
+                }
+                if let Some(jn) = grid
+                    .north(j)
+                    .filter(|&jn| solid[[i, jn]] >= transport::INTERIOR)
+                {
+                    out.body = out.body.max(flow.v[[i, jn]].abs());
+                }
             }
         }
     }
