@@ -56,6 +56,16 @@ use std::time::Instant;
 /// has changed by less than this fraction over the last window of 2 mu / G.
 const SETTLED_CHANGE: f64 = 0.01;
 
+/// A free face that a rigid core's surface passes closer than this many cells to is held with the
+/// core. The ghost of the sharp boundary couples such a face to the core by mu / (theta h^2),
+/// where the elastic stress couples it by about G / h^2, so the face relaxes in about
+/// mu / (theta G): up to 1000 mu / G at the boundary's floor of theta = 1e-3. The soft cylinder of
+/// configs/soft_cylinder.toml (core 0.5 R on 68 cells: the core's surface passes through face
+/// centres) then crept for 600 mu / G at beta = 0.01; holding the faces closer than 0.1 (the
+/// surface moves out by at most a tenth of a cell there) it is steady at 164 mu / G, and no face
+/// takes longer than about 10 mu / G (README "Soft solids", "Steady state").
+const CORE_THETA_FIXED: f64 = 0.1;
+
 /// A retry is refused below this fraction of the largest step (mu / G or the fixed dt).
 const MIN_DT_FRACTION: f64 = 1e-6;
 
@@ -786,7 +796,7 @@ pub fn run(
             ..*c
         })
         .collect();
-    let bodies = RigidBodies::new(&grid, &cores);
+    let bodies = RigidBodies::new(&grid, &cores).with_near_faces_fixed(CORE_THETA_FIXED);
     let relax = mu / g_mod;
     let max_time = scene.time.max_time.at(relax);
     let dt_max = match scene.time.dt {

@@ -158,6 +158,37 @@ fn stiff_solid_approaches_the_rigid_cylinder() {
 }
 
 #[test]
+fn an_anchored_soft_cylinder_at_small_beta_comes_to_rest() {
+    // beta = 0.01 (G = 1, Delta P = 0.01), the linear response, comes to a true steady state: q
+    // changes by less than time.steady_tol = 1e-4 over two windows of 2 mu/G and the solid's own
+    // speed (on the faces between two cells of solid interior) falls below 1e-4 of the interstitial
+    // speed. Measured: steady at G t / mu = 164 in 4 mu/G steps. Before the faces that the core's
+    // surface nearly touches were held with it, the core of radius 0.5 R, whose surface passes
+    // through face centres on this grid, held them by a ghost 1000 times stiffer than the solid:
+    // the solid's speed fell by a factor 0.6 per 100 mu/G and was 7e-4 of the interstitial speed at
+    // 600.
+    let scene = soft_cylinder(&[
+        "drive.pressure_drop=0.01",
+        "time.dt_max_settled=\"4 mu/G\"",
+        "time.max_time=\"400 mu/G\"",
+    ]);
+    let sol = run_soft(&scene);
+    assert!(sol.steady(), "{}", sol.reason);
+    assert!(
+        sol.state.t < 200.0,
+        "steady only at G t / mu = {}",
+        sol.state.t
+    );
+    let last = sol.history.last().unwrap();
+    let interstitial = sol.measures.darcy_flux / sol.measures.porosity;
+    assert!(
+        last.max_solid_speed <= 1e-4 * interstitial,
+        "solid speed {:.3e} of the interstitial speed",
+        last.max_solid_speed / interstitial
+    );
+}
+
+#[test]
 fn large_beta_keeps_b_positive_definite() {
     // G = 0.5, Delta P = 50 (beta = 100) at 17 cells per D for a few relaxation times: a hard case.
     // Whatever the flow does, B stays symmetric positive definite and det B = 1 in the solid

@@ -84,6 +84,45 @@ impl<'a> RigidBodies<'a> {
         bodies
     }
 
+    /// The same bodies with every free face that a surface passes closer than `theta_fixed` cells
+    /// to (along the grid line to a fixed neighbour) held fixed as well: the surface is then taken
+    /// to pass through that face, at most `theta_fixed` cells from where it is, and the ghosts
+    /// left couple no face more strongly than mu / (theta_fixed h^2).
+    pub fn with_near_faces_fixed(mut self, theta_fixed: f64) -> Self {
+        let g = self.grid;
+        for c in [Component::U, Component::V] {
+            let fixed = match c {
+                Component::U => &self.fixed_u,
+                Component::V => &self.fixed_v,
+            };
+            let mut near = Vec::new();
+            for j in 0..g.ny {
+                for i in 0..g.nx {
+                    if fixed[[i, j]] {
+                        continue;
+                    }
+                    let neighbours = [
+                        Some((g.west(i), j)),
+                        Some((g.east(i), j)),
+                        g.south(j).map(|js| (i, js)),
+                        g.north(j).map(|jn| (i, jn)),
+                    ];
+                    if neighbours
+                        .into_iter()
+                        .flatten()
+                        .any(|n| fixed[n] && self.theta(c, (i, j), n) < theta_fixed)
+                    {
+                        near.push((i, j));
+                    }
+                }
+            }
+            for f in near {
+                self.fixed_mut(c)[f] = true;
+            }
+        }
+        self
+    }
+
     /// Marks the faces whose centres are inside a body (`inside`): for each cylinder image only
     /// the faces of its bounding box (a bed of 300 cylinders on a million faces would otherwise
     /// test every face against every image), for the channel every face.
@@ -272,6 +311,51 @@ mod tests {
         // whose surface is 0.07 from u-face (7, 5).
         assert!(b.fixed_u[[8, 5]] && !b.fixed_u[[7, 5]]);
         assert!((b.theta(Component::U, (7, 5), (8, 5)) - 0.7).abs() < 1e-12);
+    }
+
+    #[test]
+    fn faces_the_surface_nearly_touches_are_held_with_it() {
+        // A cylinder whose surface passes 0.02 cells from u-face (5, 5) along x (and no face closer
+        // than 0.1 otherwise along that line): with 0.1 the face is held, and the next face out
+        // sees the surface through it (theta = 1, the fixed neighbour's own position).
+        let g = MacGrid::new(10, 10, 1.0, 1.0, YBoundary::Walls);
+        let near = [Cylinder {
+            x: 0.75,
+            y: 0.55,
+            radius: 0.248,
+        }];
+        let sharp = RigidBodies::new(&g, &near);
+        assert!(sharp.fixed_u[[6, 5]] && !sharp.fixed_u[[5, 5]]);
+        assert!((sharp.theta(Component::U, (5, 5), (6, 5)) - 0.02).abs() < 1e-12);
+        let held = RigidBodies::new(&g, &near).with_near_faces_fixed(0.1);
+        assert!(held.fixed_u[[5, 5]]);
+        assert_eq!(held.theta(Component::U, (4, 5), (5, 5)), 1.0);
+        // Every face the sharp bodies hold stays held, and a free face is added exactly when the
+        // surface crosses the line to one of its held neighbours closer than 0.1 cells.
+        for c in [Component::U, Component::V] {
+            let (a, b) = match c {
+                Component::U => (&sharp.fixed_u, &held.fixed_u),
+                Component::V => (&sharp.fixed_v, &held.fixed_v),
+            };
+            for ((i, j), &was) in a.indexed_iter() {
+                if was {
+                    assert!(b[[i, j]]);
+                    continue;
+                }
+                let closest = [
+                    Some((g.west(i), j)),
+                    Some((g.east(i), j)),
+                    g.south(j).map(|js| (i, js)),
+                    g.north(j).map(|jn| (i, jn)),
+                ]
+                .into_iter()
+                .flatten()
+                .filter(|&n| a[n])
+                .map(|n| sharp.theta(c, (i, j), n))
+                .fold(f64::INFINITY, f64::min);
+                assert_eq!(b[[i, j]], closest < 0.1, "{c:?} face ({i}, {j}): {closest}");
+            }
+        }
     }
 
     #[test]
