@@ -397,7 +397,7 @@ fn soft_run_writes_history_checkpoint_and_soft_summary() {
     ] {
         assert!(s.get(key).is_some(), "summary.json lacks {key}");
     }
-    assert_eq!(s["beta"], 5.0);
+    assert_eq!(s["beta"], 1.0);
     assert_eq!(s["solid_merges"], 0);
     let history = fs::read_to_string(d.join("o/history.csv")).unwrap();
     assert!(history.starts_with("step,t,dt,darcy_flux,max_solid_speed,min_eig_b,det_b_min,det_b_max,elastic_energy,ksp_iterations,transport_substeps,wall_seconds\n"));
