@@ -1631,6 +1631,46 @@ mod tests {
     }
 
     #[test]
+    fn the_solid_speed_is_taken_inside_the_solid_not_from_the_slip_past_it() {
+        // A block of solid interior (columns 2-5, rows 2-5 of 8 x 8) at rest, a band column (6,
+        // half solid) to its right, and the fluid crossing the band: u = 1 on the faces of column
+        // 6, among them the faces between the block's last column and the band. Those cells'
+        // centre speed is 0.5, but no face between two interior cells moves: the body speed is 0.
+        let grid = MacGrid::new(8, 8, 1.0, 1.0, crate::grid::YBoundary::Walls);
+        let mut solid = grid.zeros();
+        for j in 2..6 {
+            for i in 2..6 {
+                solid[[i, j]] = 1.0;
+            }
+            solid[[6, j]] = 0.5;
+        }
+        let mut flow = Flow {
+            u: grid.zeros(),
+            v: grid.zeros(),
+            p: grid.zeros(),
+        };
+        for j in 2..6 {
+            flow.u[[6, j]] = 1.0;
+            flow.u[[7, j]] = 1.0;
+        }
+        assert_eq!(flow.centre_velocity(&grid, 5, 3), (0.5, 0.0));
+        let at_rest = speeds(&grid, &flow, &solid, 0..8);
+        assert_eq!(at_rest.body, 0.0);
+        // The band's faces still bound the interface's speed.
+        assert_eq!(at_rest.interface, 1.0);
+        // u-face (4, 3) lies between interior cells (3, 3) and (4, 3), v-face (3, 4) between
+        // (3, 3) and (3, 4): caught; u-face (2, 3), between the fluid cell (1, 3) and (2, 3), is not.
+        for (face, speed) in [((4, 3), 0.25), ((2, 3), 0.0)] {
+            let mut moving = flow.clone();
+            moving.u[face] = 0.25;
+            assert_eq!(speeds(&grid, &moving, &solid, 0..8).body, speed);
+        }
+        let mut moving = flow.clone();
+        moving.v[[3, 4]] = -0.125;
+        assert_eq!(speeds(&grid, &moving, &solid, 0..8).body, 0.125);
+    }
+
+    #[test]
     fn sub_steps_carry_phi_bounded_and_conserved_over_a_step_past_the_transport_bound() {
         let (scene, grid, flow, b, phi) = bed_state();
         let solid = phi.mapv(|p| 1.0 - p);
