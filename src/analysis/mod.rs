@@ -110,13 +110,7 @@ pub fn solid_bodies(grid: &MacGrid, phi: &Array2<f64>) -> usize {
             let mut stack = vec![(i0, j0)];
             seen[[i0, j0]] = true;
             while let Some((i, j)) = stack.pop() {
-                let around = [
-                    Some((grid.east(i), j)),
-                    Some((grid.west(i), j)),
-                    grid.north(j).map(|n| (i, n)),
-                    grid.south(j).map(|s| (i, s)),
-                ];
-                for (a, b) in around.into_iter().flatten() {
+                for (a, b) in grid.sides(i, j) {
                     if solid[[a, b]] && !seen[[a, b]] {
                         seen[[a, b]] = true;
                         stack.push((a, b));

@@ -89,6 +89,19 @@ impl MacGrid {
         }
     }
 
+    /// The index pairs that share a side with (i, j): east, west, north, south, without those past
+    /// a wall.
+    pub fn sides(&self, i: usize, j: usize) -> impl Iterator<Item = (usize, usize)> {
+        [
+            Some((self.east(i), j)),
+            Some((self.west(i), j)),
+            self.north(j).map(|n| (i, n)),
+            self.south(j).map(|s| (i, s)),
+        ]
+        .into_iter()
+        .flatten()
+    }
+
     /// Whether the y-face v[i, j] is a wall (its value is fixed at zero).
     #[inline]
     pub fn v_on_wall(&self, j: usize) -> bool {
@@ -160,6 +173,11 @@ mod tests {
         assert_eq!((g.north(2), g.south(0)), (None, None));
         let p = MacGrid::new(4, 3, 1.0, 1.0, YBoundary::Periodic);
         assert_eq!((p.north(2), p.south(0)), (Some(0), Some(2)));
+        assert_eq!(g.sides(0, 0).collect::<Vec<_>>(), [(1, 0), (3, 0), (0, 1)]);
+        assert_eq!(
+            p.sides(3, 2).collect::<Vec<_>>(),
+            [(0, 2), (2, 2), (3, 0), (3, 1)]
+        );
         // i runs fastest in memory, as in the unknown numbering.
         let f = g.zeros();
         assert_eq!(f.strides(), &[1, 4]);

@@ -91,25 +91,14 @@ impl<'a> RigidBodies<'a> {
     pub fn with_near_faces_fixed(mut self, theta_fixed: f64) -> Self {
         let g = self.grid;
         for c in [Component::U, Component::V] {
-            let fixed = match c {
-                Component::U => &self.fixed_u,
-                Component::V => &self.fixed_v,
-            };
+            let fixed = self.fixed(c);
             let mut near = Vec::new();
             for j in 0..g.ny {
                 for i in 0..g.nx {
                     if fixed[[i, j]] {
                         continue;
                     }
-                    let neighbours = [
-                        Some((g.west(i), j)),
-                        Some((g.east(i), j)),
-                        g.south(j).map(|js| (i, js)),
-                        g.north(j).map(|jn| (i, jn)),
-                    ];
-                    if neighbours
-                        .into_iter()
-                        .flatten()
+                    if g.sides(i, j)
                         .any(|n| fixed[n] && self.theta(c, (i, j), n) < theta_fixed)
                     {
                         near.push((i, j));
@@ -168,6 +157,13 @@ impl<'a> RigidBodies<'a> {
                     }
                 }
             }
+        }
+    }
+
+    fn fixed(&self, c: Component) -> &Array2<bool> {
+        match c {
+            Component::U => &self.fixed_u,
+            Component::V => &self.fixed_v,
         }
     }
 
@@ -333,26 +329,17 @@ mod tests {
         // Every face the sharp bodies hold stays held, and a free face is added exactly when the
         // surface crosses the line to one of its held neighbours closer than 0.1 cells.
         for c in [Component::U, Component::V] {
-            let (a, b) = match c {
-                Component::U => (&sharp.fixed_u, &held.fixed_u),
-                Component::V => (&sharp.fixed_v, &held.fixed_v),
-            };
+            let (a, b) = (sharp.fixed(c), held.fixed(c));
             for ((i, j), &was) in a.indexed_iter() {
                 if was {
                     assert!(b[[i, j]]);
                     continue;
                 }
-                let closest = [
-                    Some((g.west(i), j)),
-                    Some((g.east(i), j)),
-                    g.south(j).map(|js| (i, js)),
-                    g.north(j).map(|jn| (i, jn)),
-                ]
-                .into_iter()
-                .flatten()
-                .filter(|&n| a[n])
-                .map(|n| sharp.theta(c, (i, j), n))
-                .fold(f64::INFINITY, f64::min);
+                let closest = g
+                    .sides(i, j)
+                    .filter(|&n| a[n])
+                    .map(|n| sharp.theta(c, (i, j), n))
+                    .fold(f64::INFINITY, f64::min);
                 assert_eq!(b[[i, j]], closest < 0.1, "{c:?} face ({i}, {j}): {closest}");
             }
         }
