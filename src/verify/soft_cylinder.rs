@@ -8,7 +8,11 @@
 //!   at least 1, the formal order of the volume-fraction interface.
 //! - dt: 0.1, 0.05, 0.025 mu/G at 34 cells per D; the elastic-viscosity splitting and the explicit
 //!   transport are first order, so the observed order must be at least 0.9 (10% below 1 for the
-//!   pre-asymptotic range of three steps).
+//!   pre-asymptotic range of three steps). It is taken on the whole history q(t), t in (0, t_end],
+//!   from the discrete L2 norms of the differences between the runs at the coarse run's step ends:
+//!   the error of q at one time passes through zero (at t = 5-6 mu/G here) and is then of the size
+//!   of the jitter of cells crossing the interface's thresholds, so the order at t_end alone
+//!   (reported) says little there.
 //! - The flux rises with beta: k at beta = 2 over k at beta = 1, and 1 over 0.5, both above 1.
 //! - Full level only: the two band treatments (extrapolated B and the reference map) discretise
 //!   the same model, so at 68 cells per D their fluxes must agree to within the sum of their own
@@ -66,6 +70,37 @@ fn order(q: [f64; 3]) -> f64 {
     ((q[0] - q[1]).abs() / (q[1] - q[2]).abs()).log2()
 }
 
+/// The flux after each step of a run, with the time it was reached, and the wall time.
+fn flux_history(
+    session: &Session,
+    setup: &SolverSetup,
+    scene: &Scene,
+) -> Result<(Vec<(f64, f64)>, f64)> {
+    let t = Instant::now();
+    let sol = stepper::run(scene, session, setup, &mut (), None)?;
+    let q = sol.history.iter().map(|r| (r.t, r.darcy_flux)).collect();
+    Ok((q, t.elapsed().as_secs_f64()))
+}
+
+/// Observed order of three flux histories at time steps in the ratio 2: log2 of the ratio of the
+/// discrete L2 norms of q(dt) - q(dt / 2) and q(dt / 2) - q(dt / 4), over the end times of the
+/// coarsest run's steps, which the finer runs reach as well (None if they do not, as after a
+/// retried step).
+pub fn history_order(runs: &[Vec<(f64, f64)>; 3]) -> Option<f64> {
+    let at = |run: &[(f64, f64)], t: f64| {
+        run.iter()
+            .find(|(s, _)| (s - t).abs() <= 1e-9 * t.abs().max(1.0))
+            .map(|&(_, q)| q)
+    };
+    let (mut coarse, mut fine) = (0.0, 0.0);
+    for &(t, q0) in &runs[0] {
+        let (q1, q2) = (at(&runs[1], t)?, at(&runs[2], t)?);
+        coarse += (q0 - q1).powi(2);
+        fine += (q1 - q2).powi(2);
+    }
+    Some(0.5 * (coarse / fine).log2())
+}
+
 pub fn run(session: &Session, level: Level) -> Result<Vec<Check>> {
     let t_end = match level {
         Level::Fast => 4.0,
@@ -96,23 +131,35 @@ pub fn run(session: &Session, level: Level) -> Result<Vec<Check>> {
     ));
 
     // dt at 34 cells per D.
-    let (qt, wall) = fluxes(
-        session,
-        &setup,
-        [0.1, 0.05, 0.025].map(|dt| scene(68, dt, t_end, 1.0, band)),
-    )?;
+    let (mut runs, mut wall) = (<[Vec<(f64, f64)>; 3]>::default(), 0.0);
+    for (run, dt) in runs.iter_mut().zip([0.1, 0.05, 0.025]) {
+        let (q, w) = flux_history(session, &setup, &scene(68, dt, t_end, 1.0, band)?)?;
+        *run = q;
+        wall += w;
+    }
+    let last = |k: usize| runs[k].last().map_or(f64::NAN, |&(_, q)| q);
+    let qt = [last(0), last(1), last(2)];
     checks.push(Check::at_least(
         CASE,
-        format!(
-            "dt order of q(t = {t_end}), dt = 0.1/0.05/0.025 mu/G (q = {:.6e}, {:.6e}, {:.6e})",
-            qt[0], qt[1], qt[2]
-        ),
-        order(qt),
+        format!("dt order of q(t), 0 < t <= {t_end}, dt = 0.1/0.05/0.025 mu/G"),
+        history_order(&runs).unwrap_or(f64::NAN),
         0.9,
         "first-order splitting of the elastic viscosity and explicit transport",
         "order 1 expected; 10% below 1 allowed for three steps not yet in the asymptotic range",
         "68^2".into(),
         wall,
+    ));
+    checks.push(Check::report(
+        CASE,
+        format!(
+            "dt order of q(t = {t_end}) alone (q = {:.6e}, {:.6e}, {:.6e})",
+            qt[0], qt[1], qt[2]
+        ),
+        order(qt),
+        1.0,
+        "at one time the error may pass through zero; the history's order is the check",
+        "68^2".into(),
+        0.0,
     ));
 
     // The flux rises with beta (at G = 1, Delta P = beta), 34 cells per D.
@@ -164,4 +211,36 @@ pub fn run(session: &Session, level: Level) -> Result<Vec<Check>> {
         ));
     }
     Ok(checks)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// q(t; dt) = e^-t + c(t) dt^p at the end of each step up to t = 4.
+    fn run(dt: f64, p: i32) -> Vec<(f64, f64)> {
+        let steps = (4.0 / dt).round() as usize;
+        (1..=steps)
+            .map(|k| {
+                let t = k as f64 * dt;
+                (t, (-t).exp() + (t - 2.0) * dt.powi(p))
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_history_order_is_the_order_of_the_step_even_where_the_error_passes_through_zero() {
+        for p in [1, 2] {
+            let runs = [run(0.1, p), run(0.05, p), run(0.025, p)];
+            let order = history_order(&runs).expect("the runs share the coarse step ends");
+            assert!((order - p as f64).abs() < 1e-9, "p {p}: {order}");
+        }
+    }
+
+    #[test]
+    fn histories_that_miss_the_coarse_step_ends_have_no_order() {
+        let mut fine = run(0.025, 1);
+        fine.retain(|&(t, _)| (t - 2.0).abs() > 1e-6);
+        assert_eq!(history_order(&[run(0.1, 1), run(0.05, 1), fine]), None);
+    }
 }
