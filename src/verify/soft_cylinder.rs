@@ -22,7 +22,7 @@ use super::{Check, Level};
 use crate::error::Result;
 use crate::petsc::{Session, SolverSetup};
 use crate::scene::Scene;
-use crate::stepper;
+use crate::stepper::{self, SoftSolution};
 use std::time::Instant;
 
 const CASE: &str = "soft-cylinder";
@@ -43,26 +43,40 @@ fn scene(cells: usize, dt: f64, t_end: f64, pressure_drop: f64, band: &str) -> R
     super::parse_scene(SCENE, &sets)
 }
 
-/// Darcy flux at the end time, and the wall time.
-fn flux(session: &Session, setup: &SolverSetup, scene: &Scene) -> Result<(f64, f64)> {
+/// A run of `scene`, and its wall time.
+fn timed(session: &Session, setup: &SolverSetup, scene: &Scene) -> Result<(SoftSolution, f64)> {
     let t = Instant::now();
     let sol = stepper::run(scene, session, setup, &mut (), None)?;
-    Ok((sol.measures.darcy_flux, t.elapsed().as_secs_f64()))
+    Ok((sol, t.elapsed().as_secs_f64()))
 }
 
-/// The fluxes of three runs, and their total wall time.
-fn fluxes(
+/// Darcy flux at the end time, and the wall time.
+fn flux(session: &Session, setup: &SolverSetup, scene: &Scene) -> Result<(f64, f64)> {
+    let (sol, wall) = timed(session, setup, scene)?;
+    Ok((sol.measures.darcy_flux, wall))
+}
+
+/// What `take` reads from each of three runs, and their total wall time.
+fn three_runs<T>(
     session: &Session,
     setup: &SolverSetup,
     scenes: [Result<Scene>; 3],
-) -> Result<([f64; 3], f64)> {
-    let (mut q, mut wall) = ([0.0; 3], 0.0);
-    for (k, scene) in scenes.into_iter().enumerate() {
-        let (qk, w) = flux(session, setup, &scene?)?;
-        q[k] = qk;
+    take: impl Fn(&SoftSolution) -> T,
+) -> Result<([T; 3], f64)> {
+    let mut wall = 0.0;
+    let [a, b, c] = scenes;
+    let mut one = |scene: Result<Scene>| -> Result<T> {
+        let (sol, w) = timed(session, setup, &scene?)?;
         wall += w;
-    }
-    Ok((q, wall))
+        Ok(take(&sol))
+    };
+    let taken = [one(a)?, one(b)?, one(c)?];
+    Ok((taken, wall))
+}
+
+/// The flux after each step of a run, with the time it was reached.
+fn flux_history(sol: &SoftSolution) -> Vec<(f64, f64)> {
+    sol.history.iter().map(|r| (r.t, r.darcy_flux)).collect()
 }
 
 /// Observed order from three values at refinement ratio 2.
@@ -70,23 +84,11 @@ fn order(q: [f64; 3]) -> f64 {
     ((q[0] - q[1]).abs() / (q[1] - q[2]).abs()).log2()
 }
 
-/// The flux after each step of a run, with the time it was reached, and the wall time.
-fn flux_history(
-    session: &Session,
-    setup: &SolverSetup,
-    scene: &Scene,
-) -> Result<(Vec<(f64, f64)>, f64)> {
-    let t = Instant::now();
-    let sol = stepper::run(scene, session, setup, &mut (), None)?;
-    let q = sol.history.iter().map(|r| (r.t, r.darcy_flux)).collect();
-    Ok((q, t.elapsed().as_secs_f64()))
-}
-
 /// Observed order of three flux histories at time steps in the ratio 2: log2 of the ratio of the
 /// discrete L2 norms of q(dt) - q(dt / 2) and q(dt / 2) - q(dt / 4), over the end times of the
-/// coarsest run's steps, which the finer runs reach as well (None if they do not, as after a
-/// retried step).
-pub fn history_order(runs: &[Vec<(f64, f64)>; 3]) -> Option<f64> {
+/// coarsest run's steps, which the finer runs reach as well (None if they do not, as a
+/// retried step may make them).
+fn history_order(runs: &[Vec<(f64, f64)>; 3]) -> Option<f64> {
     let at = |run: &[(f64, f64)], t: f64| {
         run.iter()
             .find(|(s, _)| (s - t).abs() <= 1e-9 * t.abs().max(1.0))
@@ -111,10 +113,11 @@ pub fn run(session: &Session, level: Level) -> Result<Vec<Check>> {
     let mut checks = Vec::new();
 
     // dx: D = 0.5, so 17, 34, 68 cells per D are 34, 68, 136 cells across the unit cell.
-    let (qx, wall) = fluxes(
+    let (qx, wall) = three_runs(
         session,
         &setup,
         [34, 68, 136].map(|cells| scene(cells, 0.05, t_end, 1.0, band)),
+        |sol| sol.measures.darcy_flux,
     )?;
     checks.push(Check::at_least(
         CASE,
@@ -131,14 +134,14 @@ pub fn run(session: &Session, level: Level) -> Result<Vec<Check>> {
     ));
 
     // dt at 34 cells per D.
-    let (mut runs, mut wall) = (<[Vec<(f64, f64)>; 3]>::default(), 0.0);
-    for (run, dt) in runs.iter_mut().zip([0.1, 0.05, 0.025]) {
-        let (q, w) = flux_history(session, &setup, &scene(68, dt, t_end, 1.0, band)?)?;
-        *run = q;
-        wall += w;
-    }
-    let last = |k: usize| runs[k].last().map_or(f64::NAN, |&(_, q)| q);
-    let qt = [last(0), last(1), last(2)];
+    let ([r0, r1, r2], wall) = three_runs(
+        session,
+        &setup,
+        [0.1, 0.05, 0.025].map(|dt| scene(68, dt, t_end, 1.0, band)),
+        |sol| (sol.measures.darcy_flux, flux_history(sol)),
+    )?;
+    let qt = [r0.0, r1.0, r2.0];
+    let runs = [r0.1, r1.1, r2.1];
     checks.push(Check::at_least(
         CASE,
         format!("dt order of q(t), 0 < t <= {t_end}, dt = 0.1/0.05/0.025 mu/G"),
