@@ -68,7 +68,7 @@ enum Command {
     },
     /// Run a base scene over lists of G, Delta P and seeds; results.csv grows as points finish.
     Sweep {
-        /// Sweep file (TOML): scene, shear_modulus, pressure_drop, seeds, set.
+        /// Sweep file (TOML): scene, shear_modulus, pressure_drop, seeds, set, reuse_similar.
         sweep: PathBuf,
         /// Output folder: results.csv, sweep.json, points/.
         #[arg(long, default_value = "out/sweep")]
@@ -627,13 +627,24 @@ fn cmd_sweep(
         sweep.scene.display(),
         out.display()
     );
+    if !sweep.twins.is_empty() {
+        eprintln!(
+            "{} of them pose the same problem as another at equal beta (no inertia, times in \
+             mu/G) and are taken from it (reuse_similar = false runs them)",
+            sweep.twins.len()
+        );
+    }
     let launcher: Vec<String> = launcher
         .iter()
         .flat_map(|l| l.split_whitespace().map(String::from))
         .collect();
-    let (ran, skipped, failed) = softbed::sweep::run(&sweep, &out, jobs, &launcher)?;
+    let done = softbed::sweep::run(&sweep, &out, jobs, &launcher)?;
+    let failed = done.failed;
     println!(
-        "{ran} points run, {skipped} already done, {failed} failed; results in {}",
+        "{} points run, {} already done, {failed} failed, {} taken from their twins; results in {}",
+        done.run,
+        done.skipped,
+        done.taken,
         out.join("results.csv").display()
     );
     cmd_analyze(&out)?;
@@ -669,10 +680,12 @@ fn cmd_analyze(dir: &std::path::Path) -> softbed::Result<ExitCode> {
             list.join(", ")
         );
     }
-    if c.groups.is_empty() {
-        println!("collapse: no beta is reached by two values of G");
+    if !c.groups.is_empty() {
+        println!("collapse: spread of k/K_t across G at equal beta: mean {:.2e}, max {:.2e} over {} values of beta", c.mean_spread, c.max_spread, c.groups.len());
+    } else if c.taken > 0 {
+        println!("collapse: exact without inertia: the {} points at a beta another G reaches were taken from that point's run (reuse_similar = false runs them)", c.taken);
     } else {
-        println!("collapse: spread of k/K_t across G at equal beta: mean {:.4}, max {:.4} over {} values of beta", c.mean_spread, c.max_spread, c.groups.len());
+        println!("collapse: no beta is reached by two values of G");
     }
     Ok(ExitCode::SUCCESS)
 }

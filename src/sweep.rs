@@ -2,6 +2,14 @@
 //! point as its own `softbed run` process (PETSc state never crosses points), up to `--jobs` at once.
 //! `results.csv` is rewritten atomically as each point finishes; a rerun skips the points already in
 //! it, so a killed sweep loses nothing. Failed points are recorded with their reason.
+//!
+//! Without inertia a neo-Hookean scene is one dimensionless problem for each beta = Delta P / G:
+//! scaling G and Delta P by the same factor scales velocity and pressure by it and time by its
+//! inverse (mu/G), so with every time of the scene given in mu/G and an automatic dt, two points at
+//! equal beta follow the same trajectory (the 68-cells-per-D sweep run in full: k / K_t the same
+//! to 6.4e-8 at all 8 values of beta reached twice, in the same steps and iterations). Such a
+//! point is run once (`reuse_similar`, on by default) and its twins are taken from it: q scaled by
+//! Delta P, times by mu/G, k, k / K_t and the rest as they are (`taken_from` names the run).
 
 use crate::error::{Error, Result};
 use crate::io;
@@ -24,6 +32,14 @@ pub struct SweepFile {
     /// Overrides of the base scene, as `--set` takes them.
     #[serde(default)]
     pub set: Vec<String>,
+    /// Run each dimensionless problem once: a point whose scene is another's with G and Delta P
+    /// scaled alike (module docs) is taken from it instead of being run.
+    #[serde(default = "yes")]
+    pub reuse_similar: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -52,7 +68,7 @@ impl Point {
     }
 }
 
-pub const COLUMNS: &str = "shear_modulus,pressure_drop,beta,darcy_flux,permeability,k_over_kt,porosity,steps,steady,sim_time,q_change,wall_seconds,ksp_iterations,seed,status";
+pub const COLUMNS: &str = "shear_modulus,pressure_drop,beta,darcy_flux,permeability,k_over_kt,porosity,steps,steady,sim_time,q_change,wall_seconds,ksp_iterations,seed,status,taken_from";
 
 /// The status of a point that stopped at time.max_steps before time.max_time.
 pub const CUT: &str = "stopped at time.max_steps";
@@ -80,6 +96,10 @@ pub struct ResultRow {
     /// "ok", "not steady" (stopped at time.max_time), `CUT` (stopped at time.max_steps, before
     /// time.max_time: a transient, left out of the Darcy fits), or "failed: " and the reason.
     pub status: String,
+    /// The folder (under points/) of the run this row was taken from by the similarity at equal
+    /// beta (module docs); empty for a point run itself.
+    #[serde(default)]
+    pub taken_from: Option<String>,
 }
 
 impl ResultRow {
@@ -101,6 +121,34 @@ impl ResultRow {
             ksp_iterations: None,
             seed: p.seed,
             status: String::new(),
+            taken_from: None,
+        }
+    }
+
+    /// The row of point `p` from the row of `from`, its twin at equal beta (module docs): q
+    /// scales with Delta P and the time reached with mu/G; neither the wall time nor the
+    /// iterations are the point's own.
+    fn from_twin(twin: &ResultRow, from: &Point, p: &Point) -> Self {
+        let status = match twin.status.strip_prefix("failed: ") {
+            Some(why) => format!("failed: as its twin {}: {why}", from.dir_name()),
+            None => twin.status.clone(),
+        };
+        ResultRow {
+            darcy_flux: twin
+                .darcy_flux
+                .map(|q| q * p.pressure_drop / from.pressure_drop),
+            permeability: twin.permeability,
+            k_over_kt: twin.k_over_kt,
+            porosity: twin.porosity,
+            steps: twin.steps,
+            steady: twin.steady,
+            sim_time: twin
+                .sim_time
+                .map(|t| t * from.shear_modulus / p.shear_modulus),
+            q_change: twin.q_change,
+            status,
+            taken_from: Some(from.dir_name()),
+            ..ResultRow::unmeasured(p)
         }
     }
 
@@ -131,6 +179,7 @@ pub fn read_results(path: &Path) -> Result<Vec<ResultRow>> {
 }
 
 /// A validated sweep, ready to run.
+#[derive(Clone)]
 pub struct Sweep {
     pub file: PathBuf,
     pub scene: PathBuf,
@@ -138,6 +187,45 @@ pub struct Sweep {
     /// D of K_t = C D^2 Phi^3: the lattice spacing, or the first cylinder's diameter.
     pub diameter: f64,
     pub length: f64,
+    /// The points taken from a twin at equal beta (module docs), by key, with the twin run.
+    pub twins: BTreeMap<String, Point>,
+}
+
+/// The scene as the dimensionless problem it poses (G = 1, Delta P = beta), when it is one: no
+/// inertia, a neo-Hookean solid, an automatic dt and every time given in mu/G. None otherwise (a
+/// time in absolute units, or a fixed dt, is a different problem at each G).
+fn dimensionless(scene: &crate::scene::Scene) -> Option<crate::scene::Scene> {
+    use crate::scene::{MaxTime, SolidModel, TimeStep};
+    let t = &scene.time;
+    let relative = |m: &MaxTime| matches!(m, MaxTime::Relaxations(_));
+    let similar = !scene.fluid.inertia
+        && scene.solid.model == SolidModel::NeoHookean
+        && t.dt == TimeStep::Auto
+        && relative(&t.max_time)
+        && relative(&t.dt_max)
+        && t.dt_max_settled.as_ref().is_none_or(relative);
+    similar.then(|| {
+        let mut s = scene.clone();
+        s.drive.pressure_drop /= s.solid.shear_modulus;
+        s.solid.shear_modulus = 1.0;
+        s
+    })
+}
+
+/// For each point whose dimensionless problem an earlier point of `order` poses too, that first
+/// point (by the later point's key).
+fn twins(order: &[(Point, Option<crate::scene::Scene>)]) -> BTreeMap<String, Point> {
+    let mut out = BTreeMap::new();
+    for (n, (p, problem)) in order.iter().enumerate() {
+        let Some(problem) = problem else { continue };
+        if let Some((first, _)) = order[..n]
+            .iter()
+            .find(|(_, other)| other.as_ref() == Some(problem))
+        {
+            out.insert(p.key(), *first);
+        }
+    }
+    out
 }
 
 pub fn load(path: &Path) -> Result<Sweep> {
@@ -176,8 +264,10 @@ pub fn load(path: &Path) -> Result<Sweep> {
     };
     // Every point's scene must be valid before any compute starts.
     let mut first = None;
+    let mut problems = Vec::new();
     for p in points(&spec) {
         let loaded = crate::scene::load(Some(&scene), &point_overrides(&spec, &p))?;
+        problems.push((p, dimensionless(&loaded.scene)));
         first.get_or_insert(loaded);
     }
     let loaded = first.expect("at least one point");
@@ -193,6 +283,11 @@ pub fn load(path: &Path) -> Result<Sweep> {
         scene,
         length: loaded.scene.domain.length,
         diameter,
+        twins: if spec.reuse_similar {
+            twins(&problems)
+        } else {
+            BTreeMap::new()
+        },
         spec,
     })
 }
@@ -378,6 +473,7 @@ fn measured(row: ResultRow, summary: &serde_json::Value, diameter: f64) -> Resul
             "not steady"
         }
         .into(),
+        taken_from: None,
         ..row
     }
 }
@@ -387,14 +483,44 @@ fn write_results(path: &Path, order: &[Point], rows: &BTreeMap<String, ResultRow
     io::write_atomic(path, &io::csv_bytes(rows, Some(COLUMNS), path)?)
 }
 
-/// Runs the points not yet in `out/results.csv` or recorded there as failed, `jobs` at a time, each through `launcher` (e.g.
-/// `mpiexec -n 2`; empty: one process per point). Returns (run, skipped, failed).
-pub fn run(
-    sweep: &Sweep,
-    out: &Path,
-    jobs: usize,
-    launcher: &[String],
-) -> Result<(usize, usize, usize)> {
+/// What a sweep did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Outcome {
+    /// Points run now.
+    pub run: usize,
+    /// Points found done in `results.csv`.
+    pub skipped: usize,
+    /// Points of those run that failed.
+    pub failed: usize,
+    /// Points taken from a twin at equal beta instead of being run (module docs).
+    pub taken: usize,
+}
+
+/// Rows for the points taken from a twin (`sweep.twins`) whose twin has a row: all of them, but
+/// for a point that holds a row of its own run (from a sweep that ran it) that did not fail.
+fn fill_twins(sweep: &Sweep, rows: &mut BTreeMap<String, ResultRow>) {
+    for (key, from) in &sweep.twins {
+        let own = rows
+            .get(key)
+            .is_some_and(|r| r.taken_from.is_none() && !r.failed());
+        if own {
+            continue;
+        }
+        if let Some(twin) = rows.get(&from.key()) {
+            let p = points(&sweep.spec)
+                .into_iter()
+                .find(|p| &p.key() == key)
+                .expect("a twin is one of the sweep's points");
+            let row = ResultRow::from_twin(twin, from, &p);
+            rows.insert(key.clone(), row);
+        }
+    }
+}
+
+/// Runs the points not yet in `out/results.csv` or recorded there as failed, `jobs` at a time,
+/// each through `launcher` (e.g. `mpiexec -n 2`; empty: one process per point), and fills in the
+/// points taken from a twin as their twins finish.
+pub fn run(sweep: &Sweep, out: &Path, jobs: usize, launcher: &[String]) -> Result<Outcome> {
     std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
     let exe = std::env::current_exe().map_err(|e| Error::io("softbed executable", e))?;
     let results = out.join("results.csv");
@@ -412,13 +538,19 @@ pub fn run(
             }
         }
     }
-    // A failed point (or one whose run was interrupted) is run again.
+    fill_twins(sweep, &mut rows);
+    // A failed point (or one whose run was interrupted) is run again; a twin's follows its twin.
     let todo: VecDeque<Point> = order
         .iter()
         .copied()
-        .filter(|p| rows.get(&p.key()).is_none_or(ResultRow::failed))
+        .filter(|p| {
+            let row = rows.get(&p.key());
+            let own = row.is_some_and(|r| r.taken_from.is_none() && !r.failed());
+            !own && !sweep.twins.contains_key(&p.key()) && row.is_none_or(ResultRow::failed)
+        })
         .collect();
-    let skipped = order.len() - todo.len();
+    let taken = sweep.twins.len();
+    let skipped = order.len() - todo.len() - taken;
     io::write_json(
         &out.join("sweep.json"),
         &serde_json::json!({"sweep": sweep.file, "scene": sweep.scene, "length": sweep.length, "diameter": sweep.diameter, "c": C_AS_PUBLISHED}),
@@ -436,21 +568,15 @@ pub fn run(
     let (tx, rx) = mpsc::channel::<(Point, ResultRow)>();
     let mut workers = Vec::new();
     for _ in 0..jobs.max(1).min(total.max(1)) {
-        let (queue, tx, exe, out, launcher, bar) = (
+        let (queue, tx, exe, out, launcher, bar, sweep) = (
             Arc::clone(&queue),
             tx.clone(),
             exe.clone(),
             out.to_path_buf(),
             launcher.to_vec(),
             bar.clone(),
+            sweep.clone(),
         );
-        let sweep = Sweep {
-            file: sweep.file.clone(),
-            scene: sweep.scene.clone(),
-            spec: sweep.spec.clone(),
-            diameter: sweep.diameter,
-            length: sweep.length,
-        };
         workers.push(std::thread::spawn(move || loop {
             let next = queue.lock().map(|mut q| q.pop_front()).unwrap_or(None);
             let Some(p) = next else { break };
@@ -486,13 +612,19 @@ pub fn run(
             );
         }
         rows.insert(p.key(), row);
+        fill_twins(sweep, &mut rows);
         write_results(&results, &order, &rows)?;
     }
     for w in workers {
         let _ = w.join();
     }
     bar.finish_and_clear();
-    Ok((total, skipped, failures))
+    Ok(Outcome {
+        run: total,
+        skipped,
+        failed: failures,
+        taken,
+    })
 }
 
 /// A finished point in words, with the sweep's progress after `done` of `total` points in
@@ -516,6 +648,81 @@ fn progress_line(p: &Point, row: &ResultRow, done: usize, total: usize, elapsed:
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The twins of the 2 x 2 sweep of configs/bed_8x9.toml over G and Delta P in {1, 2} with the
+    /// extra overrides `set`.
+    fn twins_with(set: &[&str]) -> BTreeMap<String, Point> {
+        let spec = SweepFile {
+            scene: "bed_8x9.toml".into(),
+            shear_modulus: vec![1.0, 2.0],
+            pressure_drop: vec![1.0, 2.0],
+            seeds: vec![],
+            set: set.iter().map(|s| s.to_string()).collect(),
+            reuse_similar: true,
+        };
+        let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/bed_8x9.toml");
+        let problems: Vec<_> = points(&spec)
+            .into_iter()
+            .map(|p| {
+                let loaded = crate::scene::load(Some(&scene), &point_overrides(&spec, &p)).unwrap();
+                (p, dimensionless(&loaded.scene))
+            })
+            .collect();
+        twins(&problems)
+    }
+
+    #[test]
+    fn points_at_equal_beta_are_one_problem_only_without_inertia_and_with_times_in_mu_over_g() {
+        let at = |g: f64, dp: f64| Point {
+            shear_modulus: g,
+            pressure_drop: dp,
+            seed: None,
+        };
+        let relative = twins_with(&["time.max_time=40 mu/G"]);
+        assert_eq!(relative.len(), 1, "{relative:?}");
+        assert_eq!(relative.get(&at(2.0, 2.0).key()), Some(&at(1.0, 1.0)));
+        // A stop in absolute time, a fixed dt, inertia, another solid model: G matters apart.
+        for other in [
+            &["time.max_time=40"][..],
+            &["time.max_time=40 mu/G", "time.dt=0.5"],
+            &["time.max_time=40 mu/G", "fluid.inertia=true"],
+            &["time.max_time=40 mu/G", "time.dt_max=0.5"],
+            &["time.max_time=40 mu/G", "solid.model=\"mooney-rivlin\""],
+        ] {
+            assert!(twins_with(other).is_empty(), "{other:?}");
+        }
+        // The twin's row: q scales with Delta P, the time reached with mu/G.
+        let twin = ResultRow {
+            darcy_flux: Some(1e-5),
+            permeability: Some(3e-5),
+            k_over_kt: Some(0.06),
+            steps: Some(44),
+            sim_time: Some(40.0),
+            q_change: Some(1e-3),
+            wall_seconds: Some(30.0),
+            ksp_iterations: Some(500),
+            status: "not steady".into(),
+            ..ResultRow::unmeasured(&at(1.0, 1.0))
+        };
+        let row = ResultRow::from_twin(&twin, &at(1.0, 1.0), &at(2.0, 2.0));
+        assert_eq!(
+            (row.darcy_flux, row.permeability, row.k_over_kt),
+            (Some(2e-5), Some(3e-5), Some(0.06))
+        );
+        assert_eq!(
+            (row.sim_time, row.steps, row.beta),
+            (Some(20.0), Some(44), 1.0)
+        );
+        assert_eq!((row.wall_seconds, row.ksp_iterations), (None, None));
+        assert_eq!(row.taken_from.as_deref(), Some("G1_dP1_seed-"));
+        let failed = ResultRow {
+            status: "failed: B degenerate".into(),
+            ..twin
+        };
+        let row = ResultRow::from_twin(&failed, &at(1.0, 1.0), &at(2.0, 2.0));
+        assert!(row.failed(), "{}", row.status);
+        assert_eq!(row.status, "failed: as its twin G1_dP1_seed-: B degenerate");
+    }
 
     #[test]
     fn a_finished_point_is_reported_with_the_time_left() {
@@ -561,7 +768,7 @@ mod tests {
         assert_eq!(lines.next(), Some(COLUMNS));
         assert_eq!(
             lines.next(),
-            Some("0.5,50.0,100.0,,,,,,,,,,,2,failed: the reason")
+            Some("0.5,50.0,100.0,,,,,,,,,,,2,failed: the reason,")
         );
         let back: ResultRow = csv::Reader::from_reader(text.as_bytes())
             .deserialize()

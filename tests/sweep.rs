@@ -162,6 +162,77 @@ fn a_point_stopped_partway_continues_from_its_checkpoint() {
 }
 
 #[test]
+fn a_soft_point_at_the_beta_of_another_is_taken_from_it() {
+    // The soft 8 x 9 bed at 10 cells per D over G, Delta P in {1, 2} to G t / mu = 3: (G 2, dP 2)
+    // poses (G 1, dP 1)'s problem at twice the speed. Run in full, the two agree; by default the
+    // second is taken from the first.
+    let d = scratch("sweep-similar");
+    let sweep = |reuse: bool| {
+        format!(
+            "scene = \"{}/configs/bed_8x9.toml\"\nshear_modulus = [1.0, 2.0]\npressure_drop = [1.0, 2.0]\n\
+             reuse_similar = {reuse}\n\
+             set = [\"lattice.cells_per_diameter=10\", \"output.vtk=false\", \"time.max_time=3 mu/G\", \
+             \"solver.options=\"]\n",
+            repo().display()
+        )
+    };
+    fs::write(d.join("all.toml"), sweep(false)).unwrap();
+    fs::write(d.join("once.toml"), sweep(true)).unwrap();
+    let rows = |dir: &str| {
+        let rows = softbed::sweep::read_results(&d.join(dir).join("results.csv")).unwrap();
+        assert_eq!(rows.len(), 4);
+        rows
+    };
+    let at = |rows: &[softbed::sweep::ResultRow], g: f64, dp: f64| {
+        rows.iter()
+            .find(|r| r.shear_modulus == g && r.pressure_drop == dp)
+            .unwrap()
+            .clone()
+    };
+    let o = softbed(&["sweep", "all.toml", "--out", "all", "--jobs", "2"], &d);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let all = rows("all");
+    let (one, two) = (at(&all, 1.0, 1.0), at(&all, 2.0, 2.0));
+    // The same steps; each solve stops at relative residual 1e-9 (1e-8 on q, as in the resume
+    // test), and the steps add up at most.
+    assert_eq!(one.steps, two.steps);
+    let steps = one.steps.unwrap() as f64;
+    let (k1, k2) = (one.permeability.unwrap(), two.permeability.unwrap());
+    assert!((k1 - k2).abs() <= steps * 1e-8 * k1, "{k1} vs {k2}");
+    assert!(all.iter().all(|r| r.taken_from.is_none()));
+    let figure: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(d.join("all/figure2.json")).unwrap()).unwrap();
+    assert_eq!(figure["collapse"]["groups"].as_array().unwrap().len(), 1);
+
+    let o = softbed(&["sweep", "once.toml", "--out", "once", "--jobs", "2"], &d);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(
+        out.starts_with("3 points run, 0 already done, 0 failed, 1 taken from their twins"),
+        "{out}"
+    );
+    assert!(out.contains("collapse: exact without inertia"), "{out}");
+    let once = rows("once");
+    let (first, taken) = (at(&once, 1.0, 1.0), at(&once, 2.0, 2.0));
+    assert_eq!(taken.taken_from.as_deref(), Some("G1_dP1_seed-"));
+    assert_eq!(taken.darcy_flux, first.darcy_flux.map(|q| 2.0 * q));
+    assert_eq!(
+        (taken.permeability, taken.steps),
+        (first.permeability, first.steps)
+    );
+    assert_eq!(taken.sim_time, first.sim_time.map(|t| t / 2.0));
+    assert!(!d.join("once/points/G2_dP2_seed-").exists(), "not run");
+    // A rerun runs nothing and takes the twin again.
+    let o = softbed(&["sweep", "once.toml", "--out", "once"], &d);
+    let out = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(
+        out.starts_with("0 points run, 3 already done, 0 failed, 1 taken"),
+        "{out}"
+    );
+    assert_eq!(rows("once").len(), 4);
+}
+
+#[test]
 fn every_shipped_scene_and_sweep_loads() {
     // Each sweep file validates every point's scene; every other configs/*.toml is a scene.
     let mut sweeps = 0;

@@ -15,6 +15,9 @@ pub struct Collapse {
     pub groups: Vec<(f64, usize, f64)>,
     pub mean_spread: f64,
     pub max_spread: f64,
+    /// Points taken from a twin at equal beta (src/sweep.rs), left out of the groups: their k /
+    /// K_t is their twin's by construction.
+    pub taken: usize,
 }
 
 /// Darcy's law at one G: the least-squares slope n of ln q against ln Delta P (n = 1: Darcy; n > 1:
@@ -83,6 +86,8 @@ struct Pt {
     k_over_kt: f64,
     /// Stopped at time.max_steps before time.max_time.
     cut: bool,
+    /// Taken from a twin at equal beta, not run.
+    taken: bool,
 }
 
 fn read(dir: &Path) -> Result<(Vec<Pt>, f64)> {
@@ -103,6 +108,7 @@ fn read(dir: &Path) -> Result<(Vec<Pt>, f64)> {
             q: r.darcy_flux.unwrap_or(f64::NAN),
             k_over_kt: r.k_over_kt.unwrap_or(f64::NAN),
             cut: r.cut(),
+            taken: r.taken_from.is_some(),
         })
         .collect();
     if pts.is_empty() {
@@ -153,6 +159,7 @@ pub fn collapse(points: &[(f64, f64, f64)]) -> Collapse {
         groups: out,
         mean_spread,
         max_spread,
+        taken: 0,
     }
 }
 
@@ -269,11 +276,15 @@ pub fn analyze(dir: &Path) -> Result<Figure2> {
         },
         &series,
     )?;
-    let c = collapse(
-        &pts.iter()
-            .map(|p| (p.g, p.beta, p.k_over_kt))
-            .collect::<Vec<_>>(),
-    );
+    let c = Collapse {
+        taken: pts.iter().filter(|p| p.taken).count(),
+        ..collapse(
+            &pts.iter()
+                .filter(|p| !p.taken)
+                .map(|p| (p.g, p.beta, p.k_over_kt))
+                .collect::<Vec<_>>(),
+        )
+    };
     let darcy = darcy_fits(
         &pts.iter()
             .filter(|p| !p.cut)
@@ -330,13 +341,17 @@ mod tests {
         .into_iter()
         .chain([(8.0, 80.0, crate::sweep::CUT)])
         {
-            csv += &format!("1,{dp},{dp},{q},{q},{q},0.4,10,false,40,0.001,1,5,1,{status}\n");
+            csv += &format!("1,{dp},{dp},{q},{q},{q},0.4,10,false,40,0.001,1,5,1,{status},\n");
         }
+        // A point taken from its twin at equal beta (G 1, dP 1): left out of the collapse, which
+        // then has no group.
+        csv += "2,2,1,2,1,1,0.4,10,false,20,0.001,,,1,not steady,G1_dP1_seed1\n";
         std::fs::write(dir.join("results.csv"), csv).unwrap();
         let f = analyze(&dir).unwrap();
         let _ = std::fs::remove_dir_all(&dir);
         assert_eq!(f.cut, vec![(1.0, 8.0)]);
         assert_eq!(f.darcy.len(), 1);
+        assert!(f.collapse.groups.is_empty() && f.collapse.taken == 1);
         assert_eq!(f.darcy[0].points, 3);
         assert!(
             (f.darcy[0].exponent - 1.0).abs() < 1e-12,
