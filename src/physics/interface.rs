@@ -114,48 +114,82 @@ fn node_range(grid: &MacGrid, solid: &Array2<f64>, i: usize, j: usize) -> (f64, 
         })
 }
 
+/// What `add_correction` needs of the band at every source level, found once per carrier.
+struct Band {
+    /// At each node, the number of `SOURCES` levels at which it is solid interior (its cells'
+    /// smallest solid fraction at least the level): it is a source at level s when `class > s`.
+    class: Array2<u8>,
+    /// The largest `class` of the node's neighbours: at level s the node borders the source when
+    /// `reach > s`.
+    reach: Array2<u8>,
+    /// `solid_weight` of the node's largest solid fraction, at the nodes that are not a source at
+    /// every level (the only ones the extension reaches); 0 elsewhere.
+    weight: Array2<f64>,
+}
+
+impl Band {
+    fn new(range: &Array2<(f64, f64)>, lift: &Lift, rows: usize) -> Self {
+        let class = range.mapv(|(lo, _)| SOURCES.iter().filter(|&&s| lo >= s).count() as u8);
+        let reach = Array2::from_shape_fn(class.dim(), |(i, j)| {
+            let (list, n) = lift.neighbours(i, j, rows);
+            list[..n]
+                .iter()
+                .map(|&(ii, jj, _)| class[[ii, jj]])
+                .max()
+                .unwrap_or(0)
+        });
+        let weight = Array2::from_shape_fn(class.dim(), |(i, j)| {
+            if (class[[i, j]] as usize) < SOURCES.len() {
+                solid_weight(range[[i, j]].1)
+            } else {
+                0.0
+            }
+        });
+        Band {
+            class,
+            reach,
+            weight,
+        }
+    }
+}
+
 /// Adds to `chi` the correction's streamfunction w (psi_solid - psi) at the own node rows, with the
-/// solid's streamfunction extended from the nodes whose cells all hold at least `source` of solid.
-/// It is zero on the source itself (psi_solid = psi there) and wherever the extension does not
-/// reach, so only the nodes it reaches are touched; zero on the walls, so that they stay
+/// solid's streamfunction extended from the nodes whose cells all hold at least `SOURCES[level]` of
+/// solid. It is zero on the source itself (psi_solid = psi there) and wherever the extension does
+/// not reach, so only the nodes it reaches are touched; zero on the walls, so that they stay
 /// impermeable.
 fn add_correction(
     grid: &MacGrid,
     psi: &Array2<f64>,
-    range: &Array2<(f64, f64)>,
+    band: &Band,
     lift: &Lift,
-    source: f64,
+    level: usize,
     chi: &mut Array2<f64>,
 ) {
     let (nx, ny) = (grid.nx, grid.ny);
     let periodic_y = grid.y_boundary == YBoundary::Periodic;
     let rows = grid.node_rows();
-    let mut known = range.mapv(|(lo, _)| lo >= source);
+    let level = level as u8;
+    let mut known = band.class.mapv(|c| c > level);
     let mut psi_solid = psi.to_owned();
     let neighbours = |i: usize, j: usize| {
         let (list, n) = lift.neighbours(i, j, rows);
         list.into_iter().take(n)
     };
     // Each pass reaches the unknown nodes next to a known one: at first those next to the source,
-    // then those next to the nodes the previous pass reached (the only ones that changed).
+    // then those next to the nodes the previous pass reached (the only ones that changed). Each
+    // pass reads all its values before it sets any, so the order of a front does not matter.
     let mut queued = Array2::from_elem((nx, rows), false);
     let mut front = Vec::new();
-    let mut enqueue = |front: &mut Vec<(usize, usize)>, known: &Array2<bool>, i, j| {
-        for (ii, jj, _) in neighbours(i, j) {
-            if !known[[ii, jj]] && !queued[[ii, jj]] {
-                queued[[ii, jj]] = true;
-                front.push((ii, jj));
-            }
-        }
-    };
     for j in 0..rows {
         for i in 0..nx {
-            if known[[i, j]] {
-                enqueue(&mut front, &known, i, j);
+            if band.class[[i, j]] <= level && band.reach[[i, j]] > level {
+                queued[[i, j]] = true;
+                front.push((i, j));
             }
         }
     }
-    for level in 1..=SOLID_LEVELS + TAPER_LEVELS {
+    for ring in 1..=SOLID_LEVELS + TAPER_LEVELS {
         // The mean of the known neighbours, all read before any is set.
         let updates: Vec<(usize, usize, f64)> = front
             .iter()
@@ -173,21 +207,26 @@ fn add_correction(
         if updates.is_empty() {
             break;
         }
-        let w = if level <= SOLID_LEVELS {
+        let w = if ring <= SOLID_LEVELS {
             1.0
         } else {
-            1.0 - (level - SOLID_LEVELS) as f64 / (TAPER_LEVELS + 1) as f64
+            1.0 - (ring - SOLID_LEVELS) as f64 / (TAPER_LEVELS + 1) as f64
         };
         for &(i, j, value) in &updates {
             psi_solid[[i, j]] = value;
             known[[i, j]] = true;
             if periodic_y || (j != 0 && j != ny) {
-                chi[[i, j]] += w * solid_weight(range[[i, j]].1) * (value - psi[[i, j]]);
+                chi[[i, j]] += w * band.weight[[i, j]] * (value - psi[[i, j]]);
             }
         }
         front.clear();
         for &(i, j, _) in &updates {
-            enqueue(&mut front, &known, i, j);
+            for (ii, jj, _) in neighbours(i, j) {
+                if !known[[ii, jj]] && !queued[[ii, jj]] {
+                    queued[[ii, jj]] = true;
+                    front.push((ii, jj));
+                }
+            }
         }
     }
 }
@@ -248,9 +287,10 @@ pub fn interface_velocity_from(
         y_gain: stream.y_gain,
     };
     let range = Array2::from_shape_fn((nx, rows), |(i, j)| node_range(grid, solid, i, j));
+    let band = Band::new(&range, &lift, rows);
     let mut chi: Array2<f64> = Array2::zeros((nx, ny + 1));
-    for &source in &SOURCES {
-        add_correction(grid, psi, &range, &lift, source, &mut chi);
+    for level in 0..SOURCES.len() {
+        add_correction(grid, psi, &band, &lift, level, &mut chi);
     }
     chi /= SOURCES.len() as f64;
     grid.repeat_first_node_row(&mut chi);
