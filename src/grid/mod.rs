@@ -127,6 +127,12 @@ impl MacGrid {
     /// Mean of a cell field at node (i, j) over the cells around it (`node_cells`, which come in
     /// pairs along x; each pair is summed first).
     pub fn node_mean(&self, a: &Array2<f64>, i: usize, j: usize) -> f64 {
+        if j > 0 && j < self.ny {
+            // Four cells, no wall or seam in y: the sum below in the same order.
+            let iw = self.west(i);
+            let sum = 0.0 + (a[[i, j]] + a[[iw, j]]) + (a[[i, j - 1]] + a[[iw, j - 1]]);
+            return sum / 4.0;
+        }
         let (mut sum, mut n) = (0.0, 0.0);
         let mut cells = self.node_cells(i, j);
         while let (Some(c), Some(d)) = (cells.next(), cells.next()) {
