@@ -187,8 +187,8 @@ pub struct Sweep {
     /// D of K_t = C D^2 Phi^3: the lattice spacing, or the first cylinder's diameter.
     pub diameter: f64,
     pub length: f64,
-    /// The points taken from a twin at equal beta (module docs), by key, with the twin run.
-    pub twins: BTreeMap<String, Point>,
+    /// The points taken from a twin at equal beta (module docs), each with the twin run.
+    pub twins: Vec<(Point, Point)>,
 }
 
 /// The scene as the dimensionless problem it poses (G = 1, Delta P = beta), when it is one: no
@@ -212,17 +212,17 @@ fn dimensionless(scene: &crate::scene::Scene) -> Option<crate::scene::Scene> {
     })
 }
 
-/// For each point whose dimensionless problem an earlier point of `order` poses too, that first
-/// point (by the later point's key).
-fn twins(order: &[(Point, Option<crate::scene::Scene>)]) -> BTreeMap<String, Point> {
-    let mut out = BTreeMap::new();
+/// Each point whose dimensionless problem an earlier point of `order` poses too, with that first
+/// point.
+fn twins(order: &[(Point, Option<crate::scene::Scene>)]) -> Vec<(Point, Point)> {
+    let mut out = Vec::new();
     for (n, (p, problem)) in order.iter().enumerate() {
         let Some(problem) = problem else { continue };
         if let Some((first, _)) = order[..n]
             .iter()
             .find(|(_, other)| other.as_ref() == Some(problem))
         {
-            out.insert(p.key(), *first);
+            out.push((*p, *first));
         }
     }
     out
@@ -286,7 +286,7 @@ pub fn load(path: &Path) -> Result<Sweep> {
         twins: if spec.reuse_similar {
             twins(&problems)
         } else {
-            BTreeMap::new()
+            Vec::new()
         },
         spec,
     })
@@ -499,20 +499,16 @@ pub struct Outcome {
 /// Rows for the points taken from a twin (`sweep.twins`) whose twin has a row: all of them, but
 /// for a point that holds a row of its own run (from a sweep that ran it) that did not fail.
 fn fill_twins(sweep: &Sweep, rows: &mut BTreeMap<String, ResultRow>) {
-    for (key, from) in &sweep.twins {
+    for (p, from) in &sweep.twins {
         let own = rows
-            .get(key)
+            .get(&p.key())
             .is_some_and(|r| r.taken_from.is_none() && !r.failed());
         if own {
             continue;
         }
         if let Some(twin) = rows.get(&from.key()) {
-            let p = points(&sweep.spec)
-                .into_iter()
-                .find(|p| &p.key() == key)
-                .expect("a twin is one of the sweep's points");
-            let row = ResultRow::from_twin(twin, from, &p);
-            rows.insert(key.clone(), row);
+            let row = ResultRow::from_twin(twin, from, p);
+            rows.insert(p.key(), row);
         }
     }
 }
@@ -546,7 +542,8 @@ pub fn run(sweep: &Sweep, out: &Path, jobs: usize, launcher: &[String]) -> Resul
         .filter(|p| {
             let row = rows.get(&p.key());
             let own = row.is_some_and(|r| r.taken_from.is_none() && !r.failed());
-            !own && !sweep.twins.contains_key(&p.key()) && row.is_none_or(ResultRow::failed)
+            let twin = sweep.twins.iter().any(|(t, _)| t == p);
+            !own && !twin && row.is_none_or(ResultRow::failed)
         })
         .collect();
     let taken = sweep.twins.len();
@@ -651,7 +648,7 @@ mod tests {
 
     /// The twins of the 2 x 2 sweep of configs/bed_8x9.toml over G and Delta P in {1, 2} with the
     /// extra overrides `set`.
-    fn twins_with(set: &[&str]) -> BTreeMap<String, Point> {
+    fn twins_with(set: &[&str]) -> Vec<(Point, Point)> {
         let spec = SweepFile {
             scene: "bed_8x9.toml".into(),
             shear_modulus: vec![1.0, 2.0],
@@ -679,8 +676,7 @@ mod tests {
             seed: None,
         };
         let relative = twins_with(&["time.max_time=40 mu/G"]);
-        assert_eq!(relative.len(), 1, "{relative:?}");
-        assert_eq!(relative.get(&at(2.0, 2.0).key()), Some(&at(1.0, 1.0)));
+        assert_eq!(relative, vec![(at(2.0, 2.0), at(1.0, 1.0))]);
         // A stop in absolute time, a fixed dt, inertia, another solid model: G matters apart.
         for other in [
             &["time.max_time=40"][..],
