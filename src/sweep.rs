@@ -156,6 +156,11 @@ impl ResultRow {
         self.status.starts_with("failed")
     }
 
+    /// The point's own run finished (not failed, not taken from a twin): nothing to redo.
+    fn done_itself(&self) -> bool {
+        self.taken_from.is_none() && !self.failed()
+    }
+
     /// Stopped by time.max_steps before time.max_time.
     pub fn cut(&self) -> bool {
         self.status == CUT
@@ -500,10 +505,7 @@ pub struct Outcome {
 /// for a point that holds a row of its own run (from a sweep that ran it) that did not fail.
 fn fill_twins(sweep: &Sweep, rows: &mut BTreeMap<String, ResultRow>) {
     for (p, from) in &sweep.twins {
-        let own = rows
-            .get(&p.key())
-            .is_some_and(|r| r.taken_from.is_none() && !r.failed());
-        if own {
+        if rows.get(&p.key()).is_some_and(ResultRow::done_itself) {
             continue;
         }
         if let Some(twin) = rows.get(&from.key()) {
@@ -535,15 +537,14 @@ pub fn run(sweep: &Sweep, out: &Path, jobs: usize, launcher: &[String]) -> Resul
         }
     }
     fill_twins(sweep, &mut rows);
-    // A failed point (or one whose run was interrupted) is run again; a twin's follows its twin.
+    // A failed point (or one whose run was interrupted) is run again, and so is one taken from a
+    // twin by an earlier sweep that this one does not take; a twin's row follows its twin.
     let todo: VecDeque<Point> = order
         .iter()
         .copied()
         .filter(|p| {
-            let row = rows.get(&p.key());
-            let own = row.is_some_and(|r| r.taken_from.is_none() && !r.failed());
             let twin = sweep.twins.iter().any(|(t, _)| t == p);
-            !own && !twin && row.is_none_or(ResultRow::failed)
+            !twin && !rows.get(&p.key()).is_some_and(ResultRow::done_itself)
         })
         .collect();
     let taken = sweep.twins.len();

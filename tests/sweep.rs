@@ -230,6 +230,16 @@ fn a_soft_point_at_the_beta_of_another_is_taken_from_it() {
         "{out}"
     );
     assert_eq!(rows("once").len(), 4);
+    // The same folder swept with every point run: the taken point is run now, and its row is its
+    // own.
+    let o = softbed(&["sweep", "all.toml", "--out", "once"], &d);
+    let out = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(
+        out.starts_with("1 points run, 3 already done, 0 failed, 0 taken"),
+        "{out}"
+    );
+    let own = at(&rows("once"), 2.0, 2.0);
+    assert!(own.taken_from.is_none() && own.wall_seconds.is_some());
 }
 
 #[test]
