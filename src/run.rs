@@ -64,6 +64,9 @@ pub struct SoftSummary {
     pub sim_time: f64,
     /// |q(t) - q(t - 2 mu/G)| / |q(t)| at the end (null before one window): how far from steady.
     pub q_change: Option<f64>,
+    /// The solid interior's largest face speed over the mean interstitial speed at the end (null
+    /// before two windows of 2 mu/G): the steady test asks for at most time.steady_tol.
+    pub solid_speed_ratio: Option<f64>,
     pub shear_modulus: f64,
     /// beta = Delta P / G.
     pub beta: f64,
@@ -649,6 +652,7 @@ fn summarise(
                 steps: r.state.step,
                 sim_time: r.state.t,
                 q_change: r.q_change,
+                solid_speed_ratio: r.solid_speed_ratio,
                 shear_modulus: r.shear_modulus,
                 beta: s.drive.pressure_drop / r.shear_modulus,
                 min_eig_b: r.min_eig_b,

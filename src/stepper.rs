@@ -143,6 +143,9 @@ pub struct SoftSolution {
     pub retries: usize,
     /// |q(t) - q(t - 2 mu/G)| / |q(t)| at the end: how far from steady (None before one window).
     pub q_change: Option<f64>,
+    /// The solid interior's largest face speed over the mean interstitial speed after the last
+    /// step (the steady test asks for at most `time.steady_tol`; None before two windows).
+    pub solid_speed_ratio: Option<f64>,
     /// Seconds of this process's time stepping.
     pub wall_seconds: f64,
     /// Seconds of time stepping before the restart this process continued from (0 for a fresh run).
@@ -740,6 +743,85 @@ fn extrapolate(now: &Flow, before: &Flow, ratio: f64) -> Flow {
 }
 
 /// The relative change of q over the last `window` of the history (None if it is shorter).
+/// The quantities of the steady test after a step: q now and at the ends of the two windows
+/// before, and the solid interior's speed against the mean interstitial speed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Steadiness {
+    q: f64,
+    /// q one window ago.
+    q1: f64,
+    /// q two windows ago.
+    q2: f64,
+    body_speed: f64,
+    interstitial: f64,
+}
+
+impl Steadiness {
+    /// From the history up to and including the last step (None before two windows): the q of
+    /// the last rows at or before one and two windows back.
+    fn of(history: &[HistoryRow], window: f64, porosity: f64) -> Option<Self> {
+        let last = history.last()?;
+        if last.t < 2.0 * window {
+            return None;
+        }
+        let at = |t: f64| {
+            history
+                .iter()
+                .rev()
+                .find(|r| r.t <= t + 1e-12)
+                .map(|r| r.darcy_flux)
+        };
+        let q = last.darcy_flux;
+        Some(Steadiness {
+            q,
+            q1: at(last.t - window)?,
+            q2: at(last.t - 2.0 * window)?,
+            body_speed: last.max_solid_speed,
+            interstitial: q.abs() / porosity.max(1e-12),
+        })
+    }
+
+    /// The relative changes of q over the last window and the one before it.
+    fn changes(&self) -> (f64, f64) {
+        let scale = self.q.abs().max(f64::MIN_POSITIVE);
+        (
+            (self.q - self.q1).abs() / scale,
+            (self.q1 - self.q2).abs() / scale,
+        )
+    }
+
+    fn solid_speed_ratio(&self) -> f64 {
+        self.body_speed / self.interstitial.max(f64::MIN_POSITIVE)
+    }
+
+    fn q_steady(&self, tol: f64) -> bool {
+        let tol = tol * self.q.abs().max(f64::MIN_POSITIVE);
+        (self.q - self.q1).abs() <= tol && (self.q1 - self.q2).abs() <= tol
+    }
+
+    fn solid_at_rest(&self, tol: f64) -> bool {
+        self.body_speed <= tol * self.interstitial.max(f64::MIN_POSITIVE)
+    }
+
+    fn steady(&self, tol: f64) -> bool {
+        self.q_steady(tol) && self.solid_at_rest(tol)
+    }
+
+    /// Each test's measure and whether it is met, in words.
+    fn describe(&self, tol: f64) -> String {
+        let met = |ok: bool| if ok { "met" } else { "not met" };
+        let (recent, older) = self.changes();
+        format!(
+            "q changed by {recent:.2e} over the last 2 mu/G and {older:.2e} over the 2 before \
+             (steady_tol {tol:e}: {}), the solid interior's fastest face moves at {:.2e} of the \
+             interstitial speed (at most {tol:e}: {})",
+            met(self.q_steady(tol)),
+            self.solid_speed_ratio(),
+            met(self.solid_at_rest(tol)),
+        )
+    }
+}
+
 fn last_window_change(history: &[HistoryRow], window: f64) -> Option<f64> {
     let (last, earlier) = history.split_last()?;
     window_change(earlier, last, window)
@@ -926,6 +1008,7 @@ pub fn run(
     let mut darcy_wanted = session
         .options()
         .flag(&format!("-{}{DARCY_OPTION}", setup.prefix))?;
+    let mut steadiness: Option<Steadiness> = None;
     let (stop, reason) = loop {
         // The options may ask for the Darcy part while a later options file replaced the
         // composite Schur preconditioner that takes it: then it is left out, once and loudly.
@@ -1103,31 +1186,29 @@ pub fn run(
         }
 
         // Steady over two consecutive windows, with the solid at rest.
-        let q = measures.darcy_flux;
-        let at = |t: f64| {
-            history
-                .iter()
-                .rev()
-                .find(|r| r.t <= t + 1e-12)
-                .map(|r| r.darcy_flux)
-        };
-        if state.t >= 2.0 * window {
-            if let (Some(q1), Some(q2)) = (at(state.t - window), at(state.t - 2.0 * window)) {
-                let tol = scene.time.steady_tol * q.abs().max(f64::MIN_POSITIVE);
-                let interstitial = q.abs() / measures.porosity.max(1e-12);
-                if (q - q1).abs() <= tol
-                    && (q1 - q2).abs() <= tol
-                    && body_speed <= scene.time.steady_tol * interstitial.max(f64::MIN_POSITIVE)
-                {
-                    break (Stop::Steady, format!("steady: q changed by less than {} over two windows of 2 mu/G = {window:.4e}", scene.time.steady_tol));
-                }
-            }
-            if q == 0.0 && body_speed == 0.0 && state.t >= 2.0 * window {
-                break (Stop::Steady, "steady: no flow and the solid at rest".into());
-            }
+        steadiness = Steadiness::of(&history, window, measures.porosity);
+        if steadiness.is_some_and(|st| st.steady(scene.time.steady_tol)) {
+            break (
+                Stop::Steady,
+                format!(
+                    "steady: q changed by less than {} over two windows of 2 mu/G = {window:.4e}",
+                    scene.time.steady_tol
+                ),
+            );
+        }
+        if measures.darcy_flux == 0.0 && body_speed == 0.0 && state.t >= 2.0 * window {
+            break (Stop::Steady, "steady: no flow and the solid at rest".into());
         }
     };
+    // A run that ran out of time says how far it is from each of the steady tests.
+    let reason = match (&steadiness, stop) {
+        (Some(st), Stop::MaxTime | Stop::MaxSteps) => {
+            format!("{reason}; {}", st.describe(scene.time.steady_tol))
+        }
+        _ => reason,
+    };
     let q_change = last_window_change(&history, window);
+    let solid_speed_ratio = steadiness.as_ref().map(Steadiness::solid_speed_ratio);
     // The solver, the operator's rows and the last flow go before the state is gathered whole.
     let preconditioner_setups = solver.as_ref().map_or(0, |s| s.setups);
     drop((solver, a_mu, previous));
@@ -1159,6 +1240,7 @@ pub fn run(
         max_det_b_error: (dmax - 1.0).abs().max((1.0 - dmin).abs()),
         retries,
         q_change,
+        solid_speed_ratio,
         wall_seconds: start.elapsed().as_secs_f64(),
         earlier_wall_seconds: earlier_wall,
         timings,
@@ -1612,6 +1694,53 @@ mod tests {
         assert_eq!(step_cap(&earlier, &row(4.0, 1.055), 2.0, 1.0, 2.0), 2.0);
         // A history shorter than the window: dt_max.
         assert_eq!(step_cap(&earlier, &row(2.5, 1.05), 2.0, 1.0, 2.0), 1.0);
+    }
+
+    #[test]
+    fn the_steady_test_reads_two_windows_and_the_solid_speed_and_says_which_fails() {
+        let row = |t: f64, q: f64, speed: f64| HistoryRow {
+            step: 0,
+            t,
+            dt: 1.0,
+            darcy_flux: q,
+            max_solid_speed: speed,
+            min_eig_b: 1.0,
+            det_b_min: 1.0,
+            det_b_max: 1.0,
+            elastic_energy: 0.0,
+            ksp_iterations: 1,
+            transport_substeps: 1,
+            wall_seconds: 0.0,
+        };
+        // Windows of 2; porosity 0.5, so the interstitial speed is 2 q = 2.
+        let mut history = vec![
+            row(1.0, 1.0003, 0.0),
+            row(2.0, 1.0001, 0.0),
+            row(3.0, 1.00005, 0.0),
+        ];
+        // t = 3 spans less than two windows.
+        assert_eq!(Steadiness::of(&history, 2.0, 0.5), None);
+        // At t = 4 no row is at or before t = 0.
+        history.push(row(4.0, 1.0, 1e-4));
+        assert_eq!(Steadiness::of(&history, 2.0, 0.5), None);
+        history.insert(0, row(0.0, 1.0004, 0.0));
+        let st = Steadiness::of(&history, 2.0, 0.5).expect("two windows");
+        // q at t = 4 and at the last rows at or before t = 2 and t = 0.
+        assert_eq!((st.q, st.q1, st.q2), (1.0, 1.0001, 1.0004));
+        let (recent, older) = st.changes();
+        assert!((recent - 1e-4).abs() < 1e-12 && (older - 3e-4).abs() < 1e-12);
+        assert!((st.solid_speed_ratio() - 5e-5).abs() < 1e-18);
+        // The older window changed by 3e-4: q is not steady at 1e-4, the solid is at rest.
+        assert!(!st.q_steady(1e-4) && st.solid_at_rest(1e-4) && !st.steady(1e-4));
+        assert!(st.steady(4e-4));
+        // A solid at 5e-5 of the interstitial speed is not at rest at 1e-5.
+        assert!(!st.solid_at_rest(1e-5));
+        assert_eq!(
+            st.describe(1e-4),
+            "q changed by 1.00e-4 over the last 2 mu/G and 3.00e-4 over the 2 before \
+             (steady_tol 1e-4: not met), the solid interior's fastest face moves at 5.00e-5 of \
+             the interstitial speed (at most 1e-4: met)"
+        );
     }
 
     #[test]

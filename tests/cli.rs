@@ -378,11 +378,23 @@ fn theory_writes_table_json_and_plot() {
 fn soft_run_writes_history_checkpoint_and_soft_summary() {
     let d = scratch("soft");
     let o = softbed(
-        &small_soft(&["time.max_time=3", "time.output_every=5"], &["--out", "o"]),
+        &small_soft(&["time.max_time=5", "time.output_every=5"], &["--out", "o"]),
         &d,
     );
     assert!(o.status.success(), "{}", stderr(&o));
     let s = summary(&d.join("o"));
+    // Not steady at t = 5 (two windows of 2 mu/G): the reason gives both tests' measures.
+    assert_eq!(s["stopped_by"], "max_time");
+    let reason = s["stop_reason"].as_str().unwrap();
+    assert!(
+        reason.starts_with("not steady: reached time.max_time = 5")
+            && reason.contains("over the last 2 mu/G")
+            && reason.contains("of the interstitial speed (at most 1e-4: "),
+        "{reason}"
+    );
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.contains(reason), "{out}");
+    assert!(s["solid_speed_ratio"].as_f64().unwrap() >= 0.0);
     for key in [
         "steady",
         "stopped_by",
