@@ -506,6 +506,8 @@ fn sigint_leaves_a_checkpoint_to_restart_from() {
                 "time.max_time=1e6",
                 "drive.pressure_drop=1",
                 "time.checkpoint_every=0",
+                // Never steady: the cylinder comes to rest within a second.
+                "time.steady_tol=1e-15",
             ],
             &["--out", "o"],
         ))

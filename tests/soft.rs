@@ -162,7 +162,8 @@ fn an_anchored_soft_cylinder_at_small_beta_comes_to_rest() {
     // beta = 0.01 (G = 1, Delta P = 0.01), the linear response, comes to a true steady state: q
     // changes by less than time.steady_tol = 1e-4 over two windows of 2 mu/G and the solid's own
     // speed (on the faces between two cells of solid interior) falls below 1e-4 of the interstitial
-    // speed. Measured: steady at G t / mu = 164 in 4 mu/G steps. Before the faces that the core's
+    // speed. Measured: steady at G t / mu = 112 in 4 mu/G steps (164 before the interior's B was
+    // stretched by the interior's own shear alone, `transport::solid_velocity_gradient`). Before the faces that the core's
     // surface nearly touches were held with it, the core of radius 0.5 R, whose surface passes
     // through face centres on this grid, held them by a ghost 1000 times stiffer than the solid:
     // the solid's speed fell by a factor 0.6 per 100 mu/G and was 7e-4 of the interstitial speed at
@@ -186,6 +187,33 @@ fn an_anchored_soft_cylinder_at_small_beta_comes_to_rest() {
         "solid speed {:.3e} of the interstitial speed",
         last.max_solid_speed / interstitial
     );
+}
+
+#[test]
+fn an_anchored_soft_cylinder_comes_to_rest_beyond_the_linear_response() {
+    // beta = 1 and 2 (G = 1), where the shell is strained by order one (B's smallest eigenvalue
+    // 0.45 and 0.23), come to a true steady state by both tests. Measured at 34 cells per D: steady
+    // at G t / mu = 36 and 34, q = 5.2883e-3 and 1.05474e-2. Before the centres' shear was taken
+    // from the solid's own corners, a corner on the band carried the fluid's slip into the
+    // outermost interior ring, and neither came to rest by G t / mu = 200 (q still changing by
+    // 0.27% per 100 mu/G at beta = 1, the solid at 2.6e-3 of the interstitial speed).
+    for dp in [1.0, 2.0] {
+        let scene = soft_cylinder(&[&format!("drive.pressure_drop={dp}"), "time.max_time=100"]);
+        let sol = run_soft(&scene);
+        assert!(sol.steady(), "beta {dp}: {}", sol.reason);
+        let last = sol.history.last().unwrap();
+        let interstitial = sol.measures.darcy_flux / sol.measures.porosity;
+        assert!(
+            last.max_solid_speed <= 1e-4 * interstitial,
+            "beta {dp}: solid speed {:.3e} of the interstitial speed",
+            last.max_solid_speed / interstitial
+        );
+        assert!(
+            sol.min_eig_b > 0.0 && sol.min_eig_b < 0.7,
+            "beta {dp}: {}",
+            sol.min_eig_b
+        );
+    }
 }
 
 #[test]
@@ -322,14 +350,17 @@ fn q_range(sol: &stepper::SoftSolution, from: f64) -> f64 {
 #[test]
 fn the_band_moving_with_the_solid_keeps_the_flux_where_the_sliding_fluid_wears_it_away() {
     // beta = 1 at 34 cells per D to G t / mu = 200. Carried by the mixture velocity, the band is
-    // dragged along the surface by the fluid sliding past it, and after t ~ 110 the solid yields
-    // (q falls by 9%). Carried with the solid, q stays within 1% from t = 40 on (the rigid limit
-    // of the soft channel, at a like resolution, is 1% off: the drift is below the interface's
-    // own error), and the solid's area is kept.
+    // dragged along the surface by the fluid sliding past it, and the solid yields (q ranges over
+    // 6.4% from t = 40 on). Carried with the solid, q stays within 1% from t = 40 on (the rigid
+    // limit of the soft channel, at a like resolution, is 1% off: the drift is below the
+    // interface's own error; measured 1.4e-5, the cylinder is at rest from t = 36 on), and the
+    // solid's area is kept.
     let run = |carrier: &str| {
         run_soft(&soft_cylinder(&[
             "drive.pressure_drop=1",
             "time.max_time=200",
+            // Run to the end: carried with the solid, the cylinder is steady at t = 36.
+            "time.steady_tol=1e-15",
             "output.vtk=false",
             &format!("solid.interface_velocity=\"{carrier}\""),
         ]))
@@ -338,6 +369,7 @@ fn the_band_moving_with_the_solid_keeps_the_flux_where_the_sliding_fluid_wears_i
     let mixture = run("mixture");
     let held = q_range(&solid, 40.0);
     let worn = q_range(&mixture, 40.0);
+    eprintln!("q range from t = 40 on: solid carrier {held:.3e}, mixture {worn:.3e}");
     assert!(held < 0.01, "solid carrier: q range {held}");
     assert!(worn > 0.05, "mixture carrier: q range {worn}");
     let a0 = softbed::geometry::solid_fraction(

@@ -189,6 +189,47 @@ pub fn velocity_gradient(grid: &MacGrid, flow: &Flow, i: usize, j: usize) -> [[f
     [[dudx, dudy], [dvdx, dvdy]]
 }
 
+/// `velocity_gradient` for the stretching of the solid's B: in a cell of solid interior (at least
+/// `INTERIOR`), the shear is the mean over those of its corners that are solid interior themselves
+/// (mean solid fraction around the node at least `INTERIOR`: the nodes whose B_xy is the solid's
+/// own, not the band's extension), or over all four if none is. A corner on the interface band
+/// carries the fluid's slip past the solid; averaged in, it stretched the outermost interior ring
+/// of a solid at rest for ever, and the solid crept (README "Steady state").
+pub fn solid_velocity_gradient(
+    grid: &MacGrid,
+    flow: &Flow,
+    solid: &Array2<f64>,
+    i: usize,
+    j: usize,
+) -> [[f64; 2]; 2] {
+    let mut l = velocity_gradient(grid, flow, i, j);
+    if solid[[i, j]] < INTERIOR {
+        return l;
+    }
+    let ie = grid.east(i);
+    let corners = [(i, j), (ie, j), (i, j + 1), (ie, j + 1)];
+    if corners
+        .iter()
+        .all(|&(a, b)| grid.node_mean(solid, a, b) >= INTERIOR)
+    {
+        return l;
+    }
+    let (mut dudy, mut dvdx, mut n) = (0.0, 0.0, 0.0);
+    for (a, b) in corners {
+        if grid.node_mean(solid, a, b) >= INTERIOR {
+            let (r, c) = node_shear_rates(grid, flow, a, b);
+            dudy += r;
+            dvdx += c;
+            n += 1.0;
+        }
+    }
+    if n > 0.0 {
+        l[0][1] = dudy / n;
+        l[1][0] = dvdx / n;
+    }
+    l
+}
+
 /// F = (I - dt L / 2)^-1 (I + dt L / 2).
 pub fn cayley(l: [[f64; 2]; 2], dt: f64) -> [[f64; 2]; 2] {
     let h = 0.5 * dt;
@@ -212,7 +253,8 @@ pub fn cayley(l: [[f64; 2]; 2], dt: f64) -> [[f64; 2]; 2] {
     ]
 }
 
-/// Stretches B by the Cayley step F and advects it upwind with the cell-centre velocity; where the
+/// Stretches B by the Cayley step F (of `solid_velocity_gradient`) and advects it upwind with the
+/// cell-centre velocity; where the
 /// solid fraction is below `reset_below`, B is set back to I (it carries no stress there). Where
 /// the shear lives at the nodes, it is stretched there with the node's own shear rate and advected
 /// with the node's velocity, and the centres take the mean of their corners (`BField::sync_centres`).
@@ -236,7 +278,7 @@ pub fn advance_b(
                 stretched.set(i, j, Sym2::IDENTITY);
                 continue;
             }
-            let l = velocity_gradient(grid, flow, i, j);
+            let l = solid_velocity_gradient(grid, flow, solid, i, j);
             stretched.set(i, j, b.at(i, j).push_forward(cayley(l, dt)));
         }
     }
@@ -592,6 +634,79 @@ mod tests {
             .zip(b.yy.iter())
             .zip(b.xy.iter())
             .all(|((a, c), x)| a * c - x * x > 0.0 && *a > 0.0));
+    }
+
+    #[test]
+    fn the_slip_on_the_band_does_not_stretch_the_solid_interior() {
+        // Solid in the lower half (rows 0-5), a band row (6, half solid), fluid above, sliding
+        // past the solid at rest: u = 0 on the faces of rows 0-5, u = y - y_6 from row 6 up.
+        let g = MacGrid::new(8, 12, 1.0, 1.0, YBoundary::Walls);
+        let solid = Array2::from_shape_fn((g.nx, g.ny), |(_, j)| match j {
+            0..=5 => 1.0,
+            6 => 0.5,
+            _ => 0.0,
+        });
+        let y6 = g.y_centre(6);
+        let mut u = g.zeros();
+        for ((_, j), x) in u.indexed_iter_mut() {
+            *x = (g.y_centre(j) - y6 + g.dy).max(0.0) * (j >= 6) as u8 as f64;
+        }
+        let flow = Flow {
+            u,
+            v: g.zeros(),
+            p: g.zeros(),
+        };
+        // Row 5, the outermost interior ring: its top corners are on the band (mean solid
+        // fraction 0.75) and carry the slip's shear, half of which the plain centre rate takes.
+        let plain = velocity_gradient(&g, &flow, 3, 5)[0][1];
+        assert!((plain - 0.5).abs() < 1e-12, "{plain}");
+        assert_eq!(solid_velocity_gradient(&g, &flow, &solid, 3, 5)[0][1], 0.0);
+        // A band cell keeps the plain rate; the interior's B is not stretched, however long.
+        assert_eq!(
+            solid_velocity_gradient(&g, &flow, &solid, 3, 6),
+            velocity_gradient(&g, &flow, 3, 6)
+        );
+        let mut b = BField::identity(&g);
+        // Sheared B in the interior, as a loaded solid holds it.
+        for j in 0..6 {
+            for i in 0..g.nx {
+                b.set(
+                    i,
+                    j,
+                    Sym2 {
+                        xx: 1.2,
+                        xy: 0.3,
+                        yy: 1.0 / 1.2 + 0.3 * 0.3 / 1.2,
+                    },
+                );
+            }
+        }
+        if let Some(n) = b.node_xy.as_mut() {
+            // Indexed [[i, j]]: node rows are columns of the array.
+            for j in 0..=5 {
+                n.column_mut(j).fill(0.3);
+            }
+        }
+        b.sync_centres(&g);
+        let before = b.at(0, 4);
+        // Each step as the stepper takes it with band = "extrapolate": the band's B is then the
+        // interior's, which the band's own shear would otherwise stretch.
+        for _ in 0..100 {
+            advance_b(&g, &flow, &mut b, &solid, 0.1, 0.01);
+            extrapolate_band(&g, &mut b, &solid, 0.01, 3);
+        }
+        // (Row 0 is on the wall, whose nodes hold no shear.)
+        for j in 1..6 {
+            for i in 0..g.nx {
+                let now = b.at(i, j);
+                assert!(
+                    (now.xx - before.xx).abs() < 1e-12
+                        && (now.xy - before.xy).abs() < 1e-12
+                        && (now.yy - before.yy).abs() < 1e-12,
+                    "cell ({i}, {j}): {now:?} against {before:?}"
+                );
+            }
+        }
     }
 
     #[test]
