@@ -172,7 +172,7 @@ pub const CASES: &[Case] = &[
     },
     Case {
         name: "soft-cylinder",
-        about: "anchored neo-Hookean cylinder, beta = 1, q at t = 10 mu/G: convergence in dx and dt, flux rising with beta",
+        about: "anchored neo-Hookean cylinder: true steady states at beta = 0.5, 1, 2, the steady flux's convergence in dx, the transient's in dt, flux rising with beta",
         run: soft_cylinder::run,
     },
     Case {
