@@ -1671,34 +1671,9 @@ mod tests {
         (scene, grid, flow, b, phi)
     }
 
-    #[test]
-    fn longer_steps_only_once_q_has_settled_over_a_window() {
-        let row = |t: f64, q: f64| HistoryRow {
-            step: 0,
-            t,
-            dt: 1.0,
-            darcy_flux: q,
-            max_solid_speed: 0.0,
-            min_eig_b: 1.0,
-            det_b_min: 1.0,
-            det_b_max: 1.0,
-            elastic_energy: 0.0,
-            ksp_iterations: 1,
-            transport_substeps: 1,
-            wall_seconds: 0.0,
-        };
-        let earlier = [row(1.0, 1.10), row(2.0, 1.05), row(3.0, 1.02)];
-        // q changed by 5% over the last window of 2: dt_max.
-        assert_eq!(step_cap(&earlier, &row(4.0, 1.0), 2.0, 1.0, 2.0), 1.0);
-        // By 0.5% over it: the settled cap.
-        assert_eq!(step_cap(&earlier, &row(4.0, 1.055), 2.0, 1.0, 2.0), 2.0);
-        // A history shorter than the window: dt_max.
-        assert_eq!(step_cap(&earlier, &row(2.5, 1.05), 2.0, 1.0, 2.0), 1.0);
-    }
-
-    #[test]
-    fn the_steady_test_reads_two_windows_and_the_solid_speed_and_says_which_fails() {
-        let row = |t: f64, q: f64, speed: f64| HistoryRow {
+    /// A history row at time t with flux q and solid speed `speed`, the rest at rest values.
+    fn history_row(t: f64, q: f64, speed: f64) -> HistoryRow {
+        HistoryRow {
             step: 0,
             t,
             dt: 1.0,
@@ -1711,7 +1686,24 @@ mod tests {
             ksp_iterations: 1,
             transport_substeps: 1,
             wall_seconds: 0.0,
-        };
+        }
+    }
+
+    #[test]
+    fn longer_steps_only_once_q_has_settled_over_a_window() {
+        let row = |t: f64, q: f64| history_row(t, q, 0.0);
+        let earlier = [row(1.0, 1.10), row(2.0, 1.05), row(3.0, 1.02)];
+        // q changed by 5% over the last window of 2: dt_max.
+        assert_eq!(step_cap(&earlier, &row(4.0, 1.0), 2.0, 1.0, 2.0), 1.0);
+        // By 0.5% over it: the settled cap.
+        assert_eq!(step_cap(&earlier, &row(4.0, 1.055), 2.0, 1.0, 2.0), 2.0);
+        // A history shorter than the window: dt_max.
+        assert_eq!(step_cap(&earlier, &row(2.5, 1.05), 2.0, 1.0, 2.0), 1.0);
+    }
+
+    #[test]
+    fn the_steady_test_reads_two_windows_and_the_solid_speed_and_says_which_fails() {
+        let row = history_row;
         // Windows of 2; porosity 0.5, so the interstitial speed is 2 q = 2.
         let mut history = vec![
             row(1.0, 1.0003, 0.0),

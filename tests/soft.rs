@@ -180,11 +180,16 @@ fn an_anchored_soft_cylinder_at_small_beta_comes_to_rest() {
         "steady only at G t / mu = {}",
         sol.state.t
     );
+    assert_solid_at_rest(&sol, "beta 0.01");
+}
+
+/// The steady test's solid speed at the end of `sol`: at most 1e-4 of the interstitial speed.
+fn assert_solid_at_rest(sol: &stepper::SoftSolution, what: &str) {
     let last = sol.history.last().unwrap();
     let interstitial = sol.measures.darcy_flux / sol.measures.porosity;
     assert!(
         last.max_solid_speed <= 1e-4 * interstitial,
-        "solid speed {:.3e} of the interstitial speed",
+        "{what}: solid speed {:.3e} of the interstitial speed",
         last.max_solid_speed / interstitial
     );
 }
@@ -201,13 +206,7 @@ fn an_anchored_soft_cylinder_comes_to_rest_beyond_the_linear_response() {
         let scene = soft_cylinder(&[&format!("drive.pressure_drop={dp}"), "time.max_time=100"]);
         let sol = run_soft(&scene);
         assert!(sol.steady(), "beta {dp}: {}", sol.reason);
-        let last = sol.history.last().unwrap();
-        let interstitial = sol.measures.darcy_flux / sol.measures.porosity;
-        assert!(
-            last.max_solid_speed <= 1e-4 * interstitial,
-            "beta {dp}: solid speed {:.3e} of the interstitial speed",
-            last.max_solid_speed / interstitial
-        );
+        assert_solid_at_rest(&sol, &format!("beta {dp}"));
         assert!(
             sol.min_eig_b > 0.0 && sol.min_eig_b < 0.7,
             "beta {dp}: {}",
