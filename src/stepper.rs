@@ -742,7 +742,6 @@ fn extrapolate(now: &Flow, before: &Flow, ratio: f64) -> Flow {
     }
 }
 
-/// The relative change of q over the last `window` of the history (None if it is shorter).
 /// The quantities of the steady test after a step: q now and at the ends of the two windows
 /// before, and the solid interior's speed against the mean interstitial speed.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -764,18 +763,11 @@ impl Steadiness {
         if last.t < 2.0 * window {
             return None;
         }
-        let at = |t: f64| {
-            history
-                .iter()
-                .rev()
-                .find(|r| r.t <= t + 1e-12)
-                .map(|r| r.darcy_flux)
-        };
         let q = last.darcy_flux;
         Some(Steadiness {
             q,
-            q1: at(last.t - window)?,
-            q2: at(last.t - 2.0 * window)?,
+            q1: flux_at(history, last.t - window)?,
+            q2: flux_at(history, last.t - 2.0 * window)?,
             body_speed: last.max_solid_speed,
             interstitial: q.abs() / porosity.max(1e-12),
         })
@@ -822,6 +814,15 @@ impl Steadiness {
     }
 }
 
+/// q of the last row at or before time t (None if every row is later).
+fn flux_at(rows: &[HistoryRow], t: f64) -> Option<f64> {
+    rows.iter()
+        .rev()
+        .find(|r| r.t <= t + 1e-12)
+        .map(|r| r.darcy_flux)
+}
+
+/// The relative change of q over the last `window` of the history (None if it is shorter).
 fn last_window_change(history: &[HistoryRow], window: f64) -> Option<f64> {
     let (last, earlier) = history.split_last()?;
     window_change(earlier, last, window)
@@ -846,11 +847,8 @@ fn step_cap(
 /// The relative change of q from the rows `earlier` to `last` over the last `window` (None if
 /// they span less).
 fn window_change(earlier: &[HistoryRow], last: &HistoryRow, window: f64) -> Option<f64> {
-    let then = earlier
-        .iter()
-        .rev()
-        .find(|r| r.t <= last.t - window + 1e-12)?;
-    Some((last.darcy_flux - then.darcy_flux).abs() / last.darcy_flux.abs().max(f64::MIN_POSITIVE))
+    let then = flux_at(earlier, last.t - window)?;
+    Some((last.darcy_flux - then).abs() / last.darcy_flux.abs().max(f64::MIN_POSITIVE))
 }
 
 /// Runs from rest, or from `resume`: a checkpointed state and the history up to it.

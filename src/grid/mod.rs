@@ -124,6 +124,11 @@ impl MacGrid {
             .flat_map(move |jj| [(i, jj), (iw, jj)])
     }
 
+    /// `node_mean` of a cell field at every node, rows 0 to ny.
+    pub fn node_means(&self, a: &Array2<f64>) -> Array2<f64> {
+        Array2::from_shape_fn((self.nx, self.ny + 1), |(i, j)| self.node_mean(a, i, j))
+    }
+
     /// Mean of a cell field at node (i, j) over the cells around it (`node_cells`, which come in
     /// pairs along x; each pair is summed first).
     pub fn node_mean(&self, a: &Array2<f64>, i: usize, j: usize) -> f64 {

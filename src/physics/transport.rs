@@ -191,14 +191,16 @@ pub fn velocity_gradient(grid: &MacGrid, flow: &Flow, i: usize, j: usize) -> [[f
 
 /// `velocity_gradient` for the stretching of the solid's B: in a cell of solid interior (at least
 /// `INTERIOR`), the shear is the mean over those of its corners that are solid interior themselves
-/// (mean solid fraction around the node at least `INTERIOR`: the nodes whose B_xy is the solid's
-/// own, not the band's extension), or over all four if none is. A corner on the interface band
-/// carries the fluid's slip past the solid; averaged in, it stretched the outermost interior ring
-/// of a solid at rest for ever, and the solid crept (README "Steady state").
+/// (mean solid fraction around the node, `node_solid` = `grid.node_means(solid)`, at least
+/// `INTERIOR`: the nodes whose B_xy is the solid's own, not the band's extension), or over all four
+/// if none is. A corner on the interface band carries the fluid's slip past the solid; averaged
+/// in, it stretched the outermost interior ring of a solid at rest for ever, and the solid crept
+/// (README "Steady state").
 pub fn solid_velocity_gradient(
     grid: &MacGrid,
     flow: &Flow,
     solid: &Array2<f64>,
+    node_solid: &Array2<f64>,
     i: usize,
     j: usize,
 ) -> [[f64; 2]; 2] {
@@ -208,25 +210,19 @@ pub fn solid_velocity_gradient(
     }
     let ie = grid.east(i);
     let corners = [(i, j), (ie, j), (i, j + 1), (ie, j + 1)];
-    if corners
-        .iter()
-        .all(|&(a, b)| grid.node_mean(solid, a, b) >= INTERIOR)
-    {
+    let inside = corners.map(|c| node_solid[c] >= INTERIOR);
+    if inside.iter().all(|&k| k) || !inside.iter().any(|&k| k) {
         return l;
     }
     let (mut dudy, mut dvdx, mut n) = (0.0, 0.0, 0.0);
-    for (a, b) in corners {
-        if grid.node_mean(solid, a, b) >= INTERIOR {
-            let (r, c) = node_shear_rates(grid, flow, a, b);
-            dudy += r;
-            dvdx += c;
-            n += 1.0;
-        }
+    for (&(a, b), _) in corners.iter().zip(inside).filter(|(_, k)| *k) {
+        let (r, c) = node_shear_rates(grid, flow, a, b);
+        dudy += r;
+        dvdx += c;
+        n += 1.0;
     }
-    if n > 0.0 {
-        l[0][1] = dudy / n;
-        l[1][0] = dvdx / n;
-    }
+    l[0][1] = dudy / n;
+    l[1][0] = dvdx / n;
     l
 }
 
@@ -267,10 +263,11 @@ pub fn advance_b(
     reset_below: f64,
 ) {
     let (nx, ny) = (grid.nx, grid.ny);
+    let node_solid = grid.node_means(solid);
     let node_xy = b
         .node_xy
         .is_some()
-        .then(|| advance_node_shear(grid, flow, b, solid, dt, reset_below));
+        .then(|| advance_node_shear(grid, flow, b, &node_solid, dt, reset_below));
     let mut stretched = b.clone();
     for j in 0..ny {
         for i in 0..nx {
@@ -278,7 +275,7 @@ pub fn advance_b(
                 stretched.set(i, j, Sym2::IDENTITY);
                 continue;
             }
-            let l = solid_velocity_gradient(grid, flow, solid, i, j);
+            let l = solid_velocity_gradient(grid, flow, solid, &node_solid, i, j);
             stretched.set(i, j, b.at(i, j).push_forward(cayley(l, dt)));
         }
     }
@@ -324,13 +321,13 @@ pub fn advance_b(
 /// components of the cells around it) pushed forward by the Cayley step of the node's velocity
 /// gradient (compact shear rates, normal rates averaged from the cells), then advected upwind with
 /// the node's velocity (the mean of the faces on either side; zero on a wall) by the same convex
-/// weights as the centres. Zero where the mean solid fraction around the node is below
-/// `reset_below`.
+/// weights as the centres. Zero where the mean solid fraction around the node (`node_solid`) is
+/// below `reset_below`.
 fn advance_node_shear(
     grid: &MacGrid,
     flow: &Flow,
     b: &BField,
-    solid: &Array2<f64>,
+    node_solid: &Array2<f64>,
     dt: f64,
     reset_below: f64,
 ) -> Array2<f64> {
@@ -345,7 +342,7 @@ fn advance_node_shear(
     let mut vel = Array2::from_elem((nx, ny + 1), (0.0, 0.0));
     for j in 0..rows {
         for i in 0..nx {
-            if grid.node_mean(solid, i, j) < reset_below {
+            if node_solid[[i, j]] < reset_below {
                 continue;
             }
             let bn = b
@@ -372,7 +369,7 @@ fn advance_node_shear(
     let mut out = Array2::zeros((nx, ny + 1));
     for j in 0..rows {
         for i in 0..nx {
-            if grid.node_mean(solid, i, j) < reset_below {
+            if node_solid[[i, j]] < reset_below {
                 continue;
             }
             let (un, vn) = vel[[i, j]];
@@ -488,7 +485,7 @@ fn extrapolate_node_band(
     let (nx, ny) = (grid.nx, grid.ny);
     let periodic = grid.y_boundary == YBoundary::Periodic;
     let rows = grid.node_rows();
-    let s = Array2::from_shape_fn((nx, ny + 1), |(i, j)| grid.node_mean(solid, i, j));
+    let s = grid.node_means(solid);
     let mut known = s.mapv(|v| v >= INTERIOR);
     let row = |j: usize, d: i64| -> Option<usize> {
         let k = j as i64 + d;
@@ -660,10 +657,14 @@ mod tests {
         // fraction 0.75) and carry the slip's shear, half of which the plain centre rate takes.
         let plain = velocity_gradient(&g, &flow, 3, 5)[0][1];
         assert!((plain - 0.5).abs() < 1e-12, "{plain}");
-        assert_eq!(solid_velocity_gradient(&g, &flow, &solid, 3, 5)[0][1], 0.0);
+        let node_solid = g.node_means(&solid);
+        assert_eq!(
+            solid_velocity_gradient(&g, &flow, &solid, &node_solid, 3, 5)[0][1],
+            0.0
+        );
         // A band cell keeps the plain rate; the interior's B is not stretched, however long.
         assert_eq!(
-            solid_velocity_gradient(&g, &flow, &solid, 3, 6),
+            solid_velocity_gradient(&g, &flow, &solid, &node_solid, 3, 6),
             velocity_gradient(&g, &flow, 3, 6)
         );
         let mut b = BField::identity(&g);
