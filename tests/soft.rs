@@ -185,12 +185,10 @@ fn an_anchored_soft_cylinder_at_small_beta_comes_to_rest() {
 
 /// The steady test's solid speed at the end of `sol`: at most 1e-4 of the interstitial speed.
 fn assert_solid_at_rest(sol: &stepper::SoftSolution, what: &str) {
-    let last = sol.history.last().unwrap();
-    let interstitial = sol.measures.darcy_flux / sol.measures.porosity;
+    let ratio = sol.solid_speed_ratio.expect("a run of two windows or more");
     assert!(
-        last.max_solid_speed <= 1e-4 * interstitial,
-        "{what}: solid speed {:.3e} of the interstitial speed",
-        last.max_solid_speed / interstitial
+        ratio <= 1e-4,
+        "{what}: solid speed {ratio:.3e} of the interstitial speed"
     );
 }
 

@@ -70,14 +70,12 @@ struct Steady {
 
 fn steady_run(session: &Session, setup: &SolverSetup, scene: &Scene) -> Result<(Steady, f64)> {
     let (sol, wall) = timed(session, setup, scene)?;
-    let interstitial = sol.measures.darcy_flux.abs() / sol.measures.porosity;
-    let last = sol.history.last().map_or(f64::NAN, |r| r.max_solid_speed);
     Ok((
         Steady {
             q: sol.measures.darcy_flux,
             steady: sol.steady(),
             q_change: sol.q_change.unwrap_or(f64::NAN),
-            solid_speed: last / interstitial,
+            solid_speed: sol.solid_speed_ratio.unwrap_or(f64::NAN),
             t: sol.state.t,
         },
         wall,
@@ -152,12 +150,13 @@ pub fn run(session: &Session, level: Level) -> Result<Vec<Check>> {
     let band = "extrapolate";
     let setup = crate::run::shipped_solver(session, "schur_hypre.opts")?;
     let mut checks = Vec::new();
-    let tol = steady_scene(68, 1.0)?.time.steady_tol;
 
     // Steady states at beta = 0.5, 1, 2 (G = 1, Delta P = beta), 34 cells per D (68 cells across).
     let mut at_beta = Vec::new();
     for beta in [0.5, 1.0, 2.0] {
-        let (st, wall) = steady_run(session, &setup, &steady_scene(68, beta)?)?;
+        let scene = steady_scene(68, beta)?;
+        let tol = scene.time.steady_tol;
+        let (st, wall) = steady_run(session, &setup, &scene)?;
         let when = if st.steady {
             format!("steady at G t / mu = {:.1}", st.t)
         } else {
