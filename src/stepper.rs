@@ -94,6 +94,10 @@ pub struct HistoryRow {
     /// restarts (0 in older checkpoints).
     #[serde(default)]
     pub wall_seconds: f64,
+    /// Cells and nodes that joined or left the solid interior in the step's transport
+    /// (`transport::interior_changes`; 0 in older checkpoints).
+    #[serde(default)]
+    pub interior_changes: usize,
 }
 
 fn one() -> usize {
@@ -753,6 +757,8 @@ struct Steadiness {
     q2: f64,
     body_speed: f64,
     interstitial: f64,
+    /// Cells and nodes that crossed the solid interior's level in the steps of the last window.
+    interior_changes: usize,
 }
 
 impl Steadiness {
@@ -770,6 +776,12 @@ impl Steadiness {
             q2: flux_at(history, last.t - 2.0 * window)?,
             body_speed: last.max_solid_speed,
             interstitial: q.abs() / porosity.max(1e-12),
+            interior_changes: history
+                .iter()
+                .rev()
+                .take_while(|r| r.t > last.t - window + 1e-12)
+                .map(|r| r.interior_changes)
+                .sum(),
         })
     }
 
@@ -806,10 +818,12 @@ impl Steadiness {
         format!(
             "q changed by {recent:.2e} over the last 2 mu/G and {older:.2e} over the 2 before \
              (steady_tol {tol:e}: {}), the solid interior's fastest face moves at {:.2e} of the \
-             interstitial speed (at most {tol:e}: {})",
+             interstitial speed (at most {tol:e}: {}); {} cells and nodes joined or left the \
+             solid interior over the last 2 mu/G",
             met(self.q_steady(tol)),
             self.solid_speed_ratio(),
             met(self.solid_at_rest(tol)),
+            self.interior_changes,
         )
     }
 }
@@ -1153,6 +1167,7 @@ pub fn run(
             ksp_iterations: report.0.iterations,
             transport_substeps: report.2,
             wall_seconds: earlier_wall + start.elapsed().as_secs_f64(),
+            interior_changes: report.3,
         };
         // Next dt, before the observer sees the state, so that a checkpoint carries it.
         let by_motion = flow_limit(&moving, h, cuts);
@@ -1382,7 +1397,7 @@ fn advance<'s>(
     darcy: Option<f64>,
     slab: Option<&Decomposition>,
     cuts: Substeps,
-) -> Result<(Fields, (SolveReport, StepTimings, usize))> {
+) -> Result<(Fields, (SolveReport, StepTimings, usize, usize))> {
     let mut times = StepTimings::default();
     let mut substeps = 1;
     let t = Instant::now();
@@ -1542,8 +1557,35 @@ fn advance<'s>(
         (phi, b, new_solid, None)
     };
     check_b(&b, &new_solid, scene.solid.b_reset_below, slab)?;
+    let before = state.phi.mapv(|p| 1.0 - p);
+    let changes = interior_changes_over_ranks(grid, slab, &before, &new_solid)?;
     times.transport = t.elapsed().as_secs_f64();
-    Ok((Fields { flow, phi, b, map }, (report, times, substeps)))
+    Ok((
+        Fields { flow, phi, b, map },
+        (report, times, substeps, changes),
+    ))
+}
+
+/// `transport::interior_changes` over the whole grid: each rank counts its own rows (the last
+/// rank also the wall's row of nodes) of its window (collective).
+fn interior_changes_over_ranks(
+    grid: &MacGrid,
+    slab: Option<&Decomposition>,
+    before: &Array2<f64>,
+    after: &Array2<f64>,
+) -> Result<usize> {
+    let walls = grid.y_boundary == crate::grid::YBoundary::Walls;
+    Ok(match slab {
+        None => transport::interior_changes(grid, before, after, 0..grid.ny, walls),
+        Some(d) => {
+            let sl = &d.slab;
+            let top = walls && sl.own.end == sl.whole_rows();
+            let own = transport::interior_changes(&sl.grid, before, after, sl.own_in_window(), top);
+            let mut n = [own as f64];
+            crate::petsc::reduce_over_ranks(&mut n, crate::petsc::Reduce::Sum)?;
+            n[0].round() as usize
+        }
+    })
 }
 
 /// The window's flow from this rank's rows `own` of the solution (collective), its pressure
@@ -1684,6 +1726,7 @@ mod tests {
             ksp_iterations: 1,
             transport_substeps: 1,
             wall_seconds: 0.0,
+            interior_changes: 0,
         }
     }
 
@@ -1714,7 +1757,12 @@ mod tests {
         history.push(row(4.0, 1.0, 1e-4));
         assert_eq!(Steadiness::of(&history, 2.0, 0.5), None);
         history.insert(0, row(0.0, 1.0004, 0.0));
+        // Crossings in the steps after t = 2 count (3 and 4), the one at t = 2 does not.
+        for (k, n) in [(2, 5), (3, 1), (4, 2)] {
+            history[k].interior_changes = n;
+        }
         let st = Steadiness::of(&history, 2.0, 0.5).expect("two windows");
+        assert_eq!(st.interior_changes, 3);
         // q at t = 4 and at the last rows at or before t = 2 and t = 0.
         assert_eq!((st.q, st.q1, st.q2), (1.0, 1.0001, 1.0004));
         let (recent, older) = st.changes();
@@ -1729,7 +1777,8 @@ mod tests {
             st.describe(1e-4),
             "q changed by 1.00e-4 over the last 2 mu/G and 3.00e-4 over the 2 before \
              (steady_tol 1e-4: not met), the solid interior's fastest face moves at 5.00e-5 of \
-             the interstitial speed (at most 1e-4: met)"
+             the interstitial speed (at most 1e-4: met); 3 cells and nodes joined or left the \
+             solid interior over the last 2 mu/G"
         );
     }
 

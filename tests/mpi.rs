@@ -39,6 +39,20 @@ fn summary(dir: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
 }
 
+/// history.csv's `interior_changes` column, one entry per step.
+fn interior_changes(dir: &Path) -> Vec<u64> {
+    let text = std::fs::read_to_string(dir.join("history.csv")).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = header
+        .iter()
+        .position(|&c| c == "interior_changes")
+        .unwrap();
+    lines
+        .map(|l| l.split(',').nth(col).unwrap().parse().unwrap())
+        .collect()
+}
+
 fn flux(dir: &Path) -> f64 {
     summary(dir)["darcy_flux"].as_f64().unwrap()
 }
@@ -121,6 +135,11 @@ fn eight_ranks_whose_halos_reach_past_their_neighbours_give_the_one_rank_flux() 
     let (q1, q8) = one_and(8, &d, &args);
     let (one, eight) = (summary(&d.join("one")), summary(&d.join("n8")));
     assert_eq!(one["transport_substeps"], eight["transport_substeps"]);
+    // Each rank counts the cells and nodes of its own rows that cross the interior's level; the
+    // sums are the whole grid's, step by step (the bed's shapes move: there are some to count).
+    let changes = interior_changes(&d.join("one"));
+    assert!(changes.iter().sum::<u64>() > 0, "{changes:?}");
+    assert_eq!(interior_changes(&d.join("n8")), changes);
     // As on two ranks: one solve's allowance per step.
     let tol = steps as f64 * 1e-8;
     assert!((q1 - q8).abs() <= tol * q1.abs(), "{q1} vs {q8}");

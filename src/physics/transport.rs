@@ -400,6 +400,37 @@ fn advance_node_shear(
 /// solid-speed measure.
 pub const INTERIOR: f64 = 0.99;
 
+/// How many cells of the rows `rows`, and nodes of the same rows (with the top row of nodes when
+/// `top_nodes`: the wall above them), joined or left the solid interior (solid fraction
+/// `INTERIOR`, mean of the cells around a node for a node) from `before` to `after`. Each one
+/// switches the band extension's sources: a node that leaves has its B_xy replaced by its
+/// neighbours' mean, and q jumps (README "Where the jumps come from").
+pub fn interior_changes(
+    grid: &MacGrid,
+    before: &Array2<f64>,
+    after: &Array2<f64>,
+    rows: std::ops::Range<usize>,
+    top_nodes: bool,
+) -> usize {
+    let crossed = |a: f64, b: f64| (a >= INTERIOR) != (b >= INTERIOR);
+    let mut n = 0;
+    for j in rows.clone() {
+        for i in 0..grid.nx {
+            n += usize::from(crossed(before[[i, j]], after[[i, j]]));
+        }
+    }
+    let node_rows = rows.start..rows.end + usize::from(top_nodes);
+    for j in node_rows {
+        for i in 0..grid.nx {
+            n += usize::from(crossed(
+                grid.node_mean(before, i, j),
+                grid.node_mean(after, i, j),
+            ));
+        }
+    }
+    n
+}
+
 /// Overwrites B in the interface band (reset_below <= s < INTERIOR) by the mean B of the
 /// neighbouring interior cells, repeating outward (up to `passes` cells) where no neighbour is
 /// interior yet; band cells that none reaches get B = I. The band then carries the stress of the
@@ -631,6 +662,28 @@ mod tests {
             .zip(b.yy.iter())
             .zip(b.xy.iter())
             .all(|((a, c), x)| a * c - x * x > 0.0 && *a > 0.0));
+    }
+
+    #[test]
+    fn a_cell_crossing_the_interior_level_counts_with_the_nodes_that_cross_with_it() {
+        // 6 x 6 between walls: a 2 x 2 block of solid; one of its cells falls below the level.
+        let grid = MacGrid::new(6, 6, 1.0, 1.0, YBoundary::Walls);
+        let mut before = grid.zeros();
+        for (i, j) in [(2, 2), (3, 2), (2, 3), (3, 3)] {
+            before[[i, j]] = 1.0;
+        }
+        assert_eq!(interior_changes(&grid, &before, &before, 0..6, true), 0);
+        let mut after = before.clone();
+        // Only node (3, 3), the block's centre, has four solid cells. With the cell at 0.985 the
+        // node's mean is (3 + 0.985) / 4 = 0.99625: the cell leaves the interior, the node stays.
+        after[[3, 3]] = 0.985;
+        assert_eq!(interior_changes(&grid, &before, &after, 0..6, true), 1);
+        // At 0.9 the node's mean is 0.975: both leave.
+        after[[3, 3]] = 0.9;
+        assert_eq!(interior_changes(&grid, &before, &after, 0..6, true), 2);
+        // Rows 0..3 hold neither the cell (row 3) nor the node (row 3).
+        assert_eq!(interior_changes(&grid, &before, &after, 0..3, false), 0);
+        assert_eq!(interior_changes(&grid, &before, &after, 3..6, true), 2);
     }
 
     #[test]
