@@ -75,6 +75,9 @@ pub struct SoftSummary {
     /// Cylinders minus connected solid bodies at the end (0: none merged).
     pub solid_merges: i64,
     pub step_retries: usize,
+    /// Steps taken again with a shorter dt because their own flow outran the bound their dt was
+    /// read from (src/stepper.rs, `RETAKE`).
+    pub steps_retaken: usize,
     /// Wall seconds of the whole run, over restarts: this process's, plus the time stepping of
     /// the runs it continued (a sweep's `wall_seconds`).
     pub run_wall_seconds: f64,
@@ -660,6 +663,7 @@ fn summarise(
                 solid_merges: s.cylinders.len() as i64
                     - crate::analysis::solid_bodies(grid, &r.state.phi) as i64,
                 step_retries: r.retries,
+                steps_retaken: r.steps_retaken,
                 run_wall_seconds,
                 seconds_per_step: run_wall_seconds / r.state.step.max(1) as f64,
                 total_ksp_iterations: r.total_ksp_iterations,

@@ -19,7 +19,10 @@
 //! where that velocity is fast and the solid's weight small, then leaves the flow's step alone:
 //! dt "auto" = min(time.dt_max (mu / G by default), shape_cfl h / u_shape, substeps x the sub-step
 //! bound), at most 1.5 x the previous step, where u_shape is the largest face speed next to cells
-//! with at least `SHAPE_SOLID` of solid (with one sub-step: the sub-step bound alone); once q has
+//! with at least `SHAPE_SOLID` of solid (with one sub-step: the sub-step bound alone). That bound
+//! is read from the last step's flow (the first step, from rest, has none: it tries 0.1 mu / G);
+//! a step whose own flow exceeds it by more than `RETAKE` is taken again with its own flow's
+//! bound, up to `MAX_RETAKES` times (a fixed dt is bounded alike). Once q has
 //! changed by less than `SETTLED_CHANGE` over the last 2 mu / G, `time.dt_max_settled` (when
 //! given) takes the place of dt_max: the slow creep that follows the loading transient is
 //! followed in longer steps than the transient needs. A failed
@@ -68,6 +71,17 @@ const CORE_THETA_FIXED: f64 = 0.1;
 
 /// A retry is refused below this fraction of the largest step (mu / G or the fixed dt).
 const MIN_DT_FRACTION: f64 = 1e-6;
+
+/// A step whose own flow moved the interface (or the shape) more than this many times the bound
+/// its dt was read from is taken again: beyond it the transport of a step without sub-steps
+/// leaves THINC's Courant bound 1/2 at the default cfl 0.25 (1.5 is also the most the automatic
+/// step grows from one step to the next). The first step from rest at beta = 3 on the soft
+/// channel was 4.7 times its own flow's bound on 64 cells: it scarred the throat's surface, and
+/// on 128 cells at beta = 2 the half-cylinders shed two fragments (README "The time step").
+const RETAKE: f64 = 1.5;
+
+/// Retakes of one step at most: a flow that keeps outrunning its step is then taken as it comes.
+const MAX_RETAKES: usize = 3;
 
 /// With transport sub-steps, cells with at least this much solid are the solid's shape, whose
 /// motion bounds the flow's dt: the band's outer fringe, where the carrier is fast and the stress
@@ -145,6 +159,8 @@ pub struct SoftSolution {
     pub min_eig_b: f64,
     pub max_det_b_error: f64,
     pub retries: usize,
+    /// Steps taken again because their own flow outran the bound their dt was read from.
+    pub steps_retaken: usize,
     /// |q(t) - q(t - 2 mu/G)| / |q(t)| at the end: how far from steady (None before one window).
     pub q_change: Option<f64>,
     /// The solid interior's largest face speed over the mean interstitial speed after the last
@@ -608,6 +624,7 @@ fn largest_over_ranks(own: Speeds) -> Result<Speeds> {
 }
 
 /// The speeds that bound dt.
+#[derive(Clone, Copy)]
 struct Speeds {
     /// Largest speed on the faces between two solid-interior cells.
     body: f64,
@@ -1011,7 +1028,7 @@ pub fn run(
     let earlier_its: usize = resumed_history.iter().map(|r| r.ksp_iterations).sum();
     let mut history: Vec<HistoryRow> = resumed_history;
     let mut last_report = None;
-    let (mut retries, mut total_its) = (0usize, 0usize);
+    let (mut retries, mut total_its, mut steps_retaken) = (0usize, 0usize, 0usize);
     let mut timings = StepTimings::default();
     let window = 2.0 * relax;
     // The flow before the last step and that step's length: the next solve starts from the linear
@@ -1065,8 +1082,8 @@ pub fn run(
                 (b_diagnostics(&state.b, &solid, &model, area, slab)?.3, 0.0)
             }
         };
-        let mut attempt = 0;
-        let (report, measures, solid, diagnostics) = loop {
+        let (mut attempt, mut retaken) = (0, 0);
+        let (report, measures, diagnostics, mixture, moving) = loop {
             let dt = state.dt.min(max_time - state.t);
             let guess = previous
                 .as_ref()
@@ -1108,14 +1125,30 @@ pub fn run(
                 }
                 Ok((next, (r, measures, solid, diagnostics)))
             }) {
-                Ok((next, r)) => {
+                Ok((next, (r, measures, solid, diagnostics))) => {
+                    let mixture = speeds_over_ranks(&grid, slab, &next.flow, &solid)?;
+                    // The interface moves with the velocity that carries phi (the map's: the
+                    // mixture's).
+                    let moving = match (&next.map, scene.solid.interface_velocity) {
+                        (None, InterfaceVelocity::Solid) => {
+                            interface_speeds(scene, &grid, slab, &next.flow, &solid)?
+                        }
+                        _ => mixture,
+                    };
+                    let bound = flow_limit(&moving, h, cuts);
+                    if dt > RETAKE * bound && retaken < MAX_RETAKES {
+                        retaken += 1;
+                        steps_retaken += 1;
+                        state.dt = bound;
+                        continue;
+                    }
                     let before = std::mem::replace(&mut state.flow, next.flow);
                     (state.phi, state.b, state.map) = (next.phi, next.b, next.map);
                     // Not across the first step: the start from rest is no straight line.
                     previous = (state.step > 0).then_some((dt, before));
                     state.t += dt;
                     state.step += 1;
-                    break r;
+                    break (r, measures, diagnostics, mixture, moving);
                 }
                 // A step that keeps failing at ever smaller dt is not an accuracy problem.
                 Err(e) if attempt < 4 && dt / 4.0 >= MIN_DT_FRACTION * dt_max => {
@@ -1144,15 +1177,7 @@ pub fn run(
         timings.add(&report.1);
         total_its += report.0.iterations;
         let t_out = Instant::now();
-        let mixture = speeds_over_ranks(&grid, slab, &state.flow, &solid)?;
         let body_speed = mixture.body;
-        // The interface moves with the velocity that carries phi (the map's: the mixture's).
-        let moving = match (&state.map, scene.solid.interface_velocity) {
-            (None, InterfaceVelocity::Solid) => {
-                interface_speeds(scene, &grid, slab, &state.flow, &solid)?
-            }
-            _ => mixture,
-        };
         let (min_eig, dmin, dmax, energy) = diagnostics;
         let row = HistoryRow {
             step: state.step,
@@ -1252,6 +1277,7 @@ pub fn run(
         min_eig_b: min_eig,
         max_det_b_error: (dmax - 1.0).abs().max((1.0 - dmin).abs()),
         retries,
+        steps_retaken,
         q_change,
         solid_speed_ratio,
         wall_seconds: start.elapsed().as_secs_f64(),

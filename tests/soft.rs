@@ -14,6 +14,14 @@ fn soft_cylinder(sets: &[&str]) -> Scene {
         .scene
 }
 
+fn soft_channel(sets: &[&str]) -> Scene {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/soft_channel.toml");
+    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+    scene::load(Some(std::path::Path::new(path)), &sets)
+        .unwrap()
+        .scene
+}
+
 /// The soft 8 x 9 bed config at 20 cells per D, `steps` steps, no VTK.
 fn small_bed(steps: usize) -> Scene {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/bed_8x9.toml");
@@ -122,6 +130,25 @@ fn no_drive_means_rest_for_thousands_of_steps() {
         .all(|&x| x.abs() < 1e-14));
     assert_same(&sol.state.phi, &phi0);
     assert!(sol.steady(), "{}", sol.reason);
+}
+
+#[test]
+fn the_first_step_from_rest_keeps_the_transport_bound_of_its_own_flow() {
+    // From rest the first step has no flow to read its bound from and tries 0.1 mu/G, which on
+    // the soft channel at beta = 3 carries the interface 4.7 times the bound (cfl 0.25 cells):
+    // the step is taken again with the bound of its own flow. The second step's dt, read from
+    // the first step's flow, is then no shorter than the first's over 1.5 (the retake factor),
+    // where the first step taken as it came gave 0.21 of it.
+    let scene = soft_channel(&[
+        "drive.pressure_drop=3",
+        "time.max_steps=2",
+        "output.vtk=false",
+    ]);
+    let sol = run_soft(&scene);
+    assert!(sol.steps_retaken >= 1, "{}", sol.steps_retaken);
+    let (dt1, dt2) = (sol.history[0].dt, sol.history[1].dt);
+    assert!(dt1 < 0.1, "first dt {dt1}");
+    assert!(dt2 >= dt1 / 1.5, "dt {dt1} then {dt2}");
 }
 
 #[test]
