@@ -1126,6 +1126,7 @@ pub fn run(
                 Ok((next, (r, measures, solid, diagnostics)))
             }) {
                 Ok((next, (r, measures, solid, diagnostics))) => {
+                    let t_speeds = Instant::now();
                     let mixture = speeds_over_ranks(&grid, slab, &next.flow, &solid)?;
                     // The interface moves with the velocity that carries phi (the map's: the
                     // mixture's).
@@ -1135,8 +1136,12 @@ pub fn run(
                         }
                         _ => mixture,
                     };
+                    timings.output += t_speeds.elapsed().as_secs_f64();
                     let bound = flow_limit(&moving, h, cuts);
                     if dt > RETAKE * bound && retaken < MAX_RETAKES {
+                        // The attempt's work still counts in the timings and iterations.
+                        timings.add(&r.1);
+                        total_its += r.0.iterations;
                         retaken += 1;
                         steps_retaken += 1;
                         state.dt = bound;
