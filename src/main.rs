@@ -276,8 +276,8 @@ fn cmd_run(
         }
         println!("{}", soft.stop_reason);
         println!(
-            "soft              G {} beta {:.4} steps {} t {:.4} min eig B {:.4} |det B - 1| {:.2e} merges {} retries {}",
-            soft.shear_modulus, soft.beta, soft.steps, soft.sim_time, soft.min_eig_b, soft.max_det_b_error, soft.solid_merges, soft.step_retries
+            "soft              G {} beta {:.4} steps {} t {:.4} min eig B {:.4} |det B - 1| {:.2e} merges {} retries {} retaken {}",
+            soft.shear_modulus, soft.beta, soft.steps, soft.sim_time, soft.min_eig_b, soft.max_det_b_error, soft.solid_merges, soft.step_retries, soft.steps_retaken
         );
     }
     match &s.soft {
