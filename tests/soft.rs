@@ -6,33 +6,26 @@ use softbed::run::shipped_solver;
 use softbed::scene::{self, Scene};
 use softbed::stepper;
 
-fn soft_cylinder(sets: &[&str]) -> Scene {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/soft_cylinder.toml");
+/// The shipped config `configs/NAME` with the overrides `sets`.
+fn config(name: &str, sets: &[&str]) -> Scene {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("configs")
+        .join(name);
     let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
-    scene::load(Some(std::path::Path::new(path)), &sets)
-        .unwrap()
-        .scene
+    scene::load(Some(&path), &sets).unwrap().scene
 }
 
-fn soft_channel(sets: &[&str]) -> Scene {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/soft_channel.toml");
-    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
-    scene::load(Some(std::path::Path::new(path)), &sets)
-        .unwrap()
-        .scene
+fn soft_cylinder(sets: &[&str]) -> Scene {
+    config("soft_cylinder.toml", sets)
 }
 
 /// The soft 8 x 9 bed config at 20 cells per D, `steps` steps, no VTK.
 fn small_bed(steps: usize) -> Scene {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/bed_8x9.toml");
-    let sets = vec![
-        "lattice.cells_per_diameter=20".to_string(),
-        format!("time.max_steps={steps}"),
-        "output.vtk=false".to_string(),
-    ];
-    scene::load(Some(std::path::Path::new(path)), &sets)
-        .unwrap()
-        .scene
+    let steps = format!("time.max_steps={steps}");
+    config(
+        "bed_8x9.toml",
+        &["lattice.cells_per_diameter=20", &steps, "output.vtk=false"],
+    )
 }
 
 /// Equal to round-off, cell by cell.
@@ -139,11 +132,14 @@ fn the_first_step_from_rest_keeps_the_transport_bound_of_its_own_flow() {
     // the step is taken again with the bound of its own flow. The second step's dt, read from
     // the first step's flow, is then no shorter than the first's over 1.5 (the retake factor),
     // where the first step taken as it came gave 0.21 of it.
-    let scene = soft_channel(&[
-        "drive.pressure_drop=3",
-        "time.max_steps=2",
-        "output.vtk=false",
-    ]);
+    let scene = config(
+        "soft_channel.toml",
+        &[
+            "drive.pressure_drop=3",
+            "time.max_steps=2",
+            "output.vtk=false",
+        ],
+    );
     let sol = run_soft(&scene);
     assert!(sol.steps_retaken >= 1, "{}", sol.steps_retaken);
     let (dt1, dt2) = (sol.history[0].dt, sol.history[1].dt);
