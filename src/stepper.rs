@@ -73,9 +73,9 @@ const CORE_THETA_FIXED: f64 = 0.1;
 const MIN_DT_FRACTION: f64 = 1e-6;
 
 /// A step whose own flow moved the interface (or the shape) more than this many times the bound
-/// its dt was read from is taken again: beyond it the transport of a step without sub-steps
-/// leaves THINC's Courant bound 1/2 at the default cfl 0.25 (1.5 is also the most the automatic
-/// step grows from one step to the next). The first step from rest at beta = 3 on the soft
+/// its dt was read from is taken again: up to it, a step without sub-steps at the default cfl
+/// 0.25 stays within THINC's Courant bound 1/2 (1.5 is also the most the automatic step grows
+/// from one step to the next). The first step from rest at beta = 3 on the soft
 /// channel was 4.7 times its own flow's bound on 64 cells: it scarred the throat's surface, and
 /// on 128 cells at beta = 2 the half-cylinders shed two fragments (README "The time step").
 const RETAKE: f64 = 1.5;
