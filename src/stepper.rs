@@ -1083,7 +1083,7 @@ pub fn run(
             }
         };
         let (mut attempt, mut retaken) = (0, 0);
-        let (report, measures, diagnostics, mixture, moving) = loop {
+        let (report, measures, diagnostics, body_speed, by_motion) = loop {
             let dt = state.dt.min(max_time - state.t);
             let guess = previous
                 .as_ref()
@@ -1153,7 +1153,7 @@ pub fn run(
                     previous = (state.step > 0).then_some((dt, before));
                     state.t += dt;
                     state.step += 1;
-                    break (r, measures, diagnostics, mixture, moving);
+                    break (r, measures, diagnostics, mixture.body, bound);
                 }
                 // A step that keeps failing at ever smaller dt is not an accuracy problem.
                 Err(e) if attempt < 4 && dt / 4.0 >= MIN_DT_FRACTION * dt_max => {
@@ -1182,7 +1182,6 @@ pub fn run(
         timings.add(&report.1);
         total_its += report.0.iterations;
         let t_out = Instant::now();
-        let body_speed = mixture.body;
         let (min_eig, dmin, dmax, energy) = diagnostics;
         let row = HistoryRow {
             step: state.step,
@@ -1199,8 +1198,8 @@ pub fn run(
             wall_seconds: earlier_wall + start.elapsed().as_secs_f64(),
             interior_changes: report.3,
         };
-        // Next dt, before the observer sees the state, so that a checkpoint carries it.
-        let by_motion = flow_limit(&moving, h, cuts);
+        // Next dt (bound by this step's flow), before the observer sees the state, so that a
+        // checkpoint carries it.
         if scene.time.dt == TimeStep::Auto {
             let cap = step_cap(&history, &row, window, dt_max, dt_settled);
             state.dt = cap.min(by_motion).min(1.5 * state.dt);
