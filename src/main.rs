@@ -279,6 +279,13 @@ fn cmd_run(
             "soft              G {} beta {:.4} steps {} t {:.4} min eig B {:.4} |det B - 1| {:.2e} merges {} retries {} retaken {}",
             soft.shear_modulus, soft.beta, soft.steps, soft.sim_time, soft.min_eig_b, soft.max_det_b_error, soft.solid_merges, soft.step_retries, soft.steps_retaken
         );
+        if let Some(stretch) = soft.min_surface_stretch {
+            println!(
+                "surface           smallest stretch along itself {stretch:.4} ({} cells below {}, where a neo-Hookean surface creases)",
+                soft.surface_cells_past_crease,
+                softbed::analysis::surface::CREASE_STRETCH
+            );
+        }
     }
     match &s.soft {
         Some(soft) => {

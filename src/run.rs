@@ -74,6 +74,11 @@ pub struct SoftSummary {
     pub max_det_b_error: f64,
     /// Cylinders minus connected solid bodies at the end (0: none merged).
     pub solid_merges: i64,
+    /// The smallest stretch of the solid's surface along itself at the end (null without a
+    /// surface); below 0.65 a neo-Hookean surface creases (src/analysis/surface.rs).
+    pub min_surface_stretch: Option<f64>,
+    /// Surface cells stretched along the surface by less than 0.65.
+    pub surface_cells_past_crease: usize,
     pub step_retries: usize,
     /// Steps taken again with a shorter dt because their own flow outran the bound their dt was
     /// read from (src/stepper.rs, `RETAKE`).
@@ -662,6 +667,8 @@ fn summarise(
                 max_det_b_error: r.max_det_b_error,
                 solid_merges: s.cylinders.len() as i64
                     - crate::analysis::solid_bodies(grid, &r.state.phi) as i64,
+                min_surface_stretch: r.surface.min,
+                surface_cells_past_crease: r.surface.past_crease,
                 step_retries: r.retries,
                 steps_retaken: r.steps_retaken,
                 run_wall_seconds,

@@ -161,6 +161,8 @@ pub struct SoftSolution {
     pub retries: usize,
     /// Steps taken again because their own flow outran the bound their dt was read from.
     pub steps_retaken: usize,
+    /// The tangential stretch of the solid's surface at the end (src/analysis/surface.rs).
+    pub surface: analysis::surface::SurfaceStretch,
     /// |q(t) - q(t - 2 mu/G)| / |q(t)| at the end: how far from steady (None before one window).
     pub q_change: Option<f64>,
     /// The solid interior's largest face speed over the mean interstitial speed after the last
@@ -1166,14 +1168,20 @@ pub fn run(
                 }
                 Err(e) => {
                     state.dt = first_dt;
-                    observer.failed(&*handed_out(&state, slab)?, &grid)?;
+                    let whole = handed_out(&state, slab)?;
+                    observer.failed(&whole, &grid)?;
                     let why = if attempt < 4 {
                         format!("dt = {dt:.3e} is already below {MIN_DT_FRACTION:e} of its largest value")
                     } else {
                         format!("after {attempt} retries with smaller steps")
                     };
+                    let solid = whole.phi.mapv(|p| 1.0 - p);
+                    let surface = analysis::surface::surface_stretch(&grid, &whole.b, &solid);
+                    let note = surface
+                        .creasing_note()
+                        .map_or(String::new(), |n| format!("; {n}"));
                     return Err(Error::Usage(format!(
-                        "the run stopped at step {} (t = {:.4e}), {why}: {e}",
+                        "the run stopped at step {} (t = {:.4e}), {why}: {e}{note}",
                         state.step, state.t
                     )));
                 }
@@ -1261,6 +1269,12 @@ pub fn run(
     let solid = state.phi.mapv(|p| 1.0 - p);
     let (min_eig, dmin, dmax, _) =
         b_diagnostics(&state.b, &solid, &model, grid.dx * grid.dy, None)?;
+    let surface = analysis::surface::surface_stretch(&grid, &state.b, &solid);
+    // A run that did not settle says when its surface is past the creasing threshold.
+    let reason = match (stop, surface.creasing_note()) {
+        (Stop::MaxTime, Some(note)) => format!("{reason}; {note}"),
+        _ => reason,
+    };
     let measures = analysis::measure(&grid, &state.flow, &state.phi);
     let permeability = analysis::permeability(
         measures.darcy_flux,
@@ -1282,6 +1296,7 @@ pub fn run(
         max_det_b_error: (dmax - 1.0).abs().max((1.0 - dmin).abs()),
         retries,
         steps_retaken,
+        surface,
         q_change,
         solid_speed_ratio,
         wall_seconds: start.elapsed().as_secs_f64(),

@@ -1,6 +1,7 @@
 //! Soft (neo-Hookean) cylinders: the properties the time stepper must have today. See the README's
 //! soft-solid section for what is not yet established (steady state at large beta, convergence).
 
+use softbed::analysis::surface::CREASE_STRETCH;
 use softbed::petsc::Session;
 use softbed::run::shipped_solver;
 use softbed::scene::{self, Scene};
@@ -233,7 +234,34 @@ fn an_anchored_soft_cylinder_comes_to_rest_beyond_the_linear_response() {
             "beta {dp}: {}",
             sol.min_eig_b
         );
+        // Its surface is compressed along itself downstream (measured: to 0.834 and 0.721), but
+        // nowhere as far as the stretch at which a neo-Hookean surface creases.
+        let stretch = sol.surface.min.expect("a surface");
+        assert!(
+            stretch > CREASE_STRETCH && stretch < 1.0 && sol.surface.past_crease == 0,
+            "beta {dp}: {:?}",
+            sol.surface
+        );
     }
+}
+
+#[test]
+fn a_run_that_does_not_settle_says_when_its_surface_is_past_the_creasing_stretch() {
+    // beta = 3 at 34 cells per D: the downstream surface is compressed along itself to 0.636 by
+    // G t / mu = 5.5 (0.633 at 200, not steady; README "The surface reaches the creasing stretch"), below the 0.65 at
+    // which a neo-Hookean surface creases. A run stopped by time.max_time says so.
+    let sol = run_soft(&soft_cylinder(&[
+        "drive.pressure_drop=3",
+        "time.max_time=10",
+    ]));
+    assert!(!sol.steady(), "{}", sol.reason);
+    let stretch = sol.surface.min.expect("a surface");
+    assert!(
+        stretch < CREASE_STRETCH && sol.surface.past_crease > 0,
+        "{:?}",
+        sol.surface
+    );
+    assert!(sol.reason.contains("creases"), "{}", sol.reason);
 }
 
 #[test]

@@ -4,6 +4,7 @@
 pub mod figure2;
 pub mod figure3;
 pub mod subdomains;
+pub mod surface;
 
 use crate::grid::MacGrid;
 use crate::physics::stokes::Flow;
