@@ -68,7 +68,7 @@ impl Point {
     }
 }
 
-pub const COLUMNS: &str = "shear_modulus,pressure_drop,beta,darcy_flux,permeability,k_over_kt,porosity,steps,steady,sim_time,q_change,wall_seconds,ksp_iterations,seed,status,taken_from";
+pub const COLUMNS: &str = "shear_modulus,pressure_drop,beta,darcy_flux,permeability,k_over_kt,porosity,steps,steady,sim_time,q_change,wall_seconds,ksp_iterations,seed,status,taken_from,min_surface_stretch";
 
 /// The status of a point that stopped at time.max_steps before time.max_time.
 pub const CUT: &str = "stopped at time.max_steps";
@@ -100,6 +100,10 @@ pub struct ResultRow {
     /// beta (module docs); empty for a point run itself.
     #[serde(default)]
     pub taken_from: Option<String>,
+    /// The solid surface's smallest stretch along itself at the end (soft points; below 0.65 a
+    /// neo-Hookean surface creases, src/analysis/surface.rs).
+    #[serde(default)]
+    pub min_surface_stretch: Option<f64>,
 }
 
 impl ResultRow {
@@ -122,6 +126,7 @@ impl ResultRow {
             seed: p.seed,
             status: String::new(),
             taken_from: None,
+            min_surface_stretch: None,
         }
     }
 
@@ -148,6 +153,7 @@ impl ResultRow {
             q_change: twin.q_change,
             status,
             taken_from: Some(from.dir_name()),
+            min_surface_stretch: twin.min_surface_stretch,
             ..ResultRow::unmeasured(p)
         }
     }
@@ -176,11 +182,26 @@ impl ResultRow {
 
 /// The rows of a results.csv that parse; a row that does not is dropped (a sweep reruns its point).
 pub fn read_results(path: &Path) -> Result<Vec<ResultRow>> {
+    read_rows(path)?.into_iter().collect()
+}
+
+/// Each row of a results.csv, or why it does not read (named by file and line).
+fn read_rows(path: &Path) -> Result<Vec<Result<ResultRow>>> {
     let mut reader = csv::Reader::from_path(path).map_err(|e| match e.into_kind() {
         csv::ErrorKind::Io(io) => Error::io(path, io),
         other => Error::Usage(format!("{}: {other:?}", path.display())),
     })?;
-    Ok(reader.deserialize().filter_map(|r| r.ok()).collect())
+    Ok(reader
+        .deserialize()
+        .map(|r| {
+            r.map_err(|e| {
+                let line = e
+                    .position()
+                    .map_or(String::new(), |p| format!(" line {}", p.line()));
+                Error::Usage(format!("{}:{line}: {e}", path.display()))
+            })
+        })
+        .collect())
 }
 
 /// A validated sweep, ready to run.
@@ -329,10 +350,15 @@ fn point_overrides(spec: &SweepFile, p: &Point) -> Vec<String> {
 }
 
 /// Rows already in `results.csv`, by point key.
+/// A row that does not read is left out (its point is run again), with a warning.
 fn existing(path: &Path) -> BTreeMap<String, ResultRow> {
-    read_results(path)
+    read_rows(path)
         .unwrap_or_default()
         .into_iter()
+        .filter_map(|r| {
+            r.map_err(|e| eprintln!("warning: {e}; that row's point is run again"))
+                .ok()
+        })
         .map(|r| (r.point().key(), r))
         .collect()
 }
@@ -462,6 +488,7 @@ fn measured(row: ResultRow, summary: &serde_json::Value, diameter: f64) -> Resul
         steady: Some(steady),
         sim_time: summary["sim_time"].as_f64(),
         q_change: summary["q_change"].as_f64(),
+        min_surface_stretch: summary["min_surface_stretch"].as_f64(),
         wall_seconds: Some(wall),
         ksp_iterations: Some(its),
         status: if steady {
@@ -699,6 +726,7 @@ mod tests {
             wall_seconds: Some(30.0),
             ksp_iterations: Some(500),
             status: "not steady".into(),
+            min_surface_stretch: Some(0.8),
             ..ResultRow::unmeasured(&at(1.0, 1.0))
         };
         let row = ResultRow::from_twin(&twin, &at(1.0, 1.0), &at(2.0, 2.0));
@@ -712,6 +740,8 @@ mod tests {
         );
         assert_eq!((row.wall_seconds, row.ksp_iterations), (None, None));
         assert_eq!(row.taken_from.as_deref(), Some("G1_dP1_seed-"));
+        // The shape is the twin's: so is its surface's stretch.
+        assert_eq!(row.min_surface_stretch, Some(0.8));
         let failed = ResultRow {
             status: "failed: B degenerate".into(),
             ..twin
@@ -765,7 +795,7 @@ mod tests {
         assert_eq!(lines.next(), Some(COLUMNS));
         assert_eq!(
             lines.next(),
-            Some("0.5,50.0,100.0,,,,,,,,,,,2,failed: the reason,")
+            Some("0.5,50.0,100.0,,,,,,,,,,,2,failed: the reason,,")
         );
         let back: ResultRow = csv::Reader::from_reader(text.as_bytes())
             .deserialize()
@@ -774,6 +804,27 @@ mod tests {
             .unwrap();
         assert!(back.failed() && back.seed == Some(2) && back.darcy_flux.is_none());
         assert_eq!(back.point().key(), row.point().key());
+        // A results.csv written before the surface's stretch was measured still reads.
+        let old = "shear_modulus,pressure_drop,beta,darcy_flux,permeability,k_over_kt,porosity,\
+                   steps,steady,sim_time,q_change,wall_seconds,ksp_iterations,seed,status,\
+                   taken_from\n1,5,5,1e-4,3.5e-5,0.06,0.42,59,false,200,1e-3,197,900,1,\
+                   not steady,\n";
+        let back: ResultRow = csv::Reader::from_reader(old.as_bytes())
+            .deserialize()
+            .next()
+            .unwrap()
+            .unwrap();
+        assert_eq!((back.steps, back.min_surface_stretch), (Some(59), None));
+        // A row that does not read is named, not dropped.
+        let path = std::env::temp_dir().join(format!("softbed-{}-bad.csv", std::process::id()));
+        std::fs::write(
+            &path,
+            format!("{COLUMNS}\n{}\n0.5,50\n", &text.lines().nth(1).unwrap()),
+        )
+        .unwrap();
+        let e = read_results(&path).unwrap_err().to_string();
+        let _ = std::fs::remove_file(&path);
+        assert!(e.contains("bad.csv: line 3"), "{e}");
     }
 
     #[test]

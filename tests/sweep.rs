@@ -199,6 +199,12 @@ fn a_soft_point_at_the_beta_of_another_is_taken_from_it() {
     let steps = one.steps.unwrap() as f64;
     let (k1, k2) = (one.permeability.unwrap(), two.permeability.unwrap());
     assert!((k1 - k2).abs() <= steps * 1e-8 * k1, "{k1} vs {k2}");
+    // The same shapes: the surface's stretch agrees as closely.
+    let (s1, s2) = (
+        one.min_surface_stretch.unwrap(),
+        two.min_surface_stretch.unwrap(),
+    );
+    assert!((s1 - s2).abs() <= steps * 1e-8 * s1, "{s1} vs {s2}");
     assert!(all.iter().all(|r| r.taken_from.is_none()));
     let figure: serde_json::Value =
         serde_json::from_str(&fs::read_to_string(d.join("all/figure2.json")).unwrap()).unwrap();
@@ -221,6 +227,7 @@ fn a_soft_point_at_the_beta_of_another_is_taken_from_it() {
         (first.permeability, first.steps)
     );
     assert_eq!(taken.sim_time, first.sim_time.map(|t| t / 2.0));
+    assert_eq!(taken.min_surface_stretch, first.min_surface_stretch);
     assert!(!d.join("once/points/G2_dP2_seed-").exists(), "not run");
     // A rerun runs nothing and takes the twin again.
     let o = softbed(&["sweep", "once.toml", "--out", "once"], &d);

@@ -341,11 +341,11 @@ mod tests {
         .into_iter()
         .chain([(8.0, 80.0, crate::sweep::CUT)])
         {
-            csv += &format!("1,{dp},{dp},{q},{q},{q},0.4,10,false,40,0.001,1,5,1,{status},\n");
+            csv += &format!("1,{dp},{dp},{q},{q},{q},0.4,10,false,40,0.001,1,5,1,{status},,\n");
         }
         // A point taken from its twin at equal beta (G 1, dP 1): left out of the collapse, which
         // then has no group.
-        csv += "2,2,1,2,1,1,0.4,10,false,20,0.001,,,1,not steady,G1_dP1_seed1\n";
+        csv += "2,2,1,2,1,1,0.4,10,false,20,0.001,,,1,not steady,G1_dP1_seed1,0.9\n";
         std::fs::write(dir.join("results.csv"), csv).unwrap();
         let f = analyze(&dir).unwrap();
         let _ = std::fs::remove_dir_all(&dir);
