@@ -422,7 +422,7 @@ fn write_history(out: &Path, rows: &[HistoryRow]) -> Result<()> {
 
 /// The columns of history.csv: HistoryRow's fields, in order.
 pub const HISTORY_COLUMNS: &str =
-    "step,t,dt,darcy_flux,max_solid_speed,min_eig_b,det_b_min,det_b_max,elastic_energy,ksp_iterations,transport_substeps,wall_seconds,interior_changes";
+    "step,t,dt,darcy_flux,max_solid_speed,min_eig_b,det_b_min,det_b_max,elastic_energy,ksp_iterations,transport_substeps,wall_seconds,interior_changes,min_surface_stretch";
 
 /// A field in unknown order (i fastest), serialised as it is read, without a copy.
 struct Flat<'a>(&'a Array2<f64>);
@@ -814,6 +814,7 @@ mod history_tests {
             transport_substeps: 1,
             wall_seconds: 2.5,
             interior_changes: 2,
+            min_surface_stretch: Some(0.9),
         };
         let mut w = csv::Writer::from_writer(Vec::new());
         w.serialize(&row).unwrap();

@@ -34,6 +34,7 @@
 //! face speed between two cells of solid interior) below steady_tol times the mean interstitial
 //! speed.
 
+use crate::analysis::surface::{self, SurfaceStretch};
 use crate::analysis::{self, FlowMeasures};
 use crate::error::{Error, Result};
 use crate::geometry::{solid_fraction, Cylinder, Stagger};
@@ -112,6 +113,10 @@ pub struct HistoryRow {
     /// (`transport::interior_changes`; 0 in older checkpoints).
     #[serde(default)]
     pub interior_changes: usize,
+    /// The solid surface's smallest stretch along itself after the step (src/analysis/surface.rs;
+    /// empty without a surface and in older checkpoints).
+    #[serde(default)]
+    pub min_surface_stretch: Option<f64>,
 }
 
 fn one() -> usize {
@@ -162,7 +167,7 @@ pub struct SoftSolution {
     /// Steps taken again because their own flow outran the bound their dt was read from.
     pub steps_retaken: usize,
     /// The tangential stretch of the solid's surface at the end (src/analysis/surface.rs).
-    pub surface: analysis::surface::SurfaceStretch,
+    pub surface: SurfaceStretch,
     /// |q(t) - q(t - 2 mu/G)| / |q(t)| at the end: how far from steady (None before one window).
     pub q_change: Option<f64>,
     /// The solid interior's largest face speed over the mean interstitial speed after the last
@@ -240,6 +245,29 @@ pub trait Observer {
 }
 
 impl Observer for () {}
+
+/// The surface's stretch along itself (collective on several ranks: each measures its own rows).
+fn surface_over_ranks(
+    grid: &MacGrid,
+    b: &BField,
+    phi: &Array2<f64>,
+    slab: Option<&Decomposition>,
+) -> Result<SurfaceStretch> {
+    let solid = phi.mapv(|p| 1.0 - p);
+    let Some(d) = slab else {
+        return Ok(surface::surface_stretch(grid, b, &solid));
+    };
+    let own = surface::surface_stretch_in(&d.slab.grid, b, &solid, d.slab.own_in_window());
+    let mut least = [own.min.unwrap_or(f64::INFINITY)];
+    crate::petsc::reduce_over_ranks(&mut least, Reduce::Min)?;
+    let mut counts = [own.cells as f64, own.past_crease as f64];
+    crate::petsc::reduce_over_ranks(&mut counts, Reduce::Sum)?;
+    Ok(SurfaceStretch {
+        cells: counts[0] as usize,
+        min: least[0].is_finite().then_some(least[0]),
+        past_crease: counts[1] as usize,
+    })
+}
 
 /// Cell-wise B diagnostics where the solid fraction is at least 1/2: smallest eigenvalue, det B
 /// range, elastic energy; on a slab over every rank's own rows (collective).
@@ -1176,7 +1204,7 @@ pub fn run(
                         format!("after {attempt} retries with smaller steps")
                     };
                     let solid = whole.phi.mapv(|p| 1.0 - p);
-                    let surface = analysis::surface::surface_stretch(&grid, &whole.b, &solid);
+                    let surface = surface::surface_stretch(&grid, &whole.b, &solid);
                     let note = surface
                         .creasing_note()
                         .map_or(String::new(), |n| format!("; {n}"));
@@ -1191,6 +1219,7 @@ pub fn run(
         total_its += report.0.iterations;
         let t_out = Instant::now();
         let (min_eig, dmin, dmax, energy) = diagnostics;
+        let surface = surface_over_ranks(&grid, &state.b, &state.phi, slab)?;
         let row = HistoryRow {
             step: state.step,
             t: state.t,
@@ -1205,6 +1234,7 @@ pub fn run(
             transport_substeps: report.2,
             wall_seconds: earlier_wall + start.elapsed().as_secs_f64(),
             interior_changes: report.3,
+            min_surface_stretch: surface.min,
         };
         // Next dt (bound by this step's flow), before the observer sees the state, so that a
         // checkpoint carries it.
@@ -1269,7 +1299,7 @@ pub fn run(
     let solid = state.phi.mapv(|p| 1.0 - p);
     let (min_eig, dmin, dmax, _) =
         b_diagnostics(&state.b, &solid, &model, grid.dx * grid.dy, None)?;
-    let surface = analysis::surface::surface_stretch(&grid, &state.b, &solid);
+    let surface = surface::surface_stretch(&grid, &state.b, &solid);
     // A run that did not settle says when its surface is past the creasing threshold.
     let reason = match (stop, surface.creasing_note()) {
         (Stop::MaxTime, Some(note)) => format!("{reason}; {note}"),
@@ -1772,6 +1802,7 @@ mod tests {
             transport_substeps: 1,
             wall_seconds: 0.0,
             interior_changes: 0,
+            min_surface_stretch: None,
         }
     }
 

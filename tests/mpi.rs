@@ -39,18 +39,22 @@ fn summary(dir: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
 }
 
-/// history.csv's `interior_changes` column, one entry per step.
-fn interior_changes(dir: &Path) -> Vec<u64> {
+/// history.csv's column `name`, one entry per step.
+fn history_column<T: std::str::FromStr>(dir: &Path, name: &str) -> Vec<T>
+where
+    T::Err: std::fmt::Debug,
+{
     let text = std::fs::read_to_string(dir.join("history.csv")).unwrap();
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let col = header
-        .iter()
-        .position(|&c| c == "interior_changes")
-        .unwrap();
+    let col = header.iter().position(|&c| c == name).unwrap();
     lines
         .map(|l| l.split(',').nth(col).unwrap().parse().unwrap())
         .collect()
+}
+
+fn interior_changes(dir: &Path) -> Vec<u64> {
+    history_column(dir, "interior_changes")
 }
 
 fn flux(dir: &Path) -> f64 {
@@ -143,6 +147,16 @@ fn eight_ranks_whose_halos_reach_past_their_neighbours_give_the_one_rank_flux() 
     // As on two ranks: one solve's allowance per step.
     let tol = steps as f64 * 1e-8;
     assert!((q1 - q8).abs() <= tol * q1.abs(), "{q1} vs {q8}");
+    // Each rank measures its own rows of the surface; the smallest stretch is the whole grid's.
+    let stretch: Vec<f64> = history_column(&d.join("one"), "min_surface_stretch");
+    let stretch8: Vec<f64> = history_column(&d.join("n8"), "min_surface_stretch");
+    assert_eq!(stretch.len(), steps);
+    for (a, b) in stretch.iter().zip(&stretch8) {
+        assert!(
+            *a < 1.0 && (a - b).abs() <= tol * a,
+            "{stretch:?} vs {stretch8:?}"
+        );
+    }
 }
 
 #[test]

@@ -49,12 +49,23 @@ fn column(grid: &MacGrid, i: usize, d: i64) -> usize {
 
 /// The tangential stretch of the solid's surface (`solid`: the solid fraction 1 - phi).
 pub fn surface_stretch(grid: &MacGrid, b: &BField, solid: &Array2<f64>) -> SurfaceStretch {
+    surface_stretch_in(grid, b, solid, 0..grid.ny)
+}
+
+/// `surface_stretch` over the cell rows `rows` alone (a slab's own rows; the stencil reaches two
+/// rows beyond them).
+pub fn surface_stretch_in(
+    grid: &MacGrid,
+    b: &BField,
+    solid: &Array2<f64>,
+    rows: std::ops::Range<usize>,
+) -> SurfaceStretch {
     let mut out = SurfaceStretch {
         cells: 0,
         min: None,
         past_crease: 0,
     };
-    for j in 0..grid.ny {
+    for j in rows {
         for i in 0..grid.nx {
             if solid[[i, j]] < INTERIOR || grid.sides(i, j).all(|c| solid[c] >= INTERIOR) {
                 continue;
