@@ -250,14 +250,13 @@ impl Observer for () {}
 fn surface_over_ranks(
     grid: &MacGrid,
     b: &BField,
-    phi: &Array2<f64>,
+    solid: &Array2<f64>,
     slab: Option<&Decomposition>,
 ) -> Result<SurfaceStretch> {
-    let solid = phi.mapv(|p| 1.0 - p);
     let Some(d) = slab else {
-        return Ok(surface::surface_stretch(grid, b, &solid));
+        return Ok(surface::surface_stretch(grid, b, solid));
     };
-    let own = surface::surface_stretch_in(&d.slab.grid, b, &solid, d.slab.own_in_window());
+    let own = surface::surface_stretch_in(&d.slab.grid, b, solid, d.slab.own_in_window());
     let mut least = [own.min.unwrap_or(f64::INFINITY)];
     crate::petsc::reduce_over_ranks(&mut least, Reduce::Min)?;
     let mut counts = [own.cells as f64, own.past_crease as f64];
@@ -1113,7 +1112,7 @@ pub fn run(
             }
         };
         let (mut attempt, mut retaken) = (0, 0);
-        let (report, measures, diagnostics, body_speed, by_motion) = loop {
+        let (report, measures, diagnostics, body_speed, by_motion, surface) = loop {
             let dt = state.dt.min(max_time - state.t);
             let guess = previous
                 .as_ref()
@@ -1183,7 +1182,9 @@ pub fn run(
                     previous = (state.step > 0).then_some((dt, before));
                     state.t += dt;
                     state.step += 1;
-                    break (r, measures, diagnostics, mixture.body, bound);
+                    // Of the new state, with the solid fraction the step's checks used.
+                    let surface = surface_over_ranks(&grid, &state.b, &solid, slab)?;
+                    break (r, measures, diagnostics, mixture.body, bound, surface);
                 }
                 // A step that keeps failing at ever smaller dt is not an accuracy problem.
                 Err(e) if attempt < 4 && dt / 4.0 >= MIN_DT_FRACTION * dt_max => {
@@ -1219,7 +1220,6 @@ pub fn run(
         total_its += report.0.iterations;
         let t_out = Instant::now();
         let (min_eig, dmin, dmax, energy) = diagnostics;
-        let surface = surface_over_ranks(&grid, &state.b, &state.phi, slab)?;
         let row = HistoryRow {
             step: state.step,
             t: state.t,
