@@ -431,10 +431,34 @@ pub fn interior_changes(
     n
 }
 
-/// Overwrites B in the interface band (reset_below <= s < INTERIOR) by the mean B of the
+/// The share of the extended B that a band cell or node of solid fraction `s` keeps, the rest
+/// taken from I: 0 up to `reset_below` / 2, 1 from 3 `reset_below` / 2, smooth (cubic) between.
+/// A hard reset at `reset_below` switched the band's stress there at once whenever a node's solid
+/// fraction crossed it, and the switch set the solid moving again (README "Where the jumps come
+/// from"); the band holds no memory of its own, so taking it to I gradually loses nothing.
+pub fn band_weight(s: f64, reset_below: f64) -> f64 {
+    if reset_below <= 0.0 {
+        return 1.0;
+    }
+    let t = ((s - 0.5 * reset_below) / reset_below).clamp(0.0, 1.0);
+    t * t * (3.0 - 2.0 * t)
+}
+
+/// I + w (v - I) scaled to det 1: a band cell's B with the share `w` of the extended `v`.
+fn toward_identity(v: Sym2, w: f64) -> Sym2 {
+    Sym2 {
+        xx: 1.0 + w * (v.xx - 1.0),
+        xy: w * v.xy,
+        yy: 1.0 + w * (v.yy - 1.0),
+    }
+    .isochoric()
+}
+
+/// Overwrites B in the interface band (reset_below / 2 <= s < INTERIOR) by the mean B of the
 /// neighbouring interior cells, repeating outward (up to `passes` cells) where no neighbour is
-/// interior yet; band cells that none reaches get B = I. The band then carries the stress of the
-/// solid it bounds instead of accumulating the shear of the fluid that slides past it.
+/// interior yet, each cell then taken towards I by `band_weight`; band cells that none reaches get
+/// B = I. The band then carries the stress of the solid it bounds instead of accumulating the
+/// shear of the fluid that slides past it.
 pub fn extrapolate_band(
     grid: &MacGrid,
     b: &mut BField,
@@ -443,13 +467,14 @@ pub fn extrapolate_band(
     passes: usize,
 ) {
     let (nx, ny) = (grid.nx, grid.ny);
-    let mut known = solid.mapv(|s| s >= INTERIOR);
+    let interior = solid.mapv(|s| s >= INTERIOR);
+    let mut known = interior.clone();
     for _ in 0..passes {
         let mut updates = Vec::new();
         for j in 0..ny {
             for i in 0..nx {
                 let s = solid[[i, j]];
-                if known[[i, j]] || s < reset_below {
+                if known[[i, j]] || s < 0.5 * reset_below {
                     continue;
                 }
                 let (mut sum, mut n) = (
@@ -497,6 +522,11 @@ pub fn extrapolate_band(
     for ((i, j), &k) in known.indexed_iter() {
         if !k {
             b.set(i, j, Sym2::IDENTITY);
+        } else if !interior[[i, j]] {
+            let w = band_weight(solid[[i, j]], reset_below);
+            if w < 1.0 {
+                b.set(i, j, toward_identity(b.at(i, j), w));
+            }
         }
     }
     if let Some(node) = b.node_xy.as_mut() {
@@ -517,7 +547,8 @@ fn extrapolate_node_band(
     let periodic = grid.y_boundary == YBoundary::Periodic;
     let rows = grid.node_rows();
     let s = grid.node_means(solid);
-    let mut known = s.mapv(|v| v >= INTERIOR);
+    let interior = s.mapv(|v| v >= INTERIOR);
+    let mut known = interior.clone();
     let row = |j: usize, d: i64| -> Option<usize> {
         let k = j as i64 + d;
         if periodic {
@@ -530,7 +561,7 @@ fn extrapolate_node_band(
         let mut updates = Vec::new();
         for j in 0..rows {
             for i in 0..nx {
-                if known[[i, j]] || s[[i, j]] < reset_below {
+                if known[[i, j]] || s[[i, j]] < 0.5 * reset_below {
                     continue;
                 }
                 let (mut sum, mut n) = (0.0, 0.0);
@@ -559,6 +590,8 @@ fn extrapolate_node_band(
         for i in 0..nx {
             if !known[[i, j]] {
                 node[[i, j]] = 0.0;
+            } else if !interior[[i, j]] {
+                node[[i, j]] *= band_weight(s[[i, j]], reset_below);
             }
         }
     }
@@ -808,5 +841,46 @@ mod tests {
         // Periodic in y: the last row of nodes repeats the first.
         let n = staggered.node_xy.as_ref().unwrap();
         assert!((0..g.nx).all(|i| n[[i, g.ny]] == n[[i, 0]]));
+    }
+
+    #[test]
+    fn the_band_goes_to_identity_smoothly_across_the_reset_level() {
+        assert_eq!(band_weight(0.05, 0.1), 0.0);
+        assert_eq!(band_weight(0.15, 0.1), 1.0);
+        assert!((band_weight(0.1, 0.1) - 0.5).abs() < 1e-15);
+        // Columns 0-3 solid interior with a stretched B, column 4 a band cell of solid fraction
+        // s, the rest fluid: the band cell's B after the extension, as s crosses the reset level.
+        let g = MacGrid::new(8, 4, 1.0, 0.5, YBoundary::Periodic);
+        let stretched = Sym2 {
+            xx: 1.5,
+            xy: 0.0,
+            yy: 1.0 / 1.5,
+        };
+        let band_b = |s: f64| {
+            let mut solid = g.zeros();
+            let mut b = BField::identity_centred(&g);
+            for j in 0..g.ny {
+                for i in 0..4 {
+                    solid[[i, j]] = 1.0;
+                    b.set(i, j, stretched);
+                }
+                solid[[4, j]] = s;
+            }
+            extrapolate_band(&g, &mut b, &solid, 0.1, 3);
+            b.at(4, 1)
+        };
+        // The weight's slope is at most 1.5 / reset_below, so over 2e-9 of solid fraction B_xx
+        // moves by at most 1.5 / 0.1 x (1.5 - 1) x 2e-9 = 1.5e-8, before the scaling to det 1
+        // (a hard reset moved it by 0.5 there).
+        let (below, above) = (band_b(0.1 - 1e-9), band_b(0.1 + 1e-9));
+        assert!(
+            (below.xx - above.xx).abs() <= 1.5e-8,
+            "{below:?} against {above:?}"
+        );
+        // Far enough in, the band holds the interior's B; far enough out, I.
+        assert!((band_b(0.2).xx - 1.5).abs() < 1e-14);
+        assert!((band_b(0.04).xx - 1.0).abs() < 1e-14);
+        let half = band_b(0.1);
+        assert!((half.det() - 1.0).abs() < 1e-14 && half.xx > 1.0 && half.xx < 1.5);
     }
 }

@@ -106,8 +106,10 @@ pub struct Solid {
     pub c2: f64,
     /// Radius of the rigid core that anchors each soft cylinder, as a fraction of its radius.
     pub core_radius_fraction: f64,
-    /// B is reset to I where the solid fraction is below this (there it carries little stress, and
-    /// left alone it would grow without bound in the sheared interface band).
+    /// B goes to I where the solid fraction falls below this (there it carries little stress, and
+    /// left alone it would grow without bound in the sheared interface band): smoothly, from the
+    /// band's extended B at 1.5 times it to I at half of it (src/physics/transport.rs
+    /// `band_weight`).
     pub b_reset_below: f64,
     /// What carries the solid's memory. "extrapolate": B and phi are transported, and B in the
     /// interface band (solid fraction from b_reset_below to 0.99) is copied from the solid interior
@@ -651,10 +653,13 @@ pub fn validate(s: &Scene) -> Result<(), (String, String)> {
             ));
         }
         let r = s.solid.b_reset_below;
-        if !(r.is_finite() && (0.0..1.0).contains(&r)) {
+        if !(r.is_finite() && (0.0..=0.66).contains(&r)) {
             return Err((
                 "solid.b_reset_below".into(),
-                format!("= {r}: must be in [0, 1)"),
+                format!(
+                    "= {r}: must be in [0, 0.66] (B goes to I between half and one and a half \
+                     times it, below the solid interior's 0.99)"
+                ),
             ));
         }
         if let TimeStep::Fixed(dt) = s.time.dt {
