@@ -5,7 +5,7 @@ use crate::grid::MacGrid;
 use crate::io::{self, vtk};
 use crate::petsc::{self, Session, SolverSetup};
 use crate::physics::refmap::ReferenceMap;
-use crate::physics::solid::BField;
+use crate::physics::solid::{BField, Interior};
 use crate::physics::stokes::Flow;
 use crate::scene::SolidModel;
 use crate::scene::{self, LoadedScene, OptionsSource};
@@ -453,6 +453,12 @@ struct CheckpointDoc<'a> {
     /// B_xy at the nodes, cells_x x (cells_y + 1), i fastest (absent when the shear lives at the centres).
     #[serde(skip_serializing_if = "Option::is_none")]
     b_xy_node: Option<Flat<'a>>,
+    /// 1 where a cell (`interior`) or node (`interior_node`, as b_xy_node) is held as solid
+    /// interior by the band extension, else 0 (absent before it first ran).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    interior: Option<Flat<'a>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    interior_node: Option<Flat<'a>>,
     history: &'a [HistoryRow],
     #[serde(skip_serializing_if = "Option::is_none")]
     map_dx: Option<Flat<'a>>,
@@ -491,6 +497,8 @@ pub fn write_checkpoint(
         b_xy: Flat(&state.b.xy),
         b_yy: Flat(&state.b.yy),
         b_xy_node: state.b.node_xy.as_ref().map(Flat),
+        interior: state.b.interior.as_ref().map(|h| Flat(&h.cells)),
+        interior_node: state.b.interior.as_ref().map(|h| Flat(&h.nodes)),
         history,
         map_dx: state.map.as_ref().map(|m| Flat(&m.dx)),
         map_dy: state.map.as_ref().map(|m| Flat(&m.dy)),
@@ -550,6 +558,14 @@ pub fn read_checkpoint(path: &Path) -> Result<(String, State, Vec<HistoryRow>)> 
             yy: field("b_yy")?,
             node_xy: if doc.get("b_xy_node").is_some() {
                 Some(field_sized("b_xy_node", nx, ny + 1)?)
+            } else {
+                None
+            },
+            interior: if doc.get("interior").is_some() {
+                Some(Interior {
+                    cells: field("interior")?,
+                    nodes: field_sized("interior_node", nx, ny + 1)?,
+                })
             } else {
                 None
             },

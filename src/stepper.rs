@@ -47,7 +47,7 @@ use crate::physics::interface::{self, Streamfunction};
 use crate::physics::refmap::{self, ReferenceMap};
 use crate::physics::rigid::RigidBodies;
 use crate::physics::slab::{Decomposition, Slab};
-use crate::physics::solid::{elastic_force, BField, Constitutive, Sym2};
+use crate::physics::solid::{elastic_force, BField, Constitutive, Interior, Sym2};
 use crate::physics::stokes::{self, Flow, Layout, ViscousForm};
 use crate::physics::transport;
 use crate::scene::{BandTreatment, InterfaceVelocity, Scene, TimeStep};
@@ -363,8 +363,12 @@ fn whole_state_on_root(state: &State, d: &Decomposition) -> Result<Option<State>
 
 fn gathered_state(state: &State, d: &Decomposition, to_root: bool) -> Result<Option<State>> {
     let (f, b) = (&state.flow, &state.b);
-    let nodes: Vec<&Array2<f64>> = b.node_xy.iter().collect();
-    let cells = [&f.u, &f.v, &f.p, &state.phi, &b.xx, &b.xy, &b.yy];
+    let mut nodes: Vec<&Array2<f64>> = b.node_xy.iter().collect();
+    let mut cells = vec![&f.u, &f.v, &f.p, &state.phi, &b.xx, &b.xy, &b.yy];
+    if let Some(h) = &b.interior {
+        cells.push(&h.cells);
+        nodes.push(&h.nodes);
+    }
     let gathered = if to_root {
         d.slab.gather_to_root(&cells, &nodes)?
     } else {
@@ -374,19 +378,34 @@ fn gathered_state(state: &State, d: &Decomposition, to_root: bool) -> Result<Opt
         return Ok(None);
     };
     let mut cells = cells.into_iter();
-    let mut next = || cells.next().expect("seven cell fields gathered");
-    Ok(Some(State {
-        flow: Flow {
+    let mut next = || cells.next().expect("the cell fields gathered");
+    let (flow, phi, xx, xy, yy) = (
+        Flow {
             u: next(),
             v: next(),
             p: next(),
         },
-        phi: next(),
+        next(),
+        next(),
+        next(),
+        next(),
+    );
+    let held = b.interior.is_some().then(&mut next);
+    let mut nodes = nodes.into_iter();
+    let node_xy = b.node_xy.is_some().then(|| nodes.next()).flatten();
+    let interior = held.map(|cells| Interior {
+        cells,
+        nodes: nodes.next().expect("the interior's nodes gathered"),
+    });
+    Ok(Some(State {
+        flow,
+        phi,
         b: BField {
-            xx: next(),
-            xy: next(),
-            yy: next(),
-            node_xy: nodes.into_iter().next(),
+            xx,
+            xy,
+            yy,
+            node_xy,
+            interior,
         },
         map: state.map.clone(),
         ..*state
@@ -514,10 +533,13 @@ impl<'a> Part<'a> {
     /// collective; on the whole grid as they are).
     fn exchange(&self, mut phi: Array2<f64>, mut b: BField) -> Result<(Array2<f64>, BField)> {
         if let Some((d, ..)) = &self.window {
-            d.exchange(
-                [&mut phi, &mut b.xx, &mut b.xy, &mut b.yy],
-                b.node_xy.as_mut(),
-            )?;
+            let mut cells = vec![&mut phi, &mut b.xx, &mut b.xy, &mut b.yy];
+            let mut nodes: Vec<&mut Array2<f64>> = b.node_xy.iter_mut().collect();
+            if let Some(h) = b.interior.as_mut() {
+                cells.push(&mut h.cells);
+                nodes.push(&mut h.nodes);
+            }
+            d.exchange(&mut cells, &mut nodes)?;
         }
         Ok((phi, b))
     }
@@ -1632,8 +1654,10 @@ fn advance<'s>(
         (phi, b, new_solid, None)
     };
     check_b(&b, &new_solid, scene.solid.b_reset_below, slab)?;
-    let before = state.phi.mapv(|p| 1.0 - p);
-    let changes = interior_changes_over_ranks(grid, slab, &before, &new_solid)?;
+    let part = slab.map_or(grid, |d| &d.slab.grid);
+    let before = transport::held_interior(part, &state.b, &state.phi.mapv(|p| 1.0 - p));
+    let after = transport::held_interior(part, &b, &new_solid);
+    let changes = interior_changes_over_ranks(grid, slab, &before, &after)?;
     times.transport = t.elapsed().as_secs_f64();
     Ok((
         Fields { flow, phi, b, map },
@@ -1646,16 +1670,16 @@ fn advance<'s>(
 fn interior_changes_over_ranks(
     grid: &MacGrid,
     slab: Option<&Decomposition>,
-    before: &Array2<f64>,
-    after: &Array2<f64>,
+    before: &Interior,
+    after: &Interior,
 ) -> Result<usize> {
     let walls = grid.y_boundary == crate::grid::YBoundary::Walls;
     Ok(match slab {
-        None => transport::interior_changes(grid, before, after, 0..grid.ny, walls),
+        None => transport::interior_changes(before, after, 0..grid.ny, walls),
         Some(d) => {
             let sl = &d.slab;
             let top = walls && sl.own.end == sl.whole_rows();
-            let own = transport::interior_changes(&sl.grid, before, after, sl.own_in_window(), top);
+            let own = transport::interior_changes(before, after, sl.own_in_window(), top);
             let mut n = [own as f64];
             crate::petsc::reduce_over_ranks(&mut n, crate::petsc::Reduce::Sum)?;
             n[0].round() as usize

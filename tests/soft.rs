@@ -246,6 +246,26 @@ fn an_anchored_soft_cylinder_comes_to_rest_beyond_the_linear_response() {
 }
 
 #[test]
+fn the_soft_channel_at_128_cells_comes_to_rest_with_the_automatic_step() {
+    // Two half-cylinders on the walls at beta = 1. Measured: steady at G t / mu = 148.8 (401
+    // steps). Before the band went to I smoothly across the reset level and the interior was held,
+    // nodes crossing either level set the solid moving again every 45-50 mu/G, and at 400 it still
+    // moved at 1.8e-4 of the interstitial speed (steady only with steps of at most 0.15 mu/G).
+    let scene = config(
+        "soft_channel.toml",
+        &[
+            "domain.cells_x=128",
+            "domain.cells_y=128",
+            "time.max_time=300",
+            "output.vtk=false",
+        ],
+    );
+    let sol = run_soft(&scene);
+    assert!(sol.steady(), "{}", sol.reason);
+    assert_solid_at_rest(&sol, "128 cells, beta 1");
+}
+
+#[test]
 fn a_run_that_does_not_settle_says_when_its_surface_is_past_the_creasing_stretch() {
     // beta = 3 at 34 cells per D: the downstream surface is compressed along itself to 0.636 by
     // G t / mu = 5.5 (0.633 at 200, not steady; README "The surface reaches the creasing stretch"), below the 0.65 at

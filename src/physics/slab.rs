@@ -17,7 +17,7 @@
 use crate::grid::{MacGrid, YBoundary};
 use crate::petsc::{self, Result};
 use crate::physics::interface::Streamfunction;
-use crate::physics::solid::BField;
+use crate::physics::solid::{BField, Interior};
 use crate::physics::stokes::Flow;
 use ndarray::{s, Array2, ShapeBuilder};
 use std::ops::Range;
@@ -136,6 +136,10 @@ impl Slab {
             xy: self.cells(&b.xy),
             yy: self.cells(&b.yy),
             node_xy: b.node_xy.as_ref().map(|n| self.nodes(n)),
+            interior: b.interior.as_ref().map(|h| Interior {
+                cells: self.cells(&h.cells),
+                nodes: self.nodes(&h.nodes),
+            }),
         }
     }
 
@@ -224,9 +228,6 @@ impl Slab {
     }
 }
 
-/// The cell fields a step's transport carries: phi and B's three components.
-const CARRIED_CELLS: usize = 4;
-
 /// A rank's slab and every rank's window: what the exchanges of halo rows need (MPI_Alltoallv,
 /// [`petsc::exchange_rows`]: each rank sends another only the rows of its window it owns, from
 /// buffers of those rows alone; PETSc's VecScatter does the same but keeps index arrays of every
@@ -280,23 +281,25 @@ impl Decomposition {
         })
     }
 
-    /// Fills the halo rows of the window's phi and B (`cells`: phi, Bxx, Bxy, Byy; `node`: B's
-    /// node shear) with their owners' rows (collective: every rank passes a node field or none).
+    /// Fills the halo rows of the window's phi and B (`cells`: phi, Bxx, Bxy, Byy and the held
+    /// interior's cells; `nodes`: B's node shear and the interior's nodes) with their owners' rows
+    /// (collective: every rank passes the same fields).
     pub fn exchange(
         &self,
-        mut cells: [&mut Array2<f64>; CARRIED_CELLS],
-        node: Option<&mut Array2<f64>>,
+        cells: &mut [&mut Array2<f64>],
+        nodes: &mut [&mut Array2<f64>],
     ) -> Result<()> {
         let sl = &self.slab;
         let nx = sl.grid.nx;
         let own = sl.own_in_window();
-        let mut send = Vec::with_capacity(CARRIED_CELLS * nx * own.len());
+        let carried = cells.len();
+        let mut send = Vec::with_capacity(carried * nx * own.len());
         for j in own {
-            for c in &cells {
+            for c in cells.iter() {
                 send.extend((0..nx).map(|i| c[[i, j]]));
             }
         }
-        let got = self.cell_rows(CARRIED_CELLS * nx, &send)?;
+        let got = self.cell_rows(carried * nx, &send)?;
         let mut k = 0;
         for j in 0..sl.window.len() {
             for c in cells.iter_mut() {
@@ -306,7 +309,7 @@ impl Decomposition {
                 }
             }
         }
-        if let Some(n) = node {
+        for n in nodes.iter_mut() {
             let send = sl.rows_of(n, sl.own_nodes(&sl.own));
             let owners: Vec<Range<usize>> = sl.owners.iter().map(|o| sl.own_nodes(o)).collect();
             let windows: Vec<Range<usize>> =

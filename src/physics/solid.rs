@@ -139,6 +139,18 @@ pub struct BField {
     /// B_xy at node (i, j), the corner at (i dx, j dy), j in 0..=ny (row ny repeats row 0 when y is
     /// periodic). None: the shear lives at the centres (the reference map derives B there).
     pub node_xy: Option<Array2<f64>>,
+    /// The cells and nodes that the band extension last took as solid interior (None before it
+    /// first ran): the interior is held from one step to the next (src/physics/transport.rs
+    /// `interior_of`).
+    pub interior: Option<Interior>,
+}
+
+/// Which cells (`cells`, cell-shaped) and nodes (`nodes`, node-shaped) count as solid interior: 1
+/// or 0, as numbers so that they travel with B's fields between ranks and into checkpoints.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Interior {
+    pub cells: Array2<f64>,
+    pub nodes: Array2<f64>,
 }
 
 impl BField {
@@ -149,6 +161,7 @@ impl BField {
             xy: grid.zeros(),
             yy: grid.filled(1.0),
             node_xy: Some(Array2::zeros((grid.nx, grid.ny + 1))),
+            interior: None,
         }
     }
     /// B = I, with the shear at the centres (the reference map derives B there).

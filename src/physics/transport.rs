@@ -15,7 +15,7 @@
 //!   tr L = 0, so det B stays 1 in a divergence-free cell. (F = I + dt L would multiply det B by
 //!   1 + dt^2 omega^2 per step in a rotating cell.)
 
-use super::solid::{BField, Sym2};
+use super::solid::{BField, Interior, Sym2};
 use crate::grid::{MacGrid, YBoundary};
 use crate::physics::stokes::Flow;
 use ndarray::Array2;
@@ -199,18 +199,18 @@ pub fn velocity_gradient(grid: &MacGrid, flow: &Flow, i: usize, j: usize) -> [[f
 pub fn solid_velocity_gradient(
     grid: &MacGrid,
     flow: &Flow,
-    solid: &Array2<f64>,
-    node_solid: &Array2<f64>,
+    interior: &Array2<bool>,
+    node_interior: &Array2<bool>,
     i: usize,
     j: usize,
 ) -> [[f64; 2]; 2] {
     let mut l = velocity_gradient(grid, flow, i, j);
-    if solid[[i, j]] < INTERIOR {
+    if !interior[[i, j]] {
         return l;
     }
     let ie = grid.east(i);
     let corners = [(i, j), (ie, j), (i, j + 1), (ie, j + 1)];
-    let inside = corners.map(|c| node_solid[c] >= INTERIOR);
+    let inside = corners.map(|c| node_interior[c]);
     if inside.iter().all(|&k| k) || !inside.iter().any(|&k| k) {
         return l;
     }
@@ -264,6 +264,7 @@ pub fn advance_b(
 ) {
     let (nx, ny) = (grid.nx, grid.ny);
     let node_solid = grid.node_means(solid);
+    let (interior, node_interior) = interior_for(grid, b, solid);
     let node_xy = b
         .node_xy
         .is_some()
@@ -275,7 +276,7 @@ pub fn advance_b(
                 stretched.set(i, j, Sym2::IDENTITY);
                 continue;
             }
-            let l = solid_velocity_gradient(grid, flow, solid, &node_solid, i, j);
+            let l = solid_velocity_gradient(grid, flow, &interior, &node_interior, i, j);
             stretched.set(i, j, b.at(i, j).push_forward(cayley(l, dt)));
         }
     }
@@ -400,35 +401,72 @@ fn advance_node_shear(
 /// solid-speed measure.
 pub const INTERIOR: f64 = 0.99;
 
+/// A cell or node that the band extension took as solid interior stays so until its solid
+/// fraction falls below `INTERIOR - INTERIOR_HOLD`. Without it a cell sitting at the level
+/// crossed it back and forth from one step to the next: on the soft 8 x 9 bed at beta = 5 two
+/// cells within 1e-5 of 0.99 did so in 9 of 11 steps, the extension switching their B each time,
+/// and the solid next to them never came to rest (README "Where the jumps come from").
+pub const INTERIOR_HOLD: f64 = 1e-4;
+
+/// The solid interior for the solid fractions `solid` (of cells, or the means around nodes): at
+/// least `INTERIOR`, or at least `INTERIOR - INTERIOR_HOLD` where `held` (the last extension's,
+/// the same shape) has it.
+pub fn interior_of(solid: &Array2<f64>, held: Option<&Array2<f64>>) -> Array2<bool> {
+    match held.filter(|h| h.dim() == solid.dim()) {
+        Some(h) => ndarray::Zip::from(solid)
+            .and(h)
+            .map_collect(|&s, &k| s >= INTERIOR || (k > 0.5 && s >= INTERIOR - INTERIOR_HOLD)),
+        None => solid.mapv(|s| s >= INTERIOR),
+    }
+}
+
+/// The interior of cells and nodes for `solid`, held by `b`'s (see `interior_of`).
+pub fn interior_for(
+    grid: &MacGrid,
+    b: &BField,
+    solid: &Array2<f64>,
+) -> (Array2<bool>, Array2<bool>) {
+    let held = b.interior.as_ref();
+    (
+        interior_of(solid, held.map(|h| &h.cells)),
+        interior_of(&grid.node_means(solid), held.map(|h| &h.nodes)),
+    )
+}
+
+/// The interior that `b` holds, or (before the band extension first ran, or with no extension)
+/// the one of `solid` at the level alone.
+pub fn held_interior(grid: &MacGrid, b: &BField, solid: &Array2<f64>) -> Interior {
+    b.interior.clone().unwrap_or_else(|| {
+        let ones = |k: Array2<bool>| k.mapv(|k| f64::from(u8::from(k)));
+        Interior {
+            cells: ones(interior_of(solid, None)),
+            nodes: ones(interior_of(&grid.node_means(solid), None)),
+        }
+    })
+}
+
 /// How many cells of the rows `rows`, and nodes of the same rows (with the top row of nodes when
-/// `top_nodes`: the wall above them), joined or left the solid interior (solid fraction
-/// `INTERIOR`, mean of the cells around a node for a node) from `before` to `after`. Each one
-/// switches the band extension's sources: a node that leaves has its B_xy replaced by its
+/// `top_nodes`: the wall above them), joined or left the solid interior from `before` to `after`.
+/// Each one switches the band extension's sources: a node that leaves has its B_xy replaced by its
 /// neighbours' mean, and q jumps (README "Where the jumps come from").
 pub fn interior_changes(
-    grid: &MacGrid,
-    before: &Array2<f64>,
-    after: &Array2<f64>,
+    before: &Interior,
+    after: &Interior,
     rows: std::ops::Range<usize>,
     top_nodes: bool,
 ) -> usize {
-    let crossed = |a: f64, b: f64| (a >= INTERIOR) != (b >= INTERIOR);
-    let mut n = 0;
-    for j in rows.clone() {
-        for i in 0..grid.nx {
-            n += usize::from(crossed(before[[i, j]], after[[i, j]]));
-        }
-    }
+    let changed = |a: &Array2<f64>, b: &Array2<f64>, rows: std::ops::Range<usize>| {
+        rows.map(|j| {
+            a.column(j)
+                .iter()
+                .zip(b.column(j))
+                .filter(|(x, y)| x != y)
+                .count()
+        })
+        .sum::<usize>()
+    };
     let node_rows = rows.start..rows.end + usize::from(top_nodes);
-    for j in node_rows {
-        for i in 0..grid.nx {
-            n += usize::from(crossed(
-                grid.node_mean(before, i, j),
-                grid.node_mean(after, i, j),
-            ));
-        }
-    }
-    n
+    changed(&before.cells, &after.cells, rows) + changed(&before.nodes, &after.nodes, node_rows)
 }
 
 /// The share of the extended B that a band cell or node of solid fraction `s` keeps, the rest
@@ -467,7 +505,7 @@ pub fn extrapolate_band(
     passes: usize,
 ) {
     let (nx, ny) = (grid.nx, grid.ny);
-    let interior = solid.mapv(|s| s >= INTERIOR);
+    let (interior, node_interior) = interior_for(grid, b, solid);
     let mut known = interior.clone();
     for _ in 0..passes {
         let mut updates = Vec::new();
@@ -530,16 +568,23 @@ pub fn extrapolate_band(
         }
     }
     if let Some(node) = b.node_xy.as_mut() {
-        extrapolate_node_band(grid, node, solid, reset_below, passes);
+        extrapolate_node_band(grid, node, solid, &node_interior, reset_below, passes);
         b.sync_centres(grid);
     }
+    let ones = |k: &Array2<bool>| k.mapv(|k| f64::from(u8::from(k)));
+    b.interior = Some(Interior {
+        cells: ones(&interior),
+        nodes: ones(&node_interior),
+    });
 }
 
-/// `extrapolate_band` for the shear at the nodes, by the mean solid fraction around each node.
+/// `extrapolate_band` for the shear at the nodes, by the mean solid fraction around each node
+/// (`interior`: the nodes of solid interior).
 fn extrapolate_node_band(
     grid: &MacGrid,
     node: &mut Array2<f64>,
     solid: &Array2<f64>,
+    interior: &Array2<bool>,
     reset_below: f64,
     passes: usize,
 ) {
@@ -547,7 +592,6 @@ fn extrapolate_node_band(
     let periodic = grid.y_boundary == YBoundary::Periodic;
     let rows = grid.node_rows();
     let s = grid.node_means(solid);
-    let interior = s.mapv(|v| v >= INTERIOR);
     let mut known = interior.clone();
     let row = |j: usize, d: i64| -> Option<usize> {
         let k = j as i64 + d;
@@ -705,18 +749,38 @@ mod tests {
         for (i, j) in [(2, 2), (3, 2), (2, 3), (3, 3)] {
             before[[i, j]] = 1.0;
         }
-        assert_eq!(interior_changes(&grid, &before, &before, 0..6, true), 0);
+        let fresh = BField::identity(&grid);
+        let held = held_interior(&grid, &fresh, &before);
+        let b = BField {
+            interior: Some(held.clone()),
+            ..fresh.clone()
+        };
+        // The interior after the solid fraction went to `after`, held from `before`'s.
+        let next = |after: &Array2<f64>| {
+            let (cells, nodes) = interior_for(&grid, &b, after);
+            let ones = |k: Array2<bool>| k.mapv(|k| f64::from(u8::from(k)));
+            Interior {
+                cells: ones(cells),
+                nodes: ones(nodes),
+            }
+        };
+        assert_eq!(interior_changes(&held, &next(&before), 0..6, true), 0);
         let mut after = before.clone();
+        // Within the hold below the level, nothing leaves; the level alone would count the cell.
+        after[[3, 3]] = INTERIOR - 0.5 * INTERIOR_HOLD;
+        assert_eq!(interior_changes(&held, &next(&after), 0..6, true), 0);
+        let unheld = held_interior(&grid, &fresh, &after);
+        assert_eq!(interior_changes(&held, &unheld, 0..6, true), 1);
         // Only node (3, 3), the block's centre, has four solid cells. With the cell at 0.985 the
         // node's mean is (3 + 0.985) / 4 = 0.99625: the cell leaves the interior, the node stays.
         after[[3, 3]] = 0.985;
-        assert_eq!(interior_changes(&grid, &before, &after, 0..6, true), 1);
+        assert_eq!(interior_changes(&held, &next(&after), 0..6, true), 1);
         // At 0.9 the node's mean is 0.975: both leave.
         after[[3, 3]] = 0.9;
-        assert_eq!(interior_changes(&grid, &before, &after, 0..6, true), 2);
+        assert_eq!(interior_changes(&held, &next(&after), 0..6, true), 2);
         // Rows 0..3 hold neither the cell (row 3) nor the node (row 3).
-        assert_eq!(interior_changes(&grid, &before, &after, 0..3, false), 0);
-        assert_eq!(interior_changes(&grid, &before, &after, 3..6, true), 2);
+        assert_eq!(interior_changes(&held, &next(&after), 0..3, false), 0);
+        assert_eq!(interior_changes(&held, &next(&after), 3..6, true), 2);
     }
 
     #[test]
@@ -743,14 +807,14 @@ mod tests {
         // fraction 0.75) and carry the slip's shear, half of which the plain centre rate takes.
         let plain = velocity_gradient(&g, &flow, 3, 5)[0][1];
         assert!((plain - 0.5).abs() < 1e-12, "{plain}");
-        let node_solid = g.node_means(&solid);
+        let (interior, node_interior) = interior_for(&g, &BField::identity(&g), &solid);
         assert_eq!(
-            solid_velocity_gradient(&g, &flow, &solid, &node_solid, 3, 5)[0][1],
+            solid_velocity_gradient(&g, &flow, &interior, &node_interior, 3, 5)[0][1],
             0.0
         );
         // A band cell keeps the plain rate; the interior's B is not stretched, however long.
         assert_eq!(
-            solid_velocity_gradient(&g, &flow, &solid, &node_solid, 3, 6),
+            solid_velocity_gradient(&g, &flow, &interior, &node_interior, 3, 6),
             velocity_gradient(&g, &flow, 3, 6)
         );
         let mut b = BField::identity(&g);
