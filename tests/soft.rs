@@ -186,7 +186,8 @@ fn an_anchored_soft_cylinder_at_small_beta_comes_to_rest() {
     // beta = 0.01 (G = 1, Delta P = 0.01), the linear response, comes to a true steady state: q
     // changes by less than time.steady_tol = 1e-4 over two windows of 2 mu/G and the solid's own
     // speed (on the faces between two cells of solid interior) falls below 1e-4 of the interstitial
-    // speed. Measured: steady at G t / mu = 112 in 4 mu/G steps (164 before the interior's B was
+    // speed. Measured: steady at G t / mu = 99.2 in 4 mu/G steps (112 before the band's two switches
+    // were removed, README "Where the jumps come from"; 164 before the interior's B was
     // stretched by the interior's own shear alone, `transport::solid_velocity_gradient`). Before the faces that the core's
     // surface nearly touches were held with it, the core of radius 0.5 R, whose surface passes
     // through face centres on this grid, held them by a ghost 1000 times stiffer than the solid:
@@ -220,7 +221,7 @@ fn assert_solid_at_rest(sol: &stepper::SoftSolution, what: &str) {
 fn an_anchored_soft_cylinder_comes_to_rest_beyond_the_linear_response() {
     // beta = 1 and 2 (G = 1), where the shell is strained by order one (B's smallest eigenvalue
     // 0.45 and 0.23), come to a true steady state by both tests. Measured at 34 cells per D: steady
-    // at G t / mu = 36 and 34, q = 5.2883e-3 and 1.05474e-2. Before the centres' shear was taken
+    // at G t / mu = 35.9 and 43.7, q = 5.2901e-3 and 1.05610e-2. Before the centres' shear was taken
     // from the solid's own corners, a corner on the band carried the fluid's slip into the
     // outermost interior ring, and neither came to rest by G t / mu = 200 (q still changing by
     // 0.27% per 100 mu/G at beta = 1, the solid at 2.6e-3 of the interstitial speed).

@@ -404,7 +404,7 @@ pub const INTERIOR: f64 = 0.99;
 /// A cell or node that the band extension took as solid interior stays so until its solid
 /// fraction falls below `INTERIOR - INTERIOR_HOLD`. Without it a cell sitting at the level
 /// crossed it back and forth from one step to the next: on the soft 8 x 9 bed at beta = 5 two
-/// cells within 1e-5 of 0.99 did so in 9 of 11 steps, the extension switching their B each time,
+/// cells within 1e-5 of 0.99 did so in 8 of 11 steps, the extension switching their B each time,
 /// and the solid next to them never came to rest (README "Where the jumps come from").
 pub const INTERIOR_HOLD: f64 = 1e-4;
 
