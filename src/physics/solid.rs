@@ -153,6 +153,17 @@ pub struct Interior {
     pub nodes: Array2<f64>,
 }
 
+impl Interior {
+    /// From the masks of interior cells and nodes.
+    pub fn from_masks(cells: &Array2<bool>, nodes: &Array2<bool>) -> Self {
+        let ones = |k: &Array2<bool>| k.mapv(|k| f64::from(u8::from(k)));
+        Interior {
+            cells: ones(cells),
+            nodes: ones(nodes),
+        }
+    }
+}
+
 impl BField {
     /// B = I, with the shear at the nodes.
     pub fn identity(grid: &MacGrid) -> Self {

@@ -264,7 +264,7 @@ pub fn advance_b(
 ) {
     let (nx, ny) = (grid.nx, grid.ny);
     let node_solid = grid.node_means(solid);
-    let (interior, node_interior) = interior_for(grid, b, solid);
+    let (interior, node_interior) = interior_for(b, solid, &node_solid);
     let node_xy = b
         .node_xy
         .is_some()
@@ -420,29 +420,34 @@ pub fn interior_of(solid: &Array2<f64>, held: Option<&Array2<f64>>) -> Array2<bo
     }
 }
 
-/// The interior of cells and nodes for `solid`, held by `b`'s (see `interior_of`).
+/// The interior of cells and nodes for the solid fractions `solid` of the cells and `node_solid`
+/// (`MacGrid::node_means`) of the nodes, held by `b`'s (see `interior_of`).
 pub fn interior_for(
-    grid: &MacGrid,
     b: &BField,
     solid: &Array2<f64>,
+    node_solid: &Array2<f64>,
 ) -> (Array2<bool>, Array2<bool>) {
     let held = b.interior.as_ref();
     (
         interior_of(solid, held.map(|h| &h.cells)),
-        interior_of(&grid.node_means(solid), held.map(|h| &h.nodes)),
+        interior_of(node_solid, held.map(|h| &h.nodes)),
     )
 }
 
 /// The interior that `b` holds, or (before the band extension first ran, or with no extension)
 /// the one of `solid` at the level alone.
-pub fn held_interior(grid: &MacGrid, b: &BField, solid: &Array2<f64>) -> Interior {
-    b.interior.clone().unwrap_or_else(|| {
-        let ones = |k: Array2<bool>| k.mapv(|k| f64::from(u8::from(k)));
-        Interior {
-            cells: ones(interior_of(solid, None)),
-            nodes: ones(interior_of(&grid.node_means(solid), None)),
-        }
-    })
+pub fn held_interior<'b>(
+    grid: &MacGrid,
+    b: &'b BField,
+    solid: &Array2<f64>,
+) -> std::borrow::Cow<'b, Interior> {
+    match &b.interior {
+        Some(h) => std::borrow::Cow::Borrowed(h),
+        None => std::borrow::Cow::Owned(Interior::from_masks(
+            &interior_of(solid, None),
+            &interior_of(&grid.node_means(solid), None),
+        )),
+    }
 }
 
 /// How many cells of the rows `rows`, and nodes of the same rows (with the top row of nodes when
@@ -469,8 +474,14 @@ pub fn interior_changes(
     changed(&before.cells, &after.cells, rows) + changed(&before.nodes, &after.nodes, node_rows)
 }
 
+/// The solid fraction below which the band is I, whatever the extension: half of `reset_below`.
+fn band_floor(reset_below: f64) -> f64 {
+    0.5 * reset_below
+}
+
 /// The share of the extended B that a band cell or node of solid fraction `s` keeps, the rest
-/// taken from I: 0 up to `reset_below` / 2, 1 from 3 `reset_below` / 2, smooth (cubic) between.
+/// taken from I: 0 up to `band_floor` (`reset_below` / 2), 1 from 3 `reset_below` / 2, smooth
+/// (cubic) between.
 /// A hard reset at `reset_below` switched the band's stress there at once whenever a node's solid
 /// fraction crossed it, and the switch set the solid moving again (README "Where the jumps come
 /// from"); the band holds no memory of its own, so taking it to I gradually loses nothing.
@@ -478,7 +489,7 @@ pub fn band_weight(s: f64, reset_below: f64) -> f64 {
     if reset_below <= 0.0 {
         return 1.0;
     }
-    let t = ((s - 0.5 * reset_below) / reset_below).clamp(0.0, 1.0);
+    let t = ((s - band_floor(reset_below)) / reset_below).clamp(0.0, 1.0);
     t * t * (3.0 - 2.0 * t)
 }
 
@@ -505,14 +516,15 @@ pub fn extrapolate_band(
     passes: usize,
 ) {
     let (nx, ny) = (grid.nx, grid.ny);
-    let (interior, node_interior) = interior_for(grid, b, solid);
+    let node_solid = grid.node_means(solid);
+    let (interior, node_interior) = interior_for(b, solid, &node_solid);
     let mut known = interior.clone();
     for _ in 0..passes {
         let mut updates = Vec::new();
         for j in 0..ny {
             for i in 0..nx {
                 let s = solid[[i, j]];
-                if known[[i, j]] || s < 0.5 * reset_below {
+                if known[[i, j]] || s < band_floor(reset_below) {
                     continue;
                 }
                 let (mut sum, mut n) = (
@@ -568,22 +580,18 @@ pub fn extrapolate_band(
         }
     }
     if let Some(node) = b.node_xy.as_mut() {
-        extrapolate_node_band(grid, node, solid, &node_interior, reset_below, passes);
+        extrapolate_node_band(grid, node, &node_solid, &node_interior, reset_below, passes);
         b.sync_centres(grid);
     }
-    let ones = |k: &Array2<bool>| k.mapv(|k| f64::from(u8::from(k)));
-    b.interior = Some(Interior {
-        cells: ones(&interior),
-        nodes: ones(&node_interior),
-    });
+    b.interior = Some(Interior::from_masks(&interior, &node_interior));
 }
 
 /// `extrapolate_band` for the shear at the nodes, by the mean solid fraction around each node
-/// (`interior`: the nodes of solid interior).
+/// (`s`, `MacGrid::node_means`; `interior`: the nodes of solid interior).
 fn extrapolate_node_band(
     grid: &MacGrid,
     node: &mut Array2<f64>,
-    solid: &Array2<f64>,
+    s: &Array2<f64>,
     interior: &Array2<bool>,
     reset_below: f64,
     passes: usize,
@@ -591,7 +599,6 @@ fn extrapolate_node_band(
     let (nx, ny) = (grid.nx, grid.ny);
     let periodic = grid.y_boundary == YBoundary::Periodic;
     let rows = grid.node_rows();
-    let s = grid.node_means(solid);
     let mut known = interior.clone();
     let row = |j: usize, d: i64| -> Option<usize> {
         let k = j as i64 + d;
@@ -605,7 +612,7 @@ fn extrapolate_node_band(
         let mut updates = Vec::new();
         for j in 0..rows {
             for i in 0..nx {
-                if known[[i, j]] || s[[i, j]] < 0.5 * reset_below {
+                if known[[i, j]] || s[[i, j]] < band_floor(reset_below) {
                     continue;
                 }
                 let (mut sum, mut n) = (0.0, 0.0);
@@ -750,19 +757,15 @@ mod tests {
             before[[i, j]] = 1.0;
         }
         let fresh = BField::identity(&grid);
-        let held = held_interior(&grid, &fresh, &before);
+        let held = held_interior(&grid, &fresh, &before).into_owned();
         let b = BField {
             interior: Some(held.clone()),
             ..fresh.clone()
         };
         // The interior after the solid fraction went to `after`, held from `before`'s.
         let next = |after: &Array2<f64>| {
-            let (cells, nodes) = interior_for(&grid, &b, after);
-            let ones = |k: Array2<bool>| k.mapv(|k| f64::from(u8::from(k)));
-            Interior {
-                cells: ones(cells),
-                nodes: ones(nodes),
-            }
+            let (cells, nodes) = interior_for(&b, after, &grid.node_means(after));
+            Interior::from_masks(&cells, &nodes)
         };
         assert_eq!(interior_changes(&held, &next(&before), 0..6, true), 0);
         let mut after = before.clone();
@@ -807,7 +810,8 @@ mod tests {
         // fraction 0.75) and carry the slip's shear, half of which the plain centre rate takes.
         let plain = velocity_gradient(&g, &flow, 3, 5)[0][1];
         assert!((plain - 0.5).abs() < 1e-12, "{plain}");
-        let (interior, node_interior) = interior_for(&g, &BField::identity(&g), &solid);
+        let (interior, node_interior) =
+            interior_for(&BField::identity(&g), &solid, &g.node_means(&solid));
         assert_eq!(
             solid_velocity_gradient(&g, &flow, &interior, &node_interior, 3, 5)[0][1],
             0.0
