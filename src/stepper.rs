@@ -1655,8 +1655,8 @@ fn advance<'s>(
     };
     check_b(&b, &new_solid, scene.solid.b_reset_below, slab)?;
     let part = slab.map_or(grid, |d| &d.slab.grid);
-    let before = transport::held_interior(part, &state.b, &state.phi.mapv(|p| 1.0 - p));
-    let after = transport::held_interior(part, &b, &new_solid);
+    let before = transport::held_interior(part, &state.b, || state.phi.mapv(|p| 1.0 - p));
+    let after = transport::held_interior(part, &b, || new_solid);
     let changes = interior_changes_over_ranks(grid, slab, &before, &after)?;
     times.transport = t.elapsed().as_secs_f64();
     Ok((

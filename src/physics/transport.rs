@@ -410,9 +410,9 @@ pub const INTERIOR_HOLD: f64 = 1e-4;
 
 /// The solid interior for the solid fractions `solid` (of cells, or the means around nodes): at
 /// least `INTERIOR`, or at least `INTERIOR - INTERIOR_HOLD` where `held` (the last extension's,
-/// the same shape) has it.
+/// the same shape: windows, gathers and checkpoints keep it) has it.
 pub fn interior_of(solid: &Array2<f64>, held: Option<&Array2<f64>>) -> Array2<bool> {
-    match held.filter(|h| h.dim() == solid.dim()) {
+    match held {
         Some(h) => ndarray::Zip::from(solid)
             .and(h)
             .map_collect(|&s, &k| s >= INTERIOR || (k > 0.5 && s >= INTERIOR - INTERIOR_HOLD)),
@@ -435,18 +435,21 @@ pub fn interior_for(
 }
 
 /// The interior that `b` holds, or (before the band extension first ran, or with no extension)
-/// the one of `solid` at the level alone.
+/// the one of the solid fraction `solid()` at the level alone (computed only then).
 pub fn held_interior<'b>(
     grid: &MacGrid,
     b: &'b BField,
-    solid: &Array2<f64>,
+    solid: impl FnOnce() -> Array2<f64>,
 ) -> std::borrow::Cow<'b, Interior> {
     match &b.interior {
         Some(h) => std::borrow::Cow::Borrowed(h),
-        None => std::borrow::Cow::Owned(Interior::from_masks(
-            &interior_of(solid, None),
-            &interior_of(&grid.node_means(solid), None),
-        )),
+        None => {
+            let solid = solid();
+            std::borrow::Cow::Owned(Interior::from_masks(
+                &interior_of(&solid, None),
+                &interior_of(&grid.node_means(&solid), None),
+            ))
+        }
     }
 }
 
@@ -757,7 +760,7 @@ mod tests {
             before[[i, j]] = 1.0;
         }
         let fresh = BField::identity(&grid);
-        let held = held_interior(&grid, &fresh, &before).into_owned();
+        let held = held_interior(&grid, &fresh, || before.clone()).into_owned();
         let b = BField {
             interior: Some(held.clone()),
             ..fresh.clone()
@@ -772,7 +775,7 @@ mod tests {
         // Within the hold below the level, nothing leaves; the level alone would count the cell.
         after[[3, 3]] = INTERIOR - 0.5 * INTERIOR_HOLD;
         assert_eq!(interior_changes(&held, &next(&after), 0..6, true), 0);
-        let unheld = held_interior(&grid, &fresh, &after);
+        let unheld = held_interior(&grid, &fresh, || after.clone());
         assert_eq!(interior_changes(&held, &unheld, 0..6, true), 1);
         // Only node (3, 3), the block's centre, has four solid cells. With the cell at 0.985 the
         // node's mean is (3 + 0.985) / 4 = 0.99625: the cell leaves the interior, the node stays.
