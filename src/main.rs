@@ -145,6 +145,23 @@ enum BenchKind {
         #[arg(long, default_value = "out/bench-mpi")]
         out: PathBuf,
     },
+    /// Soft runs to their end beside a rigid solve of the same scene: the anchored cylinder at 34
+    /// and 68 cells per D and the 8 x 9 bed at 34 to steady, and one bed point at 68 cells per D
+    /// (G t / mu = 40) on each rank count, against its goal of two minutes (about 10 minutes).
+    Soft {
+        /// Rank counts for the bed point at 68 cells per D; the other cases run on one.
+        #[arg(long, value_delimiter = ',', default_value = "1,2")]
+        ranks: Vec<usize>,
+        /// The MPI launcher and its arguments (split at spaces), given `-n P` after them.
+        #[arg(long, default_value = "mpiexec")]
+        launcher: String,
+        /// Small grids and short runs, to check the bench itself (seconds).
+        #[arg(long)]
+        quick: bool,
+        /// Folder for the runs and bench_soft.md / bench_soft.json.
+        #[arg(long, default_value = "out/bench-soft")]
+        out: PathBuf,
+    },
 }
 
 fn main() -> ExitCode {
@@ -200,6 +217,15 @@ fn main() -> ExitCode {
                     out,
                 },
         } => cmd_bench_mpi(ranks, launcher, steps, out),
+        Command::Bench {
+            what:
+                BenchKind::Soft {
+                    ranks,
+                    launcher,
+                    quick,
+                    out,
+                },
+        } => cmd_bench_soft(ranks, launcher, quick, out),
     };
     if let Err(e) = &result {
         // An error on one rank alone leaves the others waiting in a collective call: report it,
@@ -434,6 +460,41 @@ fn cmd_bench_mpi(
     println!("{text}");
     softbed::io::write_atomic(&out.join("bench_mpi.md"), text.as_bytes())?;
     softbed::io::write_json(&out.join("bench_mpi.json"), &rows)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+fn cmd_bench_soft(
+    ranks: Vec<usize>,
+    launcher: String,
+    quick: bool,
+    out: PathBuf,
+) -> softbed::Result<ExitCode> {
+    use softbed::bench::soft;
+    if ranks.is_empty() || ranks.iter().any(|&n| !(1..=4096).contains(&n)) {
+        return Err(softbed::Error::Usage(format!(
+            "--ranks {ranks:?}: each from 1 to 4096"
+        )));
+    }
+    if cfg!(debug_assertions) {
+        eprintln!(
+            "warning: this is a debug build; benchmark with `cargo run --release -- bench soft`"
+        );
+    }
+    let opts = soft::SoftOptions {
+        ranks,
+        launcher: launcher.split_whitespace().map(String::from).collect(),
+        quick,
+        out: out.clone(),
+    };
+    let rows = soft::soft(&opts)?;
+    let text = format!(
+        "# Soft runs to their end\n\nsoftbed {}.\n\n{}",
+        softbed::version(),
+        soft::report(&rows, &opts)
+    );
+    println!("{text}");
+    softbed::io::write_atomic(&out.join("bench_soft.md"), text.as_bytes())?;
+    softbed::io::write_json(&out.join("bench_soft.json"), &rows)?;
     Ok(ExitCode::SUCCESS)
 }
 

@@ -668,3 +668,48 @@ fn soft_bed_accuracy_bench_writes_its_table() {
     let table = fs::read_to_string(d.join("b/bench_accuracy.md")).unwrap();
     assert!(table.contains("Soft 8 x 9 bed"));
 }
+
+#[test]
+fn soft_bench_runs_each_case_to_its_end_beside_its_rigid_twin() {
+    // The quick bench: the cylinder at 17 and 34 cells per D to steady (measured: 35.5 and 35.9 G
+    // t / mu), the 8 x 9 bed at 17 cells per D to G t / mu = 10 and 4, each after one rigid solve
+    // of the same scene.
+    let d = scratch("bench-soft");
+    let o = softbed(
+        &["bench", "soft", "--quick", "--ranks", "1", "--out", "b"],
+        &d,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let rows: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(d.join("b/bench_soft.json")).unwrap()).unwrap();
+    let rows = rows.as_array().unwrap();
+    assert_eq!(rows.len(), 4);
+    for r in rows {
+        assert_eq!(r["status"], "ok", "{r}");
+        let k = r["permeability"].as_f64().unwrap();
+        let rigid = r["rigid_permeability"].as_f64().unwrap();
+        assert!(k.is_finite() && rigid > 0.0 && r["rigid_seconds"].as_f64().unwrap() > 0.0);
+        assert!(
+            r["steps"].as_u64().unwrap() > 0 && r["iterations_per_solve"].as_f64().unwrap() > 0.0
+        );
+    }
+    for r in &rows[..2] {
+        assert_eq!(r["steady"], true, "{r}");
+        let t = r["relaxation_times"].as_f64().unwrap();
+        assert!(t > 2.0 && t < 200.0, "{r}");
+    }
+    // The beds stop at their stated G t / mu, to the step's rounding.
+    for (r, end) in rows[2..].iter().zip([10.0, 4.0]) {
+        assert_eq!(r["stopped_by"], "max_time", "{r}");
+        assert!(
+            (r["relaxation_times"].as_f64().unwrap() - end).abs() < 1e-9,
+            "{r}"
+        );
+    }
+    let table = fs::read_to_string(d.join("b/bench_soft.md")).unwrap();
+    assert!(table.contains("| anchored cylinder, 34 cells/D, beta 1, to steady | 1 |"));
+    assert!(
+        !table.contains("goal under"),
+        "the quick bench has no goal line"
+    );
+}

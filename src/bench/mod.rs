@@ -4,6 +4,7 @@
 //! both built from the examples that come with PETSc, on the same number of cells in the same run.
 
 pub mod mpi;
+pub mod soft;
 
 use crate::error::{Error, Result};
 use crate::io;

@@ -1,0 +1,310 @@
+//! `softbed bench soft`: the soft scenes of the speed goal, each run to its end (a true steady
+//! state, or a bed point at a stated G t / mu) as a whole `softbed run` process, side by side with
+//! one steady solve of the same scene made rigid in the same bench. The ratio says how many rigid
+//! solves a soft answer costs; the table gives wall time per step and per solve, and steps to the
+//! end.
+
+use super::{machine, Finished};
+use crate::error::{Error, Result};
+use crate::io;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const SOFT_CYLINDER: &str = include_str!("../../configs/soft_cylinder.toml");
+const BED_8X9: &str = include_str!("../../configs/bed_8x9.toml");
+
+/// The goal for one bed point at the paper's 68 cells per D on this 2-core machine (issue text:
+/// "well under two minutes").
+pub const BED_POINT_GOAL_SECONDS: f64 = 120.0;
+
+pub struct SoftOptions {
+    /// Rank counts for the bed point at 68 cells per D (and its rigid twin); the other cases run
+    /// on one.
+    pub ranks: Vec<usize>,
+    /// The MPI launcher and its own arguments, for the runs on more than one rank.
+    pub launcher: Vec<String>,
+    /// Small grids and short runs (the cylinder at 17 and 34 cells per D, the beds at 17 to G t /
+    /// mu = 10 and 4), to check the bench itself.
+    pub quick: bool,
+    pub out: PathBuf,
+}
+
+/// One scene of the bench: a shipped scene with overrides, run soft and rigid.
+struct Case {
+    name: String,
+    scene: &'static str,
+    file: &'static str,
+    sets: Vec<String>,
+    /// The overrides that make the same scene rigid (one steady solve).
+    rigid: Vec<String>,
+    ranks: Vec<usize>,
+    /// Whether the run is to a true steady state (else a bed point at its `time.max_time`).
+    to_steady: bool,
+    /// Whether this is the bed point that the speed goal is about.
+    speed_goal: bool,
+}
+
+fn cases(opts: &SoftOptions) -> Vec<Case> {
+    // Cells across the cylinder's channel (two diameters), and the beds' cells per D.
+    let (cyl, cyl_fine, bed, bed_fine) = if opts.quick {
+        (34, 68, 17, 17)
+    } else {
+        (68, 136, 34, 68)
+    };
+    // The quick beds stop early: they check the bench, not the bed.
+    let (bed_end, point_end) = if opts.quick { (10, 4) } else { (800, 40) };
+    let common = || {
+        vec![
+            "output.vtk=false".to_string(),
+            "time.checkpoint_every=0".into(),
+        ]
+    };
+    let cylinder = |cells: usize| {
+        let mut sets = common();
+        sets.push(format!("domain.cells_x={cells}"));
+        sets.push(format!("domain.cells_y={cells}"));
+        sets
+    };
+    let with = |mut a: Vec<String>, b: &[&str]| {
+        a.extend(b.iter().map(|s| s.to_string()));
+        a
+    };
+    let rigid_bed = [
+        "solid.model=\"rigid\"",
+        "solver.options_file=\"bed_schur.opts\"",
+    ];
+    let bed_sets = |cpd: usize| with(common(), &[&format!("lattice.cells_per_diameter={cpd}")]);
+    vec![
+        Case {
+            name: format!("anchored cylinder, {} cells/D, beta 1, to steady", cyl / 2),
+            scene: SOFT_CYLINDER,
+            file: "soft_cylinder.toml",
+            sets: cylinder(cyl),
+            rigid: with(cylinder(cyl), &["solid.model=\"rigid\""]),
+            ranks: vec![1],
+            to_steady: true,
+            speed_goal: false,
+        },
+        Case {
+            name: format!(
+                "anchored cylinder, {} cells/D, beta 1, to steady",
+                cyl_fine / 2
+            ),
+            scene: SOFT_CYLINDER,
+            file: "soft_cylinder.toml",
+            sets: cylinder(cyl_fine),
+            rigid: with(cylinder(cyl_fine), &["solid.model=\"rigid\""]),
+            ranks: vec![1],
+            to_steady: true,
+            speed_goal: false,
+        },
+        Case {
+            name: format!(
+                "bed 8 x 9, {bed} cells/D, G 1, Delta P 5, to steady (by G t / mu = {bed_end})"
+            ),
+            scene: BED_8X9,
+            file: "bed_8x9.toml",
+            sets: with(
+                bed_sets(bed),
+                &[
+                    "time.shape_cfl=0.25",
+                    &format!("time.max_time=\"{bed_end} mu/G\""),
+                ],
+            ),
+            rigid: with(bed_sets(bed), &rigid_bed),
+            ranks: vec![1],
+            to_steady: true,
+            speed_goal: false,
+        },
+        Case {
+            name: format!(
+                "bed 8 x 9, {bed_fine} cells/D, G 1, Delta P 5, point at G t / mu = {point_end}"
+            ),
+            scene: BED_8X9,
+            file: "bed_8x9.toml",
+            sets: with(
+                bed_sets(bed_fine),
+                &[&format!("time.max_time=\"{point_end} mu/G\"")],
+            ),
+            rigid: with(bed_sets(bed_fine), &rigid_bed),
+            ranks: opts.ranks.clone(),
+            to_steady: false,
+            speed_goal: !opts.quick,
+        },
+    ]
+}
+
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct SoftRow {
+    pub case: String,
+    pub ranks: usize,
+    pub unknowns: usize,
+    /// Whether the case is run to a true steady state (else to its stated G t / mu).
+    pub to_steady: bool,
+    /// Whether this is the bed point of the speed goal (`BED_POINT_GOAL_SECONDS`).
+    pub speed_goal: bool,
+    pub steady: Option<bool>,
+    pub stopped_by: Option<String>,
+    pub steps: Option<usize>,
+    /// G t / mu at the end.
+    pub relaxation_times: Option<f64>,
+    pub process_seconds: f64,
+    pub seconds_per_step: Option<f64>,
+    /// KSPSolve seconds per step (one solve per step).
+    pub solve_seconds_per_step: Option<f64>,
+    pub iterations_per_solve: Option<f64>,
+    pub permeability: Option<f64>,
+    /// The same scene made rigid: one steady solve, whole process.
+    pub rigid_seconds: Option<f64>,
+    pub rigid_permeability: Option<f64>,
+    pub status: String,
+}
+
+/// `softbed run` of `scene` with `sets` into `dir`, on `ranks` (through the launcher above one).
+fn run(
+    opts: &SoftOptions,
+    scene: &Path,
+    sets: &[String],
+    ranks: usize,
+    dir: &Path,
+) -> Result<Finished> {
+    let me = std::env::current_exe().map_err(|e| Error::io("softbed executable", e))?;
+    let mut cmd = if ranks > 1 {
+        let (launcher, args) = opts
+            .launcher
+            .split_first()
+            .ok_or_else(|| Error::Usage("--launcher is empty".into()))?;
+        let mut c = Command::new(launcher);
+        c.args(args).args(["-n", &ranks.to_string()]).arg(&me);
+        c
+    } else {
+        Command::new(&me)
+    };
+    cmd.arg("run").arg(scene);
+    for s in sets {
+        cmd.args(["--set", s]);
+    }
+    cmd.arg("--out").arg(dir);
+    Finished::run(&mut cmd, dir)
+}
+
+/// Runs every case, rigid and soft, on each of its rank counts.
+pub fn soft(opts: &SoftOptions) -> Result<Vec<SoftRow>> {
+    std::fs::create_dir_all(&opts.out).map_err(|e| Error::io(&opts.out, e))?;
+    let mut rows = Vec::new();
+    for (k, case) in cases(opts).iter().enumerate() {
+        let scene = opts.out.join(case.file);
+        io::write_atomic(&scene, case.scene.as_bytes())?;
+        for &p in &case.ranks {
+            eprintln!("{} on {p} rank(s): rigid ...", case.name);
+            let rigid = run(
+                opts,
+                &scene,
+                &case.rigid,
+                p,
+                &opts.out.join(format!("case{k}-n{p}-rigid")),
+            )?;
+            eprintln!("{} on {p} rank(s): soft ...", case.name);
+            let done = run(
+                opts,
+                &scene,
+                &case.sets,
+                p,
+                &opts.out.join(format!("case{k}-n{p}")),
+            )?;
+            let s = done.summary.as_ref();
+            let num = |key: &str| s.and_then(|s| s[key].as_f64());
+            let steps = s.and_then(|s| s["steps"].as_u64()).map(|v| v as usize);
+            let per_step = |v: Option<f64>| Some(v? / steps.filter(|&n| n > 0)? as f64);
+            let relaxation_times =
+                (|| Some(num("sim_time")? * num("shear_modulus")? / num("viscosity")?))();
+            rows.push(SoftRow {
+                case: case.name.clone(),
+                ranks: p,
+                unknowns: num("unknowns").unwrap_or(0.0) as usize,
+                to_steady: case.to_steady,
+                speed_goal: case.speed_goal,
+                steady: s.and_then(|s| s["steady"].as_bool()),
+                stopped_by: s.and_then(|s| s["stopped_by"].as_str().map(String::from)),
+                steps,
+                relaxation_times,
+                process_seconds: done.seconds,
+                seconds_per_step: per_step(Some(done.seconds)),
+                solve_seconds_per_step: per_step(
+                    s.and_then(|s| s["step_timings"]["solve"].as_f64()),
+                ),
+                iterations_per_solve: per_step(num("total_ksp_iterations")),
+                permeability: num("permeability"),
+                rigid_seconds: rigid.summary.is_some().then_some(rigid.seconds),
+                rigid_permeability: rigid
+                    .summary
+                    .as_ref()
+                    .and_then(|s| s["permeability"].as_f64()),
+                status: done.status("ok"),
+            });
+        }
+    }
+    Ok(rows)
+}
+
+fn cell<T>(v: Option<T>, f: impl Fn(T) -> String) -> String {
+    v.map_or_else(|| "-".to_string(), f)
+}
+
+/// The table, and the bed point at 68 cells per D against its goal.
+pub fn report(rows: &[SoftRow], opts: &SoftOptions) -> String {
+    let mut t = format!(
+        "Machine: {}. Each run is one `softbed run` process ({} -n P above one rank), its rigid twin \
+         (the same scene with `solid.model = \"rigid\"`: one steady solve) run just before it.\n\n",
+        machine(),
+        opts.launcher.join(" ")
+    );
+    t.push_str("| case | ranks | unknowns | end | steps | G t / mu | process s | s per step | solve s per step | iterations per solve | k | rigid s | soft / rigid | rigid k | status |\n");
+    t.push_str("|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|\n");
+    for r in rows {
+        let end = match (r.steady, &r.stopped_by) {
+            (Some(true), _) => "steady".to_string(),
+            (Some(false), Some(by)) => format!("not steady ({by})"),
+            _ => "-".into(),
+        };
+        t.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} | {:.1} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            r.case,
+            r.ranks,
+            r.unknowns,
+            end,
+            cell(r.steps, |v| v.to_string()),
+            cell(r.relaxation_times, |v| format!("{v:.1}")),
+            r.process_seconds,
+            cell(r.seconds_per_step, |v| format!("{v:.3}")),
+            cell(r.solve_seconds_per_step, |v| format!("{v:.3}")),
+            cell(r.iterations_per_solve, |v| format!("{v:.1}")),
+            cell(r.permeability, |v| format!("{v:.5e}")),
+            cell(r.rigid_seconds, |v| format!("{v:.1}")),
+            cell(r.rigid_seconds, |v| format!("{:.1}", r.process_seconds / v)),
+            cell(r.rigid_permeability, |v| format!("{v:.5e}")),
+            r.status
+        ));
+    }
+    let goal = rows
+        .iter()
+        .filter(|r| r.speed_goal && r.status == "ok")
+        .min_by(|a, b| a.process_seconds.total_cmp(&b.process_seconds));
+    if let Some(r) = goal {
+        t.push_str(&format!(
+            "\nOne bed point at 68 cells per D (G t / mu = 40): {:.1} s on {} rank(s), goal under {:.0} s: {}.\n",
+            r.process_seconds,
+            r.ranks,
+            BED_POINT_GOAL_SECONDS,
+            if r.process_seconds < BED_POINT_GOAL_SECONDS {
+                "met"
+            } else {
+                "not met"
+            }
+        ));
+    }
+    t.push_str(
+        "\nA case run to steady that ends `not steady` is a finding, not a bench failure: its row says where it stopped.\n",
+    );
+    t
+}
