@@ -496,3 +496,32 @@ fn a_lagged_preconditioner_gives_the_same_flux_with_fewer_set_ups() {
         "{q_lagged:e} lagged vs {q_every:e}"
     );
 }
+
+#[test]
+fn a_soft_bed_shifted_by_one_lattice_period_steps_the_same() {
+    // The soft 8 x 9 bed at 20 cells per D, its cylinders moved by one diameter D (the lattice
+    // period along x, a whole 20 cells): the discrete problem is the same shifted, so after four
+    // steps q agrees to the solves' tolerance (relative residual 1e-9 per step, 1e-8 on q, four
+    // steps) and phi, shifted back by 20 cells, to that tolerance carried by the transport. The
+    // bed's six missing sites make it no copy of itself under the shift: a run that ignored the
+    // moved cylinders would fail. Measured: q 1.2e-11 of itself apart, phi 9.9e-11.
+    let scene = small_bed(4);
+    let d = scene.lattice.as_ref().unwrap().diameter;
+    let cells = scene.lattice.as_ref().unwrap().cells_per_diameter;
+    let mut shifted = scene.clone();
+    let lx = shifted.domain.length;
+    for c in shifted.cylinders.iter_mut() {
+        c.x = (c.x + d).rem_euclid(lx);
+    }
+    let a = run_soft(&scene);
+    let b = run_soft(&shifted);
+    assert_eq!((a.state.step, b.state.step), (4, 4));
+    let (qa, qb) = (a.measures.darcy_flux, b.measures.darcy_flux);
+    assert!((qa - qb).abs() <= 4e-8 * qa.abs(), "{qa:e} vs {qb:e}");
+    let nx = a.state.phi.dim().0;
+    let worst = (0..nx)
+        .flat_map(|i| (0..a.state.phi.dim().1).map(move |j| (i, j)))
+        .map(|(i, j)| (a.state.phi[[i, j]] - b.state.phi[[(i + cells) % nx, j]]).abs())
+        .fold(0.0, f64::max);
+    assert!(worst <= 4e-8, "phi differs by {worst:e}");
+}
