@@ -67,7 +67,7 @@ const SETTLED_CHANGE: f64 = 0.01;
 /// configs/soft_cylinder.toml (core 0.5 R on 68 cells: the core's surface passes through face
 /// centres) then crept for 600 mu / G at beta = 0.01; holding the faces closer than 0.1 (the
 /// surface moves out by at most a tenth of a cell there) it is steady at 164 mu / G, and no face
-/// takes longer than about 10 mu / G (README "Soft solids", "Steady state").
+/// takes longer than about 10 mu / G (README "Soft solids", docs/soft_solids.md "Steady state").
 const CORE_THETA_FIXED: f64 = 0.1;
 
 /// A retry is refused below this fraction of the largest step (mu / G or the fixed dt).
@@ -78,7 +78,7 @@ const MIN_DT_FRACTION: f64 = 1e-6;
 /// 0.25 stays within THINC's Courant bound 1/2 (1.5 is also the most the automatic step grows
 /// from one step to the next). The first step from rest at beta = 3 on the soft
 /// channel was 4.7 times its own flow's bound on 64 cells: it scarred the throat's surface, and
-/// on 128 cells at beta = 2 the half-cylinders shed two fragments (README "The time step").
+/// on 128 cells at beta = 2 the half-cylinders shed two fragments (docs/soft_solids.md "The time step").
 const RETAKE: f64 = 1.5;
 
 /// Retakes of one step at most: a flow that keeps outrunning its step is then taken as it comes.

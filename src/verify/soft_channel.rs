@@ -3,10 +3,9 @@
 //! their rigid cores, leave a throat h0 = 0.3 in a unit periodic cell. The flux is measured at
 //! G t / mu = 20 for beta = Delta P / G from 0.01 to 3 (at fixed G t / mu the run depends on beta
 //! alone). Compared at a fixed time, not at steady states: on 64 cells the channel is steady at
-//! beta = 0.01, 1 and 2 by G t / mu = 66, but on 128 a pair of nodes crossing the solid interior's
-//! level every 50 mu/G or so keeps the solid moving with the automatic step (README "Where the
-//! jumps come from"); at beta = 1 a cap of 0.15 mu/G lets it settle, at G t / mu = 150 ("The
-//! channel's cycle is the time step's").
+//! beta = 0.01, 1 and 2 by G t / mu = 66, on 128 at beta = 1 only by 148.8 (docs/soft_solids.md
+//! "Where the jumps come from"), and at beta = 3 on neither (its surface past the creasing
+//! stretch).
 //!
 //! - Rigid limit: k at beta = 0.01 and G t / mu = 100 against the same walls held rigid. The interface is first
 //!   order, so the soft run's error on the finer grid is at most its change from the coarser one:
