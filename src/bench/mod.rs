@@ -147,6 +147,39 @@ impl Finished {
     }
 }
 
+/// `softbed run SCENE --set S... --out DIR` as a process of its own: through `launcher` (its
+/// program and own arguments, then `-n RANKS`) where one is given, else softbed itself.
+fn softbed_run(
+    launcher: Option<(&[String], usize)>,
+    scene: &Path,
+    sets: &[String],
+    dir: &Path,
+) -> Result<Command> {
+    let me = std::env::current_exe().map_err(|e| Error::io("softbed executable", e))?;
+    let mut cmd = match launcher {
+        Some((launcher, ranks)) => {
+            let (program, args) = launcher
+                .split_first()
+                .ok_or_else(|| Error::Usage("--launcher is empty".into()))?;
+            let mut c = Command::new(program);
+            c.args(args).args(["-n", &ranks.to_string()]).arg(&me);
+            c
+        }
+        None => Command::new(&me),
+    };
+    cmd.arg("run").arg(scene);
+    for s in sets {
+        cmd.args(["--set", s]);
+    }
+    cmd.arg("--out").arg(dir);
+    Ok(cmd)
+}
+
+/// A table cell: the value formatted, or "-" where it was not measured.
+fn cell<T>(v: Option<T>, f: impl Fn(T) -> String) -> String {
+    v.map_or_else(|| "-".to_string(), f)
+}
+
 fn iterations_in(text: &str) -> Option<usize> {
     text.lines()
         .rev()
@@ -159,7 +192,6 @@ pub fn stokes(opts: &BenchOptions) -> Result<Vec<Row>> {
     std::fs::create_dir_all(&opts.out).map_err(|e| Error::io(&opts.out, e))?;
     let scene = opts.out.join("bench.toml");
     io::write_atomic(&scene, BENCH_SCENE.as_bytes())?;
-    let me = std::env::current_exe().map_err(|e| Error::io("softbed executable", e))?;
     let examples = petsc_examples();
     let (ex4, ex2) = match &examples {
         Some(src) => {
@@ -190,22 +222,12 @@ pub fn stokes(opts: &BenchOptions) -> Result<Vec<Row>> {
         for recipe in &opts.recipes {
             let run_dir = opts.out.join(format!("run-{n}-{recipe}"));
             eprintln!("softbed {n}x{n} {recipe} ...");
-            let done = Finished::run(
-                Command::new(&me)
-                    .arg("run")
-                    .arg(&scene)
-                    .args([
-                        "--set",
-                        &format!("domain.cells_x={n}"),
-                        "--set",
-                        &format!("domain.cells_y={n}"),
-                        "--set",
-                        &format!("solver.options_file=configs/{recipe}"),
-                        "--out",
-                    ])
-                    .arg(&run_dir),
-                &run_dir,
-            )?;
+            let sets = [
+                format!("domain.cells_x={n}"),
+                format!("domain.cells_y={n}"),
+                format!("solver.options_file=configs/{recipe}"),
+            ];
+            let done = Finished::run(&mut softbed_run(None, &scene, &sets, &run_dir)?, &run_dir)?;
             let summary = &done.summary;
             rows.push(Row {
                 cells: n * n,
@@ -451,7 +473,6 @@ fn hexagonal_cell(solid_fraction: f64, cells_per_diameter: usize, recipe: &str) 
 
 pub fn accuracy(opts: &AccuracyOptions) -> Result<Vec<AccuracyRow>> {
     std::fs::create_dir_all(&opts.out).map_err(|e| Error::io(&opts.out, e))?;
-    let me = std::env::current_exe().map_err(|e| Error::io("softbed executable", e))?;
     let mut rows = Vec::new();
     for &cpd in &opts.cells_per_diameter {
         for recipe in &opts.recipes {
@@ -467,14 +488,7 @@ pub fn accuracy(opts: &AccuracyOptions) -> Result<Vec<AccuracyRow>> {
                 AccuracyCase::SoftBed => "soft bed",
             };
             eprintln!("{name}, {cpd} cells per D, {recipe} ...");
-            let done = Finished::run(
-                Command::new(&me)
-                    .arg("run")
-                    .arg(&file)
-                    .arg("--out")
-                    .arg(&dir),
-                &dir,
-            )?;
+            let done = Finished::run(&mut softbed_run(None, &file, &[], &dir)?, &dir)?;
             let summary = &done.summary;
             rows.push(AccuracyRow {
                 cells_per_diameter: cpd,

@@ -2,11 +2,10 @@
 //! `mpiexec -n P softbed run` process), the speed-up over one rank, memory per rank, PETSc's message
 //! volume per Krylov iteration, and from them an estimate for the paper's largest bed on many ranks.
 
-use super::{machine, Finished};
+use super::{cell, machine, softbed_run, Finished};
 use crate::error::{Error, Result};
 use crate::io;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 const BED_8X9: &str = include_str!("../../configs/bed_8x9.toml");
 const BED_16X18: &str = include_str!("../../configs/bed_16x18.toml");
@@ -125,21 +124,8 @@ fn run_case(
     ranks: usize,
     dir: &Path,
 ) -> Result<MpiRow> {
-    let me = std::env::current_exe().map_err(|e| Error::io("softbed executable", e))?;
-    let (launcher, launcher_args) = opts
-        .launcher
-        .split_first()
-        .ok_or_else(|| Error::Usage("--launcher is empty".into()))?;
-    let mut cmd = Command::new(launcher);
-    cmd.args(launcher_args)
-        .args(["-n", &ranks.to_string()])
-        .arg(&me)
-        .arg("run")
-        .arg(scene);
-    for s in &case.sets {
-        cmd.args(["--set", s]);
-    }
-    cmd.arg("--out").arg(dir).args(["--", "-log_view"]);
+    let mut cmd = softbed_run(Some((&opts.launcher, ranks)), scene, &case.sets, dir)?;
+    cmd.args(["--", "-log_view"]);
     let done = Finished::run(&mut cmd, dir)?;
     let s = done.summary.as_ref();
     let soft = s.is_some_and(|s| s.get("steps").is_some());
@@ -226,10 +212,6 @@ pub fn mpi(opts: &MpiOptions) -> Result<Vec<MpiRow>> {
         }
     }
     Ok(rows)
-}
-
-fn cell<T>(v: Option<T>, f: impl Fn(T) -> String) -> String {
-    v.map_or_else(|| "-".to_string(), f)
 }
 
 /// Assumed interconnect of a cluster for the estimate (not measured here): per-message latency (s)

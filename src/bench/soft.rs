@@ -4,11 +4,10 @@
 //! solves a soft answer costs; the table gives wall time per step and per solve, and steps to the
 //! end.
 
-use super::{machine, Finished};
+use super::{cell, machine, softbed_run, Finished};
 use crate::error::{Error, Result};
 use crate::io;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 const SOFT_CYLINDER: &str = include_str!("../../configs/soft_cylinder.toml");
 const BED_8X9: &str = include_str!("../../configs/bed_8x9.toml");
@@ -74,30 +73,22 @@ fn cases(opts: &SoftOptions) -> Vec<Case> {
         "solver.options_file=\"bed_schur.opts\"",
     ];
     let bed_sets = |cpd: usize| with(common(), &[&format!("lattice.cells_per_diameter={cpd}")]);
+    let cylinder_case = |cells: usize| Case {
+        name: format!(
+            "anchored cylinder, {} cells/D, beta 1, to steady",
+            cells / 2
+        ),
+        scene: SOFT_CYLINDER,
+        file: "soft_cylinder.toml",
+        sets: cylinder(cells),
+        rigid: with(cylinder(cells), &["solid.model=\"rigid\""]),
+        ranks: vec![1],
+        to_steady: true,
+        speed_goal: false,
+    };
     vec![
-        Case {
-            name: format!("anchored cylinder, {} cells/D, beta 1, to steady", cyl / 2),
-            scene: SOFT_CYLINDER,
-            file: "soft_cylinder.toml",
-            sets: cylinder(cyl),
-            rigid: with(cylinder(cyl), &["solid.model=\"rigid\""]),
-            ranks: vec![1],
-            to_steady: true,
-            speed_goal: false,
-        },
-        Case {
-            name: format!(
-                "anchored cylinder, {} cells/D, beta 1, to steady",
-                cyl_fine / 2
-            ),
-            scene: SOFT_CYLINDER,
-            file: "soft_cylinder.toml",
-            sets: cylinder(cyl_fine),
-            rigid: with(cylinder(cyl_fine), &["solid.model=\"rigid\""]),
-            ranks: vec![1],
-            to_steady: true,
-            speed_goal: false,
-        },
+        cylinder_case(cyl),
+        cylinder_case(cyl_fine),
         Case {
             name: format!(
                 "bed 8 x 9, {bed} cells/D, G 1, Delta P 5, to steady (by G t / mu = {bed_end})"
@@ -168,24 +159,8 @@ fn run(
     ranks: usize,
     dir: &Path,
 ) -> Result<Finished> {
-    let me = std::env::current_exe().map_err(|e| Error::io("softbed executable", e))?;
-    let mut cmd = if ranks > 1 {
-        let (launcher, args) = opts
-            .launcher
-            .split_first()
-            .ok_or_else(|| Error::Usage("--launcher is empty".into()))?;
-        let mut c = Command::new(launcher);
-        c.args(args).args(["-n", &ranks.to_string()]).arg(&me);
-        c
-    } else {
-        Command::new(&me)
-    };
-    cmd.arg("run").arg(scene);
-    for s in sets {
-        cmd.args(["--set", s]);
-    }
-    cmd.arg("--out").arg(dir);
-    Finished::run(&mut cmd, dir)
+    let launcher = (ranks > 1).then_some((opts.launcher.as_slice(), ranks));
+    Finished::run(&mut softbed_run(launcher, scene, sets, dir)?, dir)
 }
 
 /// Runs every case, rigid and soft, on each of its rank counts.
@@ -245,10 +220,6 @@ pub fn soft(opts: &SoftOptions) -> Result<Vec<SoftRow>> {
         }
     }
     Ok(rows)
-}
-
-fn cell<T>(v: Option<T>, f: impl Fn(T) -> String) -> String {
-    v.map_or_else(|| "-".to_string(), f)
 }
 
 /// The table, and the bed point at 68 cells per D against its goal.
