@@ -399,6 +399,37 @@ fn cmd_verify(cases: Vec<String>, json: bool, fast: bool) -> softbed::Result<Exi
     })
 }
 
+/// `--ranks`: each rank count from 1 to 4096.
+fn check_ranks(ranks: &[usize]) -> softbed::Result<()> {
+    if ranks.is_empty() || ranks.iter().any(|&n| !(1..=4096).contains(&n)) {
+        return Err(softbed::Error::Usage(format!(
+            "--ranks {ranks:?}: each from 1 to 4096"
+        )));
+    }
+    Ok(())
+}
+
+/// Benchmarks time a release build; a debug one is said to be so.
+fn warn_if_debug_build(bench: &str) {
+    if cfg!(debug_assertions) {
+        eprintln!(
+            "warning: this is a debug build; benchmark with `cargo run --release -- bench {bench}`"
+        );
+    }
+}
+
+/// A benchmark's report: printed, and written as `OUT/STEM.md` with its rows as `OUT/STEM.json`.
+fn publish(
+    out: &std::path::Path,
+    stem: &str,
+    text: &str,
+    rows: &impl serde::Serialize,
+) -> softbed::Result<()> {
+    println!("{text}");
+    softbed::io::write_atomic(&out.join(format!("{stem}.md")), text.as_bytes())?;
+    softbed::io::write_json(&out.join(format!("{stem}.json")), rows)
+}
+
 fn cmd_bench(sizes: Vec<usize>, recipes: Vec<String>, out: PathBuf) -> softbed::Result<ExitCode> {
     use softbed::bench;
     if sizes.iter().any(|&n| !(8..=4096).contains(&n)) {
@@ -407,11 +438,7 @@ fn cmd_bench(sizes: Vec<usize>, recipes: Vec<String>, out: PathBuf) -> softbed::
         )));
     }
     let recipes = bench::recipes(recipes)?;
-    if cfg!(debug_assertions) {
-        eprintln!(
-            "warning: this is a debug build; benchmark with `cargo run --release -- bench stokes`"
-        );
-    }
+    warn_if_debug_build("stokes");
     let rows = bench::stokes(&bench::BenchOptions {
         sizes,
         recipes,
@@ -422,9 +449,7 @@ fn cmd_bench(sizes: Vec<usize>, recipes: Vec<String>, out: PathBuf) -> softbed::
         "# Stokes benchmark\n\nMachine: {}. softbed {}, {}, hypre {}. Scene: configs/bench.toml at N x N cells.\n\n{}",
         bench::machine(), softbed::version(), v.petsc.trim(), v.hypre, bench::report(&rows)
     );
-    println!("{text}");
-    softbed::io::write_atomic(&out.join("bench.md"), text.as_bytes())?;
-    softbed::io::write_json(&out.join("bench.json"), &rows)?;
+    publish(&out, "bench", &text, &rows)?;
     Ok(ExitCode::SUCCESS)
 }
 
@@ -435,11 +460,7 @@ fn cmd_bench_mpi(
     out: PathBuf,
 ) -> softbed::Result<ExitCode> {
     use softbed::bench::mpi;
-    if ranks.is_empty() || ranks.iter().any(|&n| !(1..=4096).contains(&n)) {
-        return Err(softbed::Error::Usage(format!(
-            "--ranks {ranks:?}: each from 1 to 4096"
-        )));
-    }
+    check_ranks(&ranks)?;
     if !(1..=1000).contains(&steps) {
         return Err(softbed::Error::Usage(format!(
             "--steps {steps}: must be from 1 to 1000"
@@ -457,9 +478,7 @@ fn cmd_bench_mpi(
         softbed::version(),
         mpi::report(&rows, &opts)
     );
-    println!("{text}");
-    softbed::io::write_atomic(&out.join("bench_mpi.md"), text.as_bytes())?;
-    softbed::io::write_json(&out.join("bench_mpi.json"), &rows)?;
+    publish(&out, "bench_mpi", &text, &rows)?;
     Ok(ExitCode::SUCCESS)
 }
 
@@ -470,16 +489,8 @@ fn cmd_bench_soft(
     out: PathBuf,
 ) -> softbed::Result<ExitCode> {
     use softbed::bench::soft;
-    if ranks.is_empty() || ranks.iter().any(|&n| !(1..=4096).contains(&n)) {
-        return Err(softbed::Error::Usage(format!(
-            "--ranks {ranks:?}: each from 1 to 4096"
-        )));
-    }
-    if cfg!(debug_assertions) {
-        eprintln!(
-            "warning: this is a debug build; benchmark with `cargo run --release -- bench soft`"
-        );
-    }
+    check_ranks(&ranks)?;
+    warn_if_debug_build("soft");
     let opts = soft::SoftOptions {
         ranks,
         launcher: launcher.split_whitespace().map(String::from).collect(),
@@ -492,9 +503,7 @@ fn cmd_bench_soft(
         softbed::version(),
         soft::report(&rows, &opts)
     );
-    println!("{text}");
-    softbed::io::write_atomic(&out.join("bench_soft.md"), text.as_bytes())?;
-    softbed::io::write_json(&out.join("bench_soft.json"), &rows)?;
+    publish(&out, "bench_soft", &text, &rows)?;
     Ok(ExitCode::SUCCESS)
 }
 
@@ -530,9 +539,7 @@ fn cmd_bench_accuracy(
         softbed::version(),
         bench::accuracy_report(&rows, solid_fraction, case)
     );
-    println!("{text}");
-    softbed::io::write_atomic(&out.join("bench_accuracy.md"), text.as_bytes())?;
-    softbed::io::write_json(&out.join("bench_accuracy.json"), &rows)?;
+    publish(&out, "bench_accuracy", &text, &rows)?;
     use softbed::io::plot::{png, Figure, Series, Style};
     // The finest grid is the reference: its "error" is only the solvers' residual, not plotted.
     let finest = rows.iter().map(|x| x.cells_per_diameter).max().unwrap_or(0);
