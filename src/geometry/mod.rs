@@ -17,6 +17,42 @@ pub struct Cylinder {
     pub radius: f64,
 }
 
+/// The wall a layer is bonded to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Wall {
+    /// y = 0.
+    Bottom,
+    /// y = domain.height.
+    Top,
+}
+
+/// A soft layer of uniform thickness bonded to a wall over the whole length of the domain.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Layer {
+    pub wall: Wall,
+    pub thickness: f64,
+}
+
+impl Layer {
+    /// The layer's extent [y0, y1] in a channel of height `height`.
+    pub fn span(&self, height: f64) -> (f64, f64) {
+        match self.wall {
+            Wall::Bottom => (0.0, self.thickness),
+            Wall::Top => (height - self.thickness, height),
+        }
+    }
+
+    /// Signed distance of height y from the layer's free surface (negative inside).
+    pub fn level(&self, y: f64, height: f64) -> f64 {
+        match self.wall {
+            Wall::Bottom => y - self.thickness,
+            Wall::Top => (height - self.thickness) - y,
+        }
+    }
+}
+
 /// Where on the staggered grid a fraction is wanted: the control volume of a cell, of an x-face
 /// (centred on u) or of a y-face (centred on v). All have the cell's size.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -68,6 +104,21 @@ pub fn solid_fraction(grid: &MacGrid, cylinders: &[Cylinder], at: Stagger) -> Ar
     s
 }
 
+/// Solid area fraction of every cell: the cylinders' (as [`solid_fraction`]) and the layers'
+/// (the share of the cell's height inside each layer), clipped to 1.
+pub fn bodies_fraction(grid: &MacGrid, cylinders: &[Cylinder], layers: &[Layer]) -> Array2<f64> {
+    let mut s = solid_fraction(grid, cylinders, Stagger::Cell);
+    for layer in layers {
+        let (y0, y1) = layer.span(grid.ly);
+        for ((_, j), v) in s.indexed_iter_mut() {
+            let (c0, c1) = (j as f64 * grid.dy, (j + 1) as f64 * grid.dy);
+            let inside = (c1.min(y1) - c0.max(y0)).max(0.0) / grid.dy;
+            *v = (*v + inside).min(1.0);
+        }
+    }
+    s
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -87,6 +138,23 @@ mod tests {
             let area: f64 = s.sum() * g.dx * g.dy;
             assert_relative_eq!(area, std::f64::consts::PI * 0.09, max_relative = 1e-12);
             assert!(s.iter().all(|&v| (0.0..=1.0).contains(&v)));
+        }
+    }
+
+    #[test]
+    fn a_layer_covers_its_thickness_on_either_wall() {
+        let g = MacGrid::new(4, 10, 1.0, 1.0, YBoundary::Walls);
+        for wall in [Wall::Bottom, Wall::Top] {
+            let layer = Layer {
+                wall,
+                thickness: 0.25,
+            };
+            let s = bodies_fraction(&g, &[], &[layer]);
+            assert_relative_eq!(s.sum() * g.dx * g.dy, 0.25, max_relative = 1e-12);
+            // The cell cut by the surface (y from 0.2 to 0.3) is half solid.
+            let cut = if wall == Wall::Bottom { 2 } else { 7 };
+            assert_relative_eq!(s[[1, cut]], 0.5, max_relative = 1e-12);
+            assert_relative_eq!(layer.level(0.5, 1.0), 0.25);
         }
     }
 }

@@ -5,7 +5,7 @@ mod overrides;
 
 pub use overrides::apply_override;
 
-use crate::geometry::Cylinder;
+use crate::geometry::{Cylinder, Layer};
 use crate::grid::{MacGrid, YBoundary};
 use serde::{Deserialize, Serialize};
 use std::fmt;
@@ -48,6 +48,10 @@ pub struct Scene {
     pub drive: Drive,
     pub solid: Solid,
     pub cylinders: Vec<Cylinder>,
+    /// Soft layers bonded to a wall (`[[layers]]` with `wall = "bottom"` or `"top"` and
+    /// `thickness`), made of the `[solid]` model.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub layers: Vec<Layer>,
     /// A generated bed: sets the domain, the grid and the cylinders (see geometry::lattice).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub lattice: Option<crate::geometry::lattice::Lattice>,
@@ -106,6 +110,10 @@ pub struct Solid {
     pub c2: f64,
     /// Radius of the rigid core that anchors each soft cylinder, as a fraction of its radius.
     pub core_radius_fraction: f64,
+    /// kappa of the elastic tether: a restoring body force -kappa s (x - X) on the solid, X the
+    /// rest position of the material now at x (the 2-D section of a pillar clamped at its base);
+    /// 0: none. Needs `band = "reference-map"`, which carries X.
+    pub tether_stiffness: f64,
     /// B goes to I where the solid fraction falls below this (there it carries little stress, and
     /// left alone it would grow without bound in the sheared interface band): smoothly, from the
     /// band's extended B at 1.5 times it to I at half of it (src/physics/transport.rs
@@ -330,6 +338,7 @@ impl Default for Solid {
             c1: 0.5,
             c2: 0.0,
             core_radius_fraction: 0.5,
+            tether_stiffness: 0.0,
             b_reset_below: 0.1,
             band: BandTreatment::Extrapolate,
             interface_velocity: InterfaceVelocity::Solid,
@@ -645,13 +654,7 @@ pub fn validate(s: &Scene) -> Result<(), (String, String)> {
         }
     }
     if s.solid.model != SolidModel::Rigid {
-        let f = s.solid.core_radius_fraction;
-        if !(f.is_finite() && f > 0.0 && f < 1.0) {
-            return Err((
-                "solid.core_radius_fraction".into(),
-                format!("= {f}: must be in (0, 1)"),
-            ));
-        }
+        validate_anchors(s)?;
         let r = s.solid.b_reset_below;
         if !(r.is_finite() && (0.0..=0.66).contains(&r)) {
             return Err((
@@ -700,13 +703,14 @@ pub fn validate(s: &Scene) -> Result<(), (String, String)> {
                 format!("= {n}: must be in 1..={MAX_TRANSPORT_SUBSTEPS}"),
             ));
         }
-        if s.cylinders.is_empty() {
+        if s.cylinders.is_empty() && s.layers.is_empty() {
             return Err((
                 "cylinders".into(),
-                "none given: a soft scene needs at least one cylinder".into(),
+                "none given: a soft scene needs at least one cylinder or layer".into(),
             ));
         }
     }
+    validate_layers(s)?;
     let (lx, ly) = (s.domain.length, s.domain.height);
     for (k, c) in s.cylinders.iter().enumerate() {
         let key = |f: &str| format!("cylinders[{k}].{f}");
@@ -763,6 +767,7 @@ pub fn validate(s: &Scene) -> Result<(), (String, String)> {
             ));
         }
     }
+    validate_overlaps(s)?;
     if s.domain.y_boundary == YBoundary::Periodic && s.cylinders.is_empty() {
         return Err(("domain.y_boundary".into(), "= \"periodic\" with no cylinders: nothing resists the drive, the flow has no steady state".into()));
     }
@@ -781,6 +786,124 @@ pub fn validate(s: &Scene) -> Result<(), (String, String)> {
                     s.solver.options
                 ),
             ));
+        }
+    }
+    Ok(())
+}
+
+/// How a soft scene's cylinders are held: a rigid core of `solid.core_radius_fraction` of the
+/// radius, an elastic tether of `solid.tether_stiffness`, or both; a cylinder with neither drifts
+/// with the drive and has no steady state.
+fn validate_anchors(s: &Scene) -> Result<(), (String, String)> {
+    let f = s.solid.core_radius_fraction;
+    if !(f.is_finite() && (0.0..1.0).contains(&f)) {
+        return Err((
+            "solid.core_radius_fraction".into(),
+            format!("= {f}: must be in [0, 1) (0: no core, the tether holds the cylinders)"),
+        ));
+    }
+    let kappa = s.solid.tether_stiffness;
+    if !(kappa.is_finite() && kappa >= 0.0) {
+        return Err((
+            "solid.tether_stiffness".into(),
+            format!("= {kappa}: must be a finite number >= 0 (0: no tether)"),
+        ));
+    }
+    if kappa > 0.0 && s.solid.band != BandTreatment::ReferenceMap {
+        return Err((
+            "solid.tether_stiffness".into(),
+            format!(
+                "= {kappa} with solid.band = {:?}: the tether pulls each point to its rest position, \
+                 which only the reference map carries; set solid.band = \"reference-map\"",
+                s.solid.band
+            ),
+        ));
+    }
+    if f == 0.0 && kappa == 0.0 && !s.cylinders.is_empty() && s.drive.pressure_drop != 0.0 {
+        return Err((
+            "solid.core_radius_fraction".into(),
+            "= 0 with solid.tether_stiffness = 0: nothing holds the cylinders against the drive; \
+             give them a core (in (0, 1)) or a tether (> 0)"
+                .into(),
+        ));
+    }
+    Ok(())
+}
+
+/// Layers: soft, between walls, at most one per wall, leaving a gap between them.
+fn validate_layers(s: &Scene) -> Result<(), (String, String)> {
+    let ly = s.domain.height;
+    let mut total = 0.0;
+    for (k, layer) in s.layers.iter().enumerate() {
+        let key = |f: &str| format!("layers[{k}].{f}");
+        if s.solid.model == SolidModel::Rigid {
+            return Err((
+                "layers".into(),
+                "a layer is made of the [solid] model: set solid.model to \"neo-hookean\" or \"mooney-rivlin\"".into(),
+            ));
+        }
+        if s.domain.y_boundary != YBoundary::Walls {
+            return Err((
+                key("wall"),
+                "a layer is bonded to a wall: needs domain.y_boundary = \"walls\"".into(),
+            ));
+        }
+        let h = layer.thickness;
+        if !(h.is_finite() && h > 0.0 && h < ly) {
+            return Err((
+                key("thickness"),
+                format!("= {h}: must be in (0, {ly}) (domain.height)"),
+            ));
+        }
+        if s.layers[..k].iter().any(|o| o.wall == layer.wall) {
+            return Err((
+                key("wall"),
+                format!("= {:?}: that wall already has a layer", layer.wall),
+            ));
+        }
+        total += h;
+        if total >= ly {
+            return Err((
+                key("thickness"),
+                format!("= {h}: the layers fill the channel (thicknesses add up to {total}, domain.height = {ly}); leave a gap"),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Bodies that overlap at rest: two cylinders (with their periodic images), or a cylinder and a
+/// layer (a cylinder anchored in the wall under the layer is still refused).
+fn validate_overlaps(s: &Scene) -> Result<(), (String, String)> {
+    let (lx, ly) = (s.domain.length, s.domain.height);
+    let periodic_y = s.domain.y_boundary == YBoundary::Periodic;
+    let wrap = |d: f64, l: f64| d - l * (d / l).round();
+    for (k, a) in s.cylinders.iter().enumerate() {
+        for (m, b) in s.cylinders.iter().enumerate().skip(k + 1) {
+            let ey = if periodic_y {
+                wrap(a.y - b.y, ly)
+            } else {
+                a.y - b.y
+            };
+            let gap = wrap(a.x - b.x, lx).hypot(ey) - a.radius - b.radius;
+            if gap < 0.0 {
+                return Err((
+                    format!("cylinders[{m}]"),
+                    format!(
+                        "overlaps cylinders[{k}] at rest by {:.3e}: bodies must not overlap",
+                        -gap
+                    ),
+                ));
+            }
+        }
+        for (m, layer) in s.layers.iter().enumerate() {
+            let (y0, y1) = layer.span(ly);
+            if a.y + a.radius > y0 && a.y - a.radius < y1 {
+                return Err((
+                    format!("cylinders[{k}]"),
+                    format!("overlaps layers[{m}] (y from {y0} to {y1}) at rest: bodies must not overlap"),
+                ));
+            }
         }
     }
     Ok(())
@@ -903,6 +1026,89 @@ mod tests {
             &[],
         )
         .unwrap();
+    }
+
+    #[test]
+    fn anchors_layers_and_overlaps_are_refused_before_compute() {
+        let soft = "[solid]\nmodel = \"neo-hookean\"\nband = \"reference-map\"\n";
+        let cylinder = "[[cylinders]]\nx = 0.5\ny = 0.5\nradius = 0.2\n";
+        let refused = |text: &str, sets: &[&str], key: &str, words: &str| {
+            let e = load_str(text, sets).unwrap_err();
+            assert_eq!(e.key.as_deref(), Some(key), "{e}");
+            assert!(e.message.contains(words), "{e}");
+        };
+        let plain = format!("{soft}{cylinder}");
+        refused(
+            &plain,
+            &["solid.tether_stiffness=-1"],
+            "solid.tether_stiffness",
+            ">= 0",
+        );
+        refused(
+            &plain,
+            &["solid.core_radius_fraction=0"],
+            "solid.core_radius_fraction",
+            "nothing holds",
+        );
+        // Without a drive nothing needs holding; a tether alone holds the cylinder.
+        load_str(
+            &plain,
+            &["solid.core_radius_fraction=0", "drive.pressure_drop=0"],
+        )
+        .unwrap();
+        load_str(
+            &plain,
+            &["solid.core_radius_fraction=0", "solid.tether_stiffness=10"],
+        )
+        .unwrap();
+        // The tether pulls towards the rest position, which only the reference map carries.
+        refused(
+            &plain,
+            &["solid.tether_stiffness=10", "solid.band=\"extrapolate\""],
+            "solid.tether_stiffness",
+            "reference-map",
+        );
+        let layer =
+            |wall: &str, h: f64| format!("[[layers]]\nwall = \"{wall}\"\nthickness = {h}\n");
+        load_str(&format!("{soft}{}", layer("bottom", 0.25)), &[]).unwrap();
+        refused(
+            &format!("{soft}{}", layer("top", 1.0)),
+            &[],
+            "layers[0].thickness",
+            "(0, 1)",
+        );
+        refused(
+            &format!("{soft}{}{}", layer("bottom", 0.5), layer("top", 0.5)),
+            &[],
+            "layers[1].thickness",
+            "fill the channel",
+        );
+        refused(
+            &format!("{soft}{}{}", layer("top", 0.1), layer("top", 0.2)),
+            &[],
+            "layers[1].wall",
+            "already has a layer",
+        );
+        refused(&layer("bottom", 0.2), &[], "layers", "[solid] model");
+        refused(
+            &format!("{soft}{cylinder}{}", layer("bottom", 0.35)),
+            &[],
+            "cylinders[0]",
+            "overlaps layers[0]",
+        );
+        refused(
+            &format!("{soft}{cylinder}[[cylinders]]\nx = 0.75\ny = 0.5\nradius = 0.1\n"),
+            &[],
+            "cylinders[1]",
+            "overlaps cylinders[0]",
+        );
+        // Across the periodic seam in x too.
+        refused(
+            &format!("{soft}[[cylinders]]\nx = 0.05\ny = 0.5\nradius = 0.1\n[[cylinders]]\nx = 0.9\ny = 0.5\nradius = 0.1\n"),
+            &[],
+            "cylinders[1]",
+            "overlaps cylinders[0]",
+        );
     }
 
     #[test]
