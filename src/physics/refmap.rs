@@ -13,7 +13,7 @@
 //! after every step (linearly, layer by layer), never transported by the fluid's shear.
 //! Cells with no defined d (far in the fluid) hold NaN.
 
-use crate::geometry::Cylinder;
+use crate::geometry::{Cylinder, Layer};
 use crate::grid::{MacGrid, YBoundary};
 use crate::physics::solid::{BField, Sym2};
 use crate::physics::stokes::Flow;
@@ -34,12 +34,22 @@ pub struct ReferenceMap {
 /// The bodies of a soft scene: rest shapes and rigid cores.
 pub struct Bodies<'a> {
     pub cylinders: &'a [Cylinder],
+    pub layers: &'a [Layer],
     pub core_radius_fraction: f64,
 }
 
 impl Bodies<'_> {
     /// Signed distance-like level set of the rest shapes at reference point xi (negative inside).
     fn level(&self, grid: &MacGrid, xi: (f64, f64)) -> f64 {
+        let layers = self
+            .layers
+            .iter()
+            .map(|l| l.level(xi.1, grid.ly))
+            .fold(f64::INFINITY, f64::min);
+        self.cylinder_level(grid, xi).min(layers)
+    }
+
+    fn cylinder_level(&self, grid: &MacGrid, xi: (f64, f64)) -> f64 {
         let wrap = |d: f64, l: f64| d - l * (d / l).round();
         let periodic_y = grid.y_boundary == YBoundary::Periodic;
         self.cylinders
@@ -104,9 +114,17 @@ impl ReferenceMap {
         psi
     }
 
-    /// Central (one-sided at walls or next to undefined cells) difference of `a` at (i, j).
-    fn gradient(grid: &MacGrid, a: &Array2<f64>, i: usize, j: usize) -> (f64, f64) {
+    /// Central (one-sided next to undefined cells) difference of `a` at (i, j). At a wall,
+    /// `at_wall` says what lies beyond: `Wall::Zero`, a field that vanishes on the wall (the
+    /// displacement: material on a no-slip wall never moves, so a solid touching it is bonded to
+    /// it), taken as the mirror image -a; `Wall::Open`, nothing (one-sided).
+    fn gradient(grid: &MacGrid, a: &Array2<f64>, i: usize, j: usize, at_wall: Wall) -> (f64, f64) {
         let c = a[[i, j]];
+        let beyond = |next: Option<usize>| match (next, at_wall) {
+            (Some(n), _) => a[[i, n]].is_finite().then_some(a[[i, n]]),
+            (None, Wall::Zero) => Some(-c),
+            (None, Wall::Open) => None,
+        };
         let pair = |plus: Option<f64>, minus: Option<f64>, h: f64| match (plus, minus) {
             (Some(p), Some(m)) => (p - m) / (2.0 * h),
             (Some(p), None) => (p - c) / h,
@@ -115,11 +133,7 @@ impl ReferenceMap {
         };
         let ok = |v: f64| v.is_finite().then_some(v);
         let gx = pair(ok(a[[grid.east(i), j]]), ok(a[[grid.west(i), j]]), grid.dx);
-        let gy = pair(
-            grid.north(j).and_then(|jn| ok(a[[i, jn]])),
-            grid.south(j).and_then(|js| ok(a[[i, js]])),
-            grid.dy,
-        );
+        let gy = pair(beyond(grid.north(j)), beyond(grid.south(j)), grid.dy);
         (gx, gy)
     }
 
@@ -133,7 +147,7 @@ impl ReferenceMap {
             if !p.is_finite() || !near {
                 continue;
             }
-            let (gx, gy) = Self::gradient(grid, &psi, i, j);
+            let (gx, gy) = Self::gradient(grid, &psi, i, j, Wall::Open);
             let norm = gx.hypot(gy).max(1e-3);
             let w = (gx.abs() * grid.dx + gy.abs() * grid.dy) / norm;
             *out = (0.5 - p / (norm * w)).clamp(0.0, 1.0);
@@ -149,8 +163,8 @@ impl ReferenceMap {
             if s <= 0.0 || !self.defined(i, j) {
                 continue;
             }
-            let (dxx, dxy) = Self::gradient(grid, &self.dx, i, j);
-            let (dyx, dyy) = Self::gradient(grid, &self.dy, i, j);
+            let (dxx, dxy) = Self::gradient(grid, &self.dx, i, j, Wall::Zero);
+            let (dyx, dyy) = Self::gradient(grid, &self.dy, i, j, Wall::Zero);
             // grad xi = [[1 - d(dx)/dx, -d(dx)/dy], [-d(dy)/dx, 1 - d(dy)/dy]]
             let (a, bb, c, d) = (1.0 - dxx, -dxy, -dyx, 1.0 - dyy);
             let det = a * d - bb * c;
@@ -159,11 +173,80 @@ impl ReferenceMap {
                     "the reference map is inverted in cell ({i}, {j}): det grad xi = {det:.3e}"
                 ));
             }
-            // F = (grad xi)^-1
-            let f = [[d / det, -bb / det], [-c / det, a / det]];
-            b.set(i, j, Sym2::IDENTITY.push_forward(f).isochoric());
+            b.set(i, j, strain(a, bb, c, d));
         }
+        b.node_xy = Some(self.node_shear(grid, solid, &b)?);
         Ok(b)
+    }
+
+    /// B_xy at every node from the gradient of d across the node's four cells, the compact
+    /// stencil of the shear stress's divergence onto the faces (the centres' central differences
+    /// skip every other cell: a displacement alternating from cell to cell would carry no shear
+    /// stress, and the solid could creep in that mode). On a wall d = 0 (`Wall::Zero`): the
+    /// cells beyond it mirror the ones inside. Where a node's cells are not all defined, the mean
+    /// of the centres' B_xy; 0 where the node has no solid.
+    fn node_shear(
+        &self,
+        grid: &MacGrid,
+        solid: &Array2<f64>,
+        b: &BField,
+    ) -> Result<Array2<f64>, String> {
+        let mut out = Array2::zeros((grid.nx, grid.ny + 1));
+        for j in 0..grid.node_rows() {
+            for i in 0..grid.nx {
+                if grid.node_mean(solid, i, j) <= 0.0 {
+                    continue;
+                }
+                out[[i, j]] = match self.node_gradient(grid, i, j) {
+                    Some([gxx, gxy, gyx, gyy]) => {
+                        let (a, bb, c, d) = (1.0 - gxx, -gxy, -gyx, 1.0 - gyy);
+                        let det = a * d - bb * c;
+                        if !(det.is_finite() && det > 0.0) {
+                            return Err(format!(
+                                "the reference map is inverted at node ({i}, {j}): det grad xi = {det:.3e}"
+                            ));
+                        }
+                        strain(a, bb, c, d).xy
+                    }
+                    None => grid.node_mean(&b.xy, i, j),
+                };
+            }
+        }
+        grid.repeat_first_node_row(&mut out);
+        Ok(out)
+    }
+
+    /// grad d at node (i, j) as [d(dx)/dx, d(dx)/dy, d(dy)/dx, d(dy)/dy], from the four cells
+    /// around it (mirrored across a wall); None if one of them is undefined.
+    fn node_gradient(&self, grid: &MacGrid, i: usize, j: usize) -> Option<[f64; 4]> {
+        let w = grid.west(i);
+        let row = |jj: Option<usize>, a: &Array2<f64>| -> Option<(f64, f64)> {
+            jj.map(|jj| (a[[w, jj]], a[[i, jj]]))
+        };
+        let above = if j < grid.ny {
+            Some(j)
+        } else {
+            grid.north(j - 1)
+        };
+        let below = if j > 0 { Some(j - 1) } else { grid.south(0) };
+        let mut g = [0.0; 4];
+        for (k, a) in [&self.dx, &self.dy].into_iter().enumerate() {
+            // (west, east) of the rows above and below, a wall's row the mirror of the other.
+            let (n, s) = match (row(above, a), row(below, a)) {
+                (Some(n), Some(s)) => (n, s),
+                (Some(n), None) => (n, (-n.0, -n.1)),
+                (None, Some(s)) => ((-s.0, -s.1), s),
+                (None, None) => return None,
+            };
+            let gx = ((n.1 + s.1) - (n.0 + s.0)) / (2.0 * grid.dx);
+            let gy = ((n.0 + n.1) - (s.0 + s.1)) / (2.0 * grid.dy);
+            if !(gx.is_finite() && gy.is_finite()) {
+                return None;
+            }
+            g[2 * k] = gx;
+            g[2 * k + 1] = gy;
+        }
+        Some(g)
     }
 
     /// One step of D d / Dt = u by Heun's method with second-order upwind (minmod-limited)
@@ -305,6 +388,20 @@ impl ReferenceMap {
             }
         }
     }
+}
+
+/// B = F F^T for grad xi = [[a, b], [c, d]] (det > 0), F = (grad xi)^-1, scaled to det B = 1.
+fn strain(a: f64, b: f64, c: f64, d: f64) -> Sym2 {
+    let det = a * d - b * c;
+    let f = [[d / det, -b / det], [-c / det, a / det]];
+    Sym2::IDENTITY.push_forward(f).isochoric()
+}
+
+/// What a field is beyond a wall, for its gradient in the cells next to it.
+#[derive(Clone, Copy)]
+enum Wall {
+    Zero,
+    Open,
 }
 
 /// The eight neighbours of a cell (fewer at walls).
