@@ -37,7 +37,7 @@
 use crate::analysis::surface::{self, SurfaceStretch};
 use crate::analysis::{self, FlowMeasures};
 use crate::error::{Error, Result};
-use crate::geometry::{solid_fraction, Cylinder, Stagger};
+use crate::geometry::{bodies_fraction, Cylinder};
 use crate::grid::MacGrid;
 use crate::petsc::{
     Partition, Reduce, SaddlePointSolver, SaddlePointSystem, Session, SolveReport, SolverSetup,
@@ -49,6 +49,7 @@ use crate::physics::rigid::RigidBodies;
 use crate::physics::slab::{Decomposition, Slab};
 use crate::physics::solid::{elastic_force, BField, Constitutive, Interior, Sym2};
 use crate::physics::stokes::{self, Flow, Layout, ViscousForm};
+use crate::physics::tether::Tether;
 use crate::physics::transport;
 use crate::scene::{BandTreatment, InterfaceVelocity, Scene, TimeStep};
 use ndarray::Array2;
@@ -950,9 +951,11 @@ pub fn run(
     let mu = scene.fluid.viscosity;
     let grid = scene.grid();
     let lay = Layout::new(&grid);
+    // No cores where the tether alone holds the cylinders (core_radius_fraction = 0).
     let cores: Vec<Cylinder> = scene
         .cylinders
         .iter()
+        .filter(|_| scene.solid.core_radius_fraction > 0.0)
         .map(|c| Cylinder {
             radius: c.radius * scene.solid.core_radius_fraction,
             ..*c
@@ -996,8 +999,18 @@ pub fn run(
         form: std::cell::Cell::new(None),
     };
     // Only its rows are kept: the rest of the system (a whole right-hand side) is not read.
+    let fluid = grid.filled(mu);
     let a_mu = op
-        .assemble(&grid.filled(mu), 0.0, None, None, false)
+        .assemble(
+            Coefficients {
+                viscosity: &fluid,
+                mass: 0.0,
+                drag: None,
+            },
+            None,
+            None,
+            false,
+        )
         .system
         .matrix;
     // With several ranks, each holds the flow, B and phi on its own rows of the Stokes system and
@@ -1016,13 +1029,14 @@ pub fn run(
 
     let rest = refmap::Bodies {
         cylinders: &scene.cylinders,
+        layers: &scene.layers,
         core_radius_fraction: scene.solid.core_radius_fraction,
     };
     let map0 = (scene.solid.band == BandTreatment::ReferenceMap)
         .then(|| ReferenceMap::at_rest(&grid, &rest));
     let phi0 = match &map0 {
         Some(m) => m.solid_fraction(&grid, &rest).mapv(|s| 1.0 - s),
-        None => solid_fraction(&grid, &scene.cylinders, Stagger::Cell).mapv(|s| 1.0 - s),
+        None => bodies_fraction(&grid, &scene.cylinders, &scene.layers).mapv(|s| 1.0 - s),
     };
     let fresh = State {
         t: 0.0,
@@ -1376,56 +1390,61 @@ impl Operator<'_> {
     /// The step's problem: this scene's cores and drive with the given coefficients and forces.
     fn problem<'p>(
         &'p self,
-        viscosity: &'p Array2<f64>,
-        mass: f64,
+        coef: Coefficients<'p>,
         fu: Option<&'p Array2<f64>>,
         fv: Option<&'p Array2<f64>>,
     ) -> stokes::StokesProblem<'p> {
+        let pb =
+            self.bodies
+                .stokes_problem(coef.viscosity, coef.mass, self.body_force, fu, fv, self.mu);
         stokes::StokesProblem {
             form: self.form.get(),
-            ..self
-                .bodies
-                .stokes_problem(viscosity, mass, self.body_force, fu, fv, self.mu)
+            penalty_u: coef.drag.map(|d| d.0),
+            penalty_v: coef.drag.map(|d| d.1),
+            ..pb
         }
     }
 
     fn assemble(
         &self,
-        viscosity: &Array2<f64>,
-        mass: f64,
+        coef: Coefficients,
         fu: Option<&Array2<f64>>,
         fv: Option<&Array2<f64>>,
         with_pc: bool,
     ) -> stokes::AssembledStokes {
-        stokes::assemble_part(&self.problem(viscosity, mass, fu, fv), with_pc, &self.part)
+        stokes::assemble_part(&self.problem(coef, fu, fv), with_pc, &self.part)
     }
 
     /// Puts the right-hand side of the forces `fu`, `fv` into `system` (assembled with the same
     /// viscosity and mass).
     fn refill_right_hand_side(
         &self,
-        viscosity: &Array2<f64>,
-        mass: f64,
+        coef: Coefficients,
         fu: &Array2<f64>,
         fv: &Array2<f64>,
         system: &mut SaddlePointSystem,
     ) {
-        stokes::refill_right_hand_side(&self.problem(viscosity, mass, Some(fu), Some(fv)), system);
+        stokes::refill_right_hand_side(&self.problem(coef, Some(fu), Some(fv)), system);
     }
 
     /// This rank's rows of the preconditioner's matrix (`stokes::preconditioner_part`).
-    fn preconditioner(&self, viscosity: &Array2<f64>, mass: f64) -> Option<SparseRows> {
-        stokes::preconditioner_part(&self.problem(viscosity, mass, None, None), &self.part)
+    fn preconditioner(&self, coef: Coefficients) -> Option<SparseRows> {
+        stokes::preconditioner_part(&self.problem(coef, None, None), &self.part)
     }
 
     /// This rank's rows of the Darcy operator of permeability `permeability` (`stokes::darcy_part`).
-    fn darcy(&self, viscosity: &Array2<f64>, mass: f64, permeability: f64) -> SparseRows {
-        stokes::darcy_part(
-            &self.problem(viscosity, mass, None, None),
-            &self.part,
-            permeability,
-        )
+    fn darcy(&self, coef: Coefficients, permeability: f64) -> SparseRows {
+        stokes::darcy_part(&self.problem(coef, None, None), &self.part, permeability)
     }
+}
+
+/// The step operator's coefficients: the viscosity at cell centres, rho / dt (0 without
+/// inertia), and the drag at the x- and y-faces (the tether's, src/physics/tether.rs).
+#[derive(Clone, Copy)]
+struct Coefficients<'a> {
+    viscosity: &'a Array2<f64>,
+    mass: f64,
+    drag: Option<(&'a Array2<f64>, &'a Array2<f64>)>,
 }
 
 /// The options-database flag that gives the Schur preconditioner's second part a Darcy operator.
@@ -1544,8 +1563,19 @@ fn advance<'s>(
     // explicit half of the elastic viscosity and, with inertia, the old-time mass term.
     // The preconditioner's own matrices only when it is rebuilt (`-softbed_pc_lag`); for an
     // existing solver they are assembled after the operator's rows went to PETSc (below).
+    // The tether's force and drag (taken implicitly: its drag's explicit half is taken out of the
+    // right-hand side again below).
+    let tether = match (&state.map, scene.solid.tether_stiffness) {
+        (Some(map), kappa) if kappa > 0.0 => Some(Tether::new(grid, map, &solid, kappa, dt)),
+        _ => None,
+    };
+    let coef = Coefficients {
+        viscosity: &viscosity,
+        mass,
+        drag: tether.as_ref().map(|t| (&t.drag_u, &t.drag_v)),
+    };
     let rebuild = solver.as_ref().is_none_or(|s| s.will_rebuild());
-    let mut assembled = op.assemble(&viscosity, mass, None, None, solver.is_none());
+    let mut assembled = op.assemble(coef, None, None, solver.is_none());
     // The right-hand side is formed again below with the step's forces, and only a new solver
     // reads the null space: neither is kept through the explicit part's products.
     assembled.system.rhs = Vec::new();
@@ -1561,10 +1591,15 @@ fn advance<'s>(
         slab.map_or(0, |d| d.slab.window.start),
         (&mut fu, &mut fv),
     );
-    op.refill_right_hand_side(&viscosity, mass, &fu, &fv, &mut assembled.system);
-    assembled.system.darcy = darcy
-        .filter(|_| rebuild)
-        .map(|k| op.darcy(&viscosity, mass, k));
+    if let Some(t) = &tether {
+        // f = -kappa s d^n, and the drag's product with u^n that the explicit part added undone.
+        fu.zip_mut_with(&t.force_u, |f, g| *f += g);
+        fv.zip_mut_with(&t.force_v, |f, g| *f += g);
+        fu.zip_mut_with(&(&t.drag_u * &state.flow.u), |f, g| *f -= g);
+        fv.zip_mut_with(&(&t.drag_v * &state.flow.v), |f, g| *f -= g);
+    }
+    op.refill_right_hand_side(coef, &fu, &fv, &mut assembled.system);
+    assembled.system.darcy = darcy.filter(|_| rebuild).map(|k| op.darcy(coef, k));
     // The step's forces are in the system now; the memory goes back before the solve.
     drop((fu, fv, solid));
     times.assembly = t.elapsed().as_secs_f64();
@@ -1588,15 +1623,13 @@ fn advance<'s>(
                 ..
             } = std::mem::take(&mut assembled.system);
             let t_pc = Instant::now();
-            let preconditioner = rebuild
-                .then(|| op.preconditioner(&viscosity, mass))
-                .flatten();
+            let preconditioner = rebuild.then(|| op.preconditioner(coef)).flatten();
             pc_assembly = t_pc.elapsed().as_secs_f64();
             s.set_up(preconditioner.as_ref(), &schur_diagonal, darcy.as_ref())?;
             rhs
         }
     };
-    drop(viscosity);
+    drop((viscosity, tether));
     let solver = solver.as_mut().expect("solver built above");
     // The preconditioner's rows count as assembly, not set-up.
     times.assembly += pc_assembly;
@@ -1775,6 +1808,7 @@ struct Fields {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::geometry::{solid_fraction, Stagger};
 
     /// The soft 8 x 9 bed at 20 cells per D (160 x 180 cells) with its cylinders smeared over a
     /// cell and a divergence-free flow through and around them (from a streamfunction that is

@@ -7,4 +7,5 @@ pub mod rigid;
 pub mod slab;
 pub mod solid;
 pub mod stokes;
+pub mod tether;
 pub mod transport;

@@ -1,0 +1,112 @@
+//! The elastic tether: a restoring body force f = -kappa s (x - X) on the solid, X the rest
+//! position of the material now at x (the 2-D section of a pillar clamped at its base, whose
+//! bending resists the section's displacement).
+//!
+//! The reference map carries d = x - X, and D d / Dt = u, so over a step
+//! d^{n+1} = d^n + dt u^{n+1} along the material and the force at the new time level is
+//!
+//!     f^{n+1} = -kappa s d^n - kappa s dt u^{n+1}:
+//!
+//! an explicit force and a drag of coefficient kappa s dt on the new velocity (backward Euler,
+//! stable at any kappa dt). Both live at the faces, s and d averaged from the two cells beside.
+
+use crate::grid::MacGrid;
+use crate::physics::refmap::ReferenceMap;
+use ndarray::Array2;
+
+/// A step's tether terms at the x-faces (u) and y-faces (v).
+pub struct Tether {
+    pub drag_u: Array2<f64>,
+    pub drag_v: Array2<f64>,
+    pub force_u: Array2<f64>,
+    pub force_v: Array2<f64>,
+}
+
+impl Tether {
+    /// The terms of stiffness `kappa` over a step of `dt`, from the map and the solid fraction at
+    /// the step's start.
+    pub fn new(
+        grid: &MacGrid,
+        map: &ReferenceMap,
+        solid: &Array2<f64>,
+        kappa: f64,
+        dt: f64,
+    ) -> Self {
+        let mut t = Tether {
+            drag_u: grid.zeros(),
+            drag_v: grid.zeros(),
+            force_u: grid.zeros(),
+            force_v: grid.zeros(),
+        };
+        for j in 0..grid.ny {
+            for i in 0..grid.nx {
+                // x-face (i, j) between cells (i - 1, j) and (i, j).
+                let w = grid.west(i);
+                let s = 0.5 * (solid[[w, j]] + solid[[i, j]]);
+                if s > 0.0 {
+                    let d = face_mean(map.dx[[w, j]], map.dx[[i, j]]);
+                    t.drag_u[[i, j]] = kappa * s * dt;
+                    t.force_u[[i, j]] = -kappa * s * d;
+                }
+                // y-face (i, j) between cells (i, j - 1) and (i, j); none on the bottom wall.
+                if let Some(js) = grid.south(j) {
+                    let s = 0.5 * (solid[[i, js]] + solid[[i, j]]);
+                    if s > 0.0 {
+                        let d = face_mean(map.dy[[i, js]], map.dy[[i, j]]);
+                        t.drag_v[[i, j]] = kappa * s * dt;
+                        t.force_v[[i, j]] = -kappa * s * d;
+                    }
+                }
+            }
+        }
+        t
+    }
+}
+
+/// The mean of two cells' displacements, or the one that is defined (the map is NaN far in the
+/// fluid, where the solid fraction is 0 anyway).
+fn face_mean(a: f64, b: f64) -> f64 {
+    match (a.is_finite(), b.is_finite()) {
+        (true, true) => 0.5 * (a + b),
+        (true, false) => a,
+        (false, true) => b,
+        (false, false) => 0.0,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::Cylinder;
+    use crate::grid::YBoundary;
+    use crate::physics::refmap::Bodies;
+
+    #[test]
+    fn a_uniformly_displaced_solid_is_pulled_back_in_proportion() {
+        let grid = MacGrid::new(16, 16, 1.0, 1.0, YBoundary::Walls);
+        let cylinders = [Cylinder {
+            x: 0.5,
+            y: 0.5,
+            radius: 0.3,
+        }];
+        let bodies = Bodies {
+            cylinders: &cylinders,
+            layers: &[],
+            core_radius_fraction: 0.0,
+        };
+        let mut map = ReferenceMap::at_rest(&grid, &bodies);
+        map.dx
+            .mapv_inplace(|d| if d.is_finite() { 0.01 } else { d });
+        map.dy
+            .mapv_inplace(|d| if d.is_finite() { -0.02 } else { d });
+        let solid = map.solid_fraction(&grid, &bodies);
+        let t = Tether::new(&grid, &map, &solid, 3.0, 0.5);
+        // Inside the solid (s = 1 at both cells of the face) f = -kappa d, drag = kappa dt.
+        assert!((t.force_u[[8, 8]] + 0.03).abs() < 1e-15);
+        assert!((t.force_v[[8, 8]] - 0.06).abs() < 1e-15);
+        assert!((t.drag_u[[8, 8]] - 1.5).abs() < 1e-15);
+        // Far in the fluid there is none.
+        assert_eq!(t.force_u[[0, 0]], 0.0);
+        assert_eq!(t.drag_v[[0, 1]], 0.0);
+    }
+}
