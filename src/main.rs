@@ -43,7 +43,7 @@ enum Command {
     /// Run verification cases against exact or published references (all when none is named).
     Verify {
         /// Cases to run: poiseuille, lubrication, rigid-cylinder, rigid-arrays, soft-cylinder,
-        /// soft-channel, stability (what each checks: `softbed info`).
+        /// soft-channel, shear-layer, stability (what each checks: `softbed info`).
         cases: Vec<String>,
         /// Print the results as JSON.
         #[arg(long)]

@@ -525,3 +525,84 @@ fn a_soft_bed_shifted_by_one_lattice_period_steps_the_same() {
         .fold(0.0, f64::max);
     assert!(worst <= 4e-8, "phi differs by {worst:e}");
 }
+
+/// One cylinder held by the elastic tether alone (no core) in a cell periodic in x and y.
+fn tethered_cylinder(sets: &[&str]) -> Scene {
+    let text = r#"
+[domain]
+cells_x = 32
+cells_y = 32
+y_boundary = "periodic"
+[drive]
+pressure_drop = 1.0
+[solid]
+model = "neo-hookean"
+core_radius_fraction = 0.0
+tether_stiffness = 40.0
+band = "reference-map"
+[[cylinders]]
+x = 0.5
+y = 0.5
+radius = 0.25
+[output]
+vtk = false
+"#;
+    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+    scene::parse(text, None, &sets).unwrap().scene
+}
+
+#[test]
+fn the_tether_alone_carries_the_whole_drive_in_a_periodic_cell() {
+    // With no walls and no core, nothing but the tether resists the drive: over the periodic
+    // cell the viscous, elastic and pressure forces are differences that sum to zero, so the
+    // tether's force at the new time level, -kappa s^n (d^n + dt u^{n+1}) summed over the
+    // x-faces, is the drive's f Lx Ly at every step, to the solver's tolerance. Taken over a
+    // step restarted from a state 40 steps in (the cylinder displaced, q falling to its rest).
+    let session = Session::get().unwrap();
+    let setup = shipped_solver(&session, "schur_hypre.opts").unwrap();
+    let before = stepper::run(
+        &tethered_cylinder(&["time.max_steps=40"]),
+        &session,
+        &setup,
+        &mut (),
+        None,
+    )
+    .unwrap();
+    let scene = tethered_cylinder(&["time.max_steps=41"]);
+    let resume = (before.state.clone(), before.history.clone());
+    let after = stepper::run(&scene, &session, &setup, &mut (), Some(resume)).unwrap();
+    let grid = &after.grid;
+    let dt = after.state.t - before.state.t;
+    let map = before.state.map.as_ref().unwrap();
+    let solid = before.state.phi.mapv(|p| 1.0 - p);
+    let tether = softbed::physics::tether::Tether::new(grid, map, &solid, 40.0, dt);
+    let u = &after.state.flow.u;
+    let total: f64 = tether
+        .force_u
+        .iter()
+        .zip(tether.drag_u.iter().zip(u.iter()))
+        .map(|(f, (drag, u))| f - drag * u)
+        .sum::<f64>()
+        * grid.dx
+        * grid.dy;
+    let drive = scene.drive.pressure_drop / scene.domain.length * grid.lx * grid.ly;
+    // The tether is loaded: at rest the integral of s d_x is the drive over kappa (a mean
+    // displacement of about half the radius here).
+    let displaced = map
+        .dx
+        .iter()
+        .zip(solid.iter())
+        .map(|(d, s)| d.max(0.0) * s)
+        .sum::<f64>()
+        * grid.dx
+        * grid.dy;
+    assert!(
+        displaced > 0.5 * drive / 40.0,
+        "mean displacement {displaced}"
+    );
+    assert!(
+        (-total - drive).abs() <= 1e-6 * drive,
+        "tether force {} against the drive {drive}",
+        -total
+    );
+}

@@ -55,6 +55,11 @@ fn soft_channel_has_its_rigid_limit_and_opens_with_beta() {
 }
 
 #[test]
+fn shear_layer_matches_the_exact_large_strain_state_at_wall_strains_up_to_20() {
+    assert_all_pass("shear-layer");
+}
+
+#[test]
 fn hard_soft_cases_end_as_documented() {
     assert_all_pass("stability");
 }

@@ -5,6 +5,7 @@ mod lubrication;
 mod poiseuille;
 mod rigid_arrays;
 mod rigid_cylinder;
+mod shear_layer;
 mod soft_channel;
 mod soft_cylinder;
 mod stability;
@@ -179,6 +180,11 @@ pub const CASES: &[Case] = &[
         name: "soft-channel",
         about: "throat between two wall-anchored soft half-cylinders, beta = 0.01 to 3: rigid limit, flux rising with beta, and the Winkler law's fitted stiffness and shape",
         run: soft_channel::run,
+    },
+    Case {
+        name: "shear-layer",
+        about: "neo-Hookean layer bonded to a wall at wall strains 1, 5, 20: steady q and B against the exact large-strain solution, second order in dx",
+        run: shear_layer::run,
     },
     Case {
         name: "stability",
