@@ -813,9 +813,9 @@ fn validate_anchors(s: &Scene) -> Result<(), (String, String)> {
         return Err((
             "solid.tether_stiffness".into(),
             format!(
-                "= {kappa} with solid.band = {:?}: the tether pulls each point to its rest position, \
+                "= {kappa} with solid.band = {}: the tether pulls each point to its rest position, \
                  which only the reference map carries; set solid.band = \"reference-map\"",
-                s.solid.band
+                serde_json::to_string(&s.solid.band).unwrap_or_default()
             ),
         ));
     }
