@@ -536,9 +536,11 @@ fn sigint_leaves_a_checkpoint_to_restart_from() {
 
 #[test]
 fn a_second_sigint_during_a_step_exits_at_once() {
-    // The soft 8 x 9 bed at 68 cells per D: a step takes several seconds on one process, so both
-    // signals arrive within one. They are sent 0.3 s apart: two signals pending at once would be
-    // delivered as one.
+    // The soft 8 x 9 bed at 68 cells per D: a step takes seconds on one process, so both signals
+    // arrive within one. They are sent 0.3 s apart: two signals pending at once would be delivered
+    // as one. Sent 5 s in: on an idle machine the first step (with its solver set-up) ends about
+    // 4.1 s after the start and the second at 6.1, so a signal at 4 s could straddle the first
+    // step's end; under load the steps only grow longer.
     let d = scratch("sigint2");
     let bed = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/bed_8x9.toml");
     let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_softbed"))
@@ -547,7 +549,7 @@ fn a_second_sigint_during_a_step_exits_at_once() {
         .stderr(std::process::Stdio::null())
         .spawn()
         .unwrap();
-    std::thread::sleep(std::time::Duration::from_secs(4));
+    std::thread::sleep(std::time::Duration::from_secs(5));
     for _ in 0..2 {
         let sent = std::process::Command::new("kill")
             .args(["-INT", &child.id().to_string()])
