@@ -1561,8 +1561,6 @@ fn advance<'s>(
     };
     // Right-hand side: body force and elastic force, plus (A_main - A_mu) u^n, which is the
     // explicit half of the elastic viscosity and, with inertia, the old-time mass term.
-    // The preconditioner's own matrices only when it is rebuilt (`-softbed_pc_lag`); for an
-    // existing solver they are assembled after the operator's rows went to PETSc (below).
     // The tether's force and drag (taken implicitly: its drag's explicit half is taken out of the
     // right-hand side again below).
     let tether = match (&state.map, scene.solid.tether_stiffness) {
@@ -1574,6 +1572,8 @@ fn advance<'s>(
         mass,
         drag: tether.as_ref().map(|t| (&t.drag_u, &t.drag_v)),
     };
+    // The preconditioner's own matrices only when it is rebuilt (`-softbed_pc_lag`); for an
+    // existing solver they are assembled after the operator's rows went to PETSc (below).
     let rebuild = solver.as_ref().is_none_or(|s| s.will_rebuild());
     let mut assembled = op.assemble(coef, None, None, solver.is_none());
     // The right-hand side is formed again below with the step's forces, and only a new solver
@@ -1593,10 +1593,16 @@ fn advance<'s>(
     );
     if let Some(t) = &tether {
         // f = -kappa s d^n, and the drag's product with u^n that the explicit part added undone.
-        fu.zip_mut_with(&t.force_u, |f, g| *f += g);
-        fv.zip_mut_with(&t.force_v, |f, g| *f += g);
-        fu.zip_mut_with(&(&t.drag_u * &state.flow.u), |f, g| *f -= g);
-        fv.zip_mut_with(&(&t.drag_v * &state.flow.v), |f, g| *f -= g);
+        for (f, force, drag, u) in [
+            (&mut fu, &t.force_u, &t.drag_u, &state.flow.u),
+            (&mut fv, &t.force_v, &t.drag_v, &state.flow.v),
+        ] {
+            ndarray::Zip::from(f)
+                .and(force)
+                .and(drag)
+                .and(u)
+                .for_each(|f, &g, &k, &u| *f += g - k * u);
+        }
     }
     op.refill_right_hand_side(coef, &fu, &fv, &mut assembled.system);
     assembled.system.darcy = darcy.filter(|_| rebuild).map(|k| op.darcy(coef, k));

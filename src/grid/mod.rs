@@ -112,16 +112,23 @@ impl MacGrid {
     /// that exist at a wall.
     pub fn node_cells(&self, i: usize, j: usize) -> impl Iterator<Item = (usize, usize)> {
         let iw = self.west(i);
+        let (above, below) = self.rows_around_node(j);
+        [above, below]
+            .into_iter()
+            .flatten()
+            .flat_map(move |jj| [(i, jj), (iw, jj)])
+    }
+
+    /// The cell rows above and below node row j (0..=ny); None beyond a wall (across the seam
+    /// when y is periodic).
+    pub fn rows_around_node(&self, j: usize) -> (Option<usize>, Option<usize>) {
         let above = if j < self.ny {
             Some(j)
         } else {
             self.north(j - 1)
         };
         let below = if j > 0 { Some(j - 1) } else { self.south(0) };
-        [above, below]
-            .into_iter()
-            .flatten()
-            .flat_map(move |jj| [(i, jj), (iw, jj)])
+        (above, below)
     }
 
     /// `node_mean` of a cell field at every node, rows 0 to ny.

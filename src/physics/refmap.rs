@@ -223,12 +223,7 @@ impl ReferenceMap {
         let row = |jj: Option<usize>, a: &Array2<f64>| -> Option<(f64, f64)> {
             jj.map(|jj| (a[[w, jj]], a[[i, jj]]))
         };
-        let above = if j < grid.ny {
-            Some(j)
-        } else {
-            grid.north(j - 1)
-        };
-        let below = if j > 0 { Some(j - 1) } else { grid.south(0) };
+        let (above, below) = grid.rows_around_node(j);
         let mut g = [0.0; 4];
         for (k, a) in [&self.dx, &self.dy].into_iter().enumerate() {
             // (west, east) of the rows above and below, a wall's row the mirror of the other.
