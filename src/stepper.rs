@@ -47,11 +47,13 @@ use crate::physics::interface::{self, Streamfunction};
 use crate::physics::refmap::{self, ReferenceMap};
 use crate::physics::rigid::RigidBodies;
 use crate::physics::slab::{Decomposition, Slab};
-use crate::physics::solid::{elastic_force, BField, Constitutive, Interior, Sym2};
+use crate::physics::solid::{
+    elastic_force, AnisotropicFields, BField, Constitutive, Interior, StressIncrement, Sym2,
+};
 use crate::physics::stokes::{self, Flow, Layout, ViscousForm};
 use crate::physics::tether::Tether;
 use crate::physics::transport;
-use crate::scene::{BandTreatment, InterfaceVelocity, Scene, TimeStep};
+use crate::scene::{BandTreatment, InterfaceVelocity, Scene, StressStep, TimeStep};
 use ndarray::Array2;
 use std::borrow::Cow;
 use std::ops::Range;
@@ -763,24 +765,27 @@ fn flow_limit(speeds: &Speeds, h: f64, cuts: Substeps) -> f64 {
 
 /// Adds (A_main - A_mu) u^n, the explicit half of the elastic viscosity (and, with inertia, the
 /// old-time mass term), to the forces `f` (whole-grid fields), on the velocity rows this rank
-/// holds: `main` and `a_mu` are this rank's rows of the step's operator and of the fluid's alone,
-/// from global row `first_row`, and only those rows of the right-hand side are read. `flow` holds
+/// holds: `main` and `a_mu` are this rank's rows of the explicit operator and of the fluid's
+/// alone (None: nothing to take off), from global row `first_row`, and only those rows of the
+/// right-hand side are read. `flow` holds
 /// the cell rows from `first_cell` on (the whole grid, or a slab's window, which holds every row
 /// the rank's rows reach).
 fn add_explicit_viscosity(
     main: &SparseRows,
-    a_mu: &SparseRows,
+    a_mu: Option<&SparseRows>,
     first_row: usize,
     lay: &Layout,
     flow: &Flow,
     first_cell: usize,
     f: (&mut Array2<f64>, &mut Array2<f64>),
 ) {
-    assert_eq!(
-        main.rows(),
-        a_mu.rows(),
-        "both operators hold the same rows"
-    );
+    if let Some(a_mu) = a_mu {
+        assert_eq!(
+            main.rows(),
+            a_mu.rows(),
+            "both operators hold the same rows"
+        );
+    }
     let (nx, rows) = flow.u.dim();
     // x = (u, v, p = 0) of the flow's cells, the unknowns from those of cell row `first_cell` on.
     let mut x = Vec::with_capacity(3 * nx * rows);
@@ -790,7 +795,8 @@ fn add_explicit_viscosity(
         }
     }
     let offset = lay.u(0, first_cell);
-    let (main_u, fluid_u) = (main.mul_window(&x, offset), a_mu.mul_window(&x, offset));
+    let main_u = main.mul_window(&x, offset);
+    let fluid_u = a_mu.map_or_else(|| vec![0.0; main_u.len()], |a| a.mul_window(&x, offset));
     let held = first_row..first_row + main.rows();
     let (fu, fv) = f;
     for j in first_cell..first_cell + rows {
@@ -1006,6 +1012,7 @@ pub fn run(
                 viscosity: &fluid,
                 mass: 0.0,
                 drag: None,
+                anisotropic: None,
             },
             None,
             None,
@@ -1401,6 +1408,7 @@ impl Operator<'_> {
             form: self.form.get(),
             penalty_u: coef.drag.map(|d| d.0),
             penalty_v: coef.drag.map(|d| d.1),
+            anisotropic: coef.anisotropic,
             ..pb
         }
     }
@@ -1439,12 +1447,14 @@ impl Operator<'_> {
 }
 
 /// The step operator's coefficients: the viscosity at cell centres, rho / dt (0 without
-/// inertia), and the drag at the x- and y-faces (the tether's, src/physics/tether.rs).
+/// inertia), the drag at the x- and y-faces (the tether's, src/physics/tether.rs), and the
+/// stress increment's anisotropic viscosity (`solid::stress_increment`).
 #[derive(Clone, Copy)]
 struct Coefficients<'a> {
     viscosity: &'a Array2<f64>,
     mass: f64,
     drag: Option<(&'a Array2<f64>, &'a Array2<f64>)>,
+    anisotropic: Option<stokes::Anisotropic<'a>>,
 }
 
 /// The options-database flag that gives the Schur preconditioner's second part a Darcy operator.
@@ -1519,24 +1529,38 @@ fn advance<'s>(
     let t = Instant::now();
     let (grid, mu) = (op.grid, scene.fluid.viscosity);
     let solid = state.phi.mapv(|p| 1.0 - p);
-    // The elastic force and the stabilised viscosity, on this rank's slab (the assembly reads its
-    // own rows and the next ones) or on the whole grid.
-    let (mut fu, mut fv, viscosity) = match slab.map(|d| &d.slab) {
-        None => {
-            let (fu, fv) = elastic_force(grid, model, &solid, &state.b);
-            (
-                fu,
-                fv,
-                step_viscosity(grid, &solid, &state.b, mu, g_mod, dt),
-            )
-        }
+    // The elastic force, the step's viscosity and (linearised) the stress increment's
+    // anisotropic viscosity, on this rank's slab (the assembly reads its own rows and the next
+    // ones) or on the whole grid.
+    let stress_step = scene.solid.stress_step;
+    let own = |g: &MacGrid| {
+        let (fu, fv) = elastic_force(g, model, &solid, &state.b);
+        let (viscosity, increment) = match stress_step {
+            StressStep::Stabilised => (step_viscosity(g, &solid, &state.b, mu, g_mod, dt), None),
+            StressStep::Linearised => (
+                g.filled(mu),
+                Some(StressIncrement::new(g, &solid, &state.b, g_mod, dt)),
+            ),
+        };
+        (fu, fv, viscosity, increment)
+    };
+    let (mut fu, mut fv, viscosity, increment) = match slab.map(|d| &d.slab) {
+        None => own(grid),
         Some(sl) => {
-            let (fu, fv) = elastic_force(&sl.grid, model, &solid, &state.b);
-            let viscosity = step_viscosity(&sl.grid, &solid, &state.b, mu, g_mod, dt);
+            let (fu, fv, viscosity, increment) = own(&sl.grid);
             (
                 sl.embed(&fu, 0.0),
                 sl.embed(&fv, 0.0),
                 sl.embed(&viscosity, mu),
+                increment.map(|inc| {
+                    let embed = |f: &AnisotropicFields| {
+                        f.map(|a| sl.embed(a, 0.0), |a| sl.embed_nodes(a, 0.0))
+                    };
+                    StressIncrement {
+                        whole: embed(&inc.whole),
+                        band: embed(&inc.band),
+                    }
+                }),
             )
         }
     };
@@ -1571,6 +1595,7 @@ fn advance<'s>(
         viscosity: &viscosity,
         mass,
         drag: tether.as_ref().map(|t| (&t.drag_u, &t.drag_v)),
+        anisotropic: increment.as_ref().map(|inc| inc.whole.view()),
     };
     // The preconditioner's own matrices only when it is rebuilt (`-softbed_pc_lag`); for an
     // existing solver they are assembled after the operator's rows went to PETSc (below).
@@ -1582,17 +1607,33 @@ fn advance<'s>(
     if solver.is_some() {
         assembled.system.null_space = None;
     }
+    // The explicit half: (A_main - A_mu) u^n, stabilised; linearised, the mass term's old-time
+    // half and the increment's band part (`StressIncrement`), an operator of their own.
+    let first_cell = slab.map_or(0, |d| d.slab.window.start);
+    let explicit = increment.as_ref().map(|inc| {
+        let none = grid.zeros();
+        let band = Coefficients {
+            viscosity: &none,
+            mass,
+            drag: None,
+            anisotropic: Some(inc.band.view()),
+        };
+        op.assemble(band, None, None, false).system.matrix
+    });
     add_explicit_viscosity(
-        &assembled.system.matrix,
-        a_mu,
+        explicit.as_ref().unwrap_or(&assembled.system.matrix),
+        explicit.is_none().then_some(a_mu),
         assembled.system.first_row,
         lay,
         &state.flow,
-        slab.map_or(0, |d| d.slab.window.start),
+        first_cell,
         (&mut fu, &mut fv),
     );
+    drop(explicit);
     if let Some(t) = &tether {
-        // f = -kappa s d^n, and the drag's product with u^n that the explicit part added undone.
+        // f = -kappa s d^n, and (stabilised) the drag's product with u^n that the explicit part
+        // added undone.
+        let undo = f64::from(u8::from(stress_step == StressStep::Stabilised));
         for (f, force, drag, u) in [
             (&mut fu, &t.force_u, &t.drag_u, &state.flow.u),
             (&mut fv, &t.force_v, &t.drag_v, &state.flow.v),
@@ -1601,7 +1642,7 @@ fn advance<'s>(
                 .and(force)
                 .and(drag)
                 .and(u)
-                .for_each(|f, &g, &k, &u| *f += g - k * u);
+                .for_each(|f, &g, &k, &u| *f += g - undo * k * u);
         }
     }
     op.refill_right_hand_side(coef, &fu, &fv, &mut assembled.system);
@@ -1635,7 +1676,7 @@ fn advance<'s>(
             rhs
         }
     };
-    drop((viscosity, tether));
+    drop((viscosity, increment, tether));
     let solver = solver.as_mut().expect("solver built above");
     // The preconditioner's rows count as assembly, not set-up.
     times.assembly += pc_assembly;

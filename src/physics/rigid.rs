@@ -236,6 +236,7 @@ impl RigidBodies<'_> {
             force_u,
             force_v,
             viscosity_scale,
+            anisotropic: None,
             form: None,
         }
     }

@@ -114,6 +114,14 @@ impl Slab {
         out
     }
 
+    /// `embed` of a node field: the window's node rows, `fill` elsewhere.
+    pub fn embed_nodes(&self, part: &Array2<f64>, fill: f64) -> Array2<f64> {
+        let mut out = Array2::from_elem((part.dim().0, self.ny + 1), fill);
+        out.slice_mut(s![.., self.window.start..=self.window.end])
+            .assign(part);
+        out
+    }
+
     pub fn flow(&self, f: &Flow) -> Flow {
         Flow {
             u: self.cells(&f.u),

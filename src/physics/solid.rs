@@ -292,6 +292,110 @@ pub fn elastic_force(
     (fu, fv)
 }
 
+/// The elastic stress's increment over a step of length dt, taken on the step's new velocity
+/// (`solid.stress_step = "linearised"`). tau = G (B - I) advances by
+///
+///   d tau = G dt (L B + B L^T),    L = grad u,
+///
+/// and with div u = 0, div(B L^T) holds only gradients of B: the force of the increment is
+/// div(s G dt L B) to leading order, and its part with the diagonal of B is, on each velocity
+/// component u_k, div(A grad u_k) with A = s G dt diag(B_xx, B_yy), a symmetric positive stencil
+/// (`stokes::Anisotropic`). In simple shear it gives the exact shear stiffness G dt B_yy = G dt,
+/// where an isotropic G dt lambda_max(B) is 1 + gamma^2 times too stiff. Mooney-Rivlin in plane
+/// strain is neo-Hookean with G = 2 (c1 + c2) up to a pressure (tr(B) B - B B = B + det(B) I for
+/// 2 x 2 B with B_zz = 1), so G is the model's shear modulus.
+///
+/// Outside the solid interior (solid fraction below `transport::INTERIOR`, at a cell; at a node,
+/// at any of its cells) B is the interior's, extended or extrapolated, not its own flow's: there
+/// the increment would be a viscosity that stays at steady state, so there it is taken back on
+/// the old velocity (`band`), a pure stabilisation as in `"stabilised"`.
+pub struct StressIncrement {
+    /// A at the cells and nodes (node values the mean of the cells around).
+    pub whole: AnisotropicFields,
+    /// Its part outside the interior.
+    pub band: AnisotropicFields,
+}
+
+/// The fields of a `stokes::Anisotropic`.
+pub struct AnisotropicFields {
+    pub cell_x: Array2<f64>,
+    pub cell_y: Array2<f64>,
+    pub node_x: Array2<f64>,
+    pub node_y: Array2<f64>,
+}
+
+impl AnisotropicFields {
+    pub fn view(&self) -> crate::physics::stokes::Anisotropic<'_> {
+        crate::physics::stokes::Anisotropic {
+            cell_x: &self.cell_x,
+            cell_y: &self.cell_y,
+            node_x: &self.node_x,
+            node_y: &self.node_y,
+        }
+    }
+
+    /// Each field through `cells` or `nodes` (a slab's embedding).
+    pub fn map(
+        &self,
+        cells: impl Fn(&Array2<f64>) -> Array2<f64>,
+        nodes: impl Fn(&Array2<f64>) -> Array2<f64>,
+    ) -> Self {
+        AnisotropicFields {
+            cell_x: cells(&self.cell_x),
+            cell_y: cells(&self.cell_y),
+            node_x: nodes(&self.node_x),
+            node_y: nodes(&self.node_y),
+        }
+    }
+
+    /// These fields where `keep` is true (`cells` at the centres, `nodes` at the nodes), 0
+    /// elsewhere.
+    fn kept(&self, cells: &Array2<bool>, nodes: &Array2<bool>) -> Self {
+        let only = |a: &Array2<f64>, k: &Array2<bool>| {
+            ndarray::Zip::from(a)
+                .and(k)
+                .map_collect(|&a, &k| if k { a } else { 0.0 })
+        };
+        AnisotropicFields {
+            cell_x: only(&self.cell_x, cells),
+            cell_y: only(&self.cell_y, cells),
+            node_x: only(&self.node_x, nodes),
+            node_y: only(&self.node_y, nodes),
+        }
+    }
+}
+
+impl StressIncrement {
+    pub fn new(
+        grid: &MacGrid,
+        solid: &Array2<f64>,
+        b: &BField,
+        shear_modulus: f64,
+        dt: f64,
+    ) -> Self {
+        let (mut cell_x, mut cell_y) = (grid.zeros(), grid.zeros());
+        for ((i, j), &s) in solid.indexed_iter() {
+            if s > 0.0 {
+                let eta = s * shear_modulus * dt;
+                cell_x[[i, j]] = eta * b.xx[[i, j]];
+                cell_y[[i, j]] = eta * b.yy[[i, j]];
+            }
+        }
+        let whole = AnisotropicFields {
+            node_x: grid.node_means(&cell_x),
+            node_y: grid.node_means(&cell_y),
+            cell_x,
+            cell_y,
+        };
+        let outside = solid.mapv(|s| s < crate::physics::transport::INTERIOR);
+        let outside_nodes = Array2::from_shape_fn((grid.nx, grid.ny + 1), |(i, j)| {
+            grid.node_cells(i, j).any(|c| outside[c])
+        });
+        let band = whole.kept(&outside, &outside_nodes);
+        StressIncrement { whole, band }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

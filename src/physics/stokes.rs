@@ -49,12 +49,27 @@ pub struct StokesProblem<'a> {
     /// Explicit force density at x-faces and y-faces (elastic stress, old-time mass term, ...).
     pub force_u: Option<&'a Array2<f64>>,
     pub force_v: Option<&'a Array2<f64>>,
+    /// An anisotropic viscosity added to each velocity component's own stencil (the elastic
+    /// stress's increment over a step, src/physics/solid.rs `StressIncrement`).
+    pub anisotropic: Option<Anisotropic<'a>>,
     /// Reference viscosity of the row scaling.
     pub viscosity_scale: f64,
     /// The viscous operator's form; None: from `viscosity` ([`viscous_form`]). A rank that holds
     /// the viscosity only near its own rows takes the form all ranks agreed on, so that every
     /// rank assembles the same operator.
     pub form: Option<ViscousForm>,
+}
+
+/// The operator -div(A grad u_k) on each velocity component k, A = diag(a_x, a_y): a symmetric,
+/// positive stencil of the component alone, added to the viscous one. The x-differences of u take
+/// a_x at the cell centres (`cell_x`), its y-differences a_y at the nodes (`node_y`); those of v
+/// a_y at the centres (`cell_y`) and a_x at the nodes (`node_x`). Node fields are (nx, ny + 1).
+#[derive(Clone, Copy)]
+pub struct Anisotropic<'a> {
+    pub cell_x: &'a Array2<f64>,
+    pub cell_y: &'a Array2<f64>,
+    pub node_x: &'a Array2<f64>,
+    pub node_y: &'a Array2<f64>,
 }
 
 impl StokesProblem<'_> {
@@ -236,36 +251,44 @@ impl<'a> Assembler<'a> {
         let full = form == ViscousForm::Full;
         let cxx = if full { 2.0 } else { 1.0 } / (dx * dx);
         let cxy = 1.0 / (dx * dy);
-        let (m_e, m_w) = (mu[[i, j]], mu[[iw, j]]);
-        e.push((lay.u(ie, j), -cxx * m_e));
-        e.push((lay.u(iw, j), -cxx * m_w));
+        let (mut m_e, mut m_w) = (cxx * mu[[i, j]], cxx * mu[[iw, j]]);
+        let (mut mt, mut mb) = (g.node_mean(mu, i, j + 1), g.node_mean(mu, i, j));
+        // The anisotropic part adds to the same differences (without the full form's cross terms).
+        let (mut at, mut ab) = (0.0, 0.0);
+        if let Some(a) = self.pb.anisotropic {
+            m_e += a.cell_x[[i, j]] / (dx * dx);
+            m_w += a.cell_x[[iw, j]] / (dx * dx);
+            (at, ab) = (a.node_y[[i, j + 1]], a.node_y[[i, j]]);
+        }
+        e.push((lay.u(ie, j), -m_e));
+        e.push((lay.u(iw, j), -m_w));
         e.push((
             lay.u(i, j),
-            cxx * (m_e + m_w) + self.pb.mass + self.drag(self.pb.penalty_u, i, j),
+            m_e + m_w + self.pb.mass + self.drag(self.pb.penalty_u, i, j),
         ));
-        let mt = g.node_mean(mu, i, j + 1);
         match g.north(j) {
             Some(jn) => {
-                e.push((lay.u(i, jn), -mt / (dy * dy)));
-                e.push((lay.u(i, j), mt / (dy * dy)));
                 if full {
                     e.push((lay.v(i, jn), -mt * cxy));
                     e.push((lay.v(iw, jn), mt * cxy));
                 }
+                mt += at;
+                e.push((lay.u(i, jn), -mt / (dy * dy)));
+                e.push((lay.u(i, j), mt / (dy * dy)));
             }
-            None => e.push((lay.u(i, j), 2.0 * mt / (dy * dy))),
+            None => e.push((lay.u(i, j), 2.0 * (mt + at) / (dy * dy))),
         }
-        let mb = g.node_mean(mu, i, j);
         match g.south(j) {
             Some(js) => {
-                e.push((lay.u(i, j), mb / (dy * dy)));
-                e.push((lay.u(i, js), -mb / (dy * dy)));
                 if full {
                     e.push((lay.v(i, j), mb * cxy));
                     e.push((lay.v(iw, j), -mb * cxy));
                 }
+                mb += ab;
+                e.push((lay.u(i, j), mb / (dy * dy)));
+                e.push((lay.u(i, js), -mb / (dy * dy)));
             }
-            None => e.push((lay.u(i, j), 2.0 * mb / (dy * dy))),
+            None => e.push((lay.u(i, j), 2.0 * (mb + ab) / (dy * dy))),
         }
         e.push((lay.p(i, j), self.kc / dx));
         e.push((lay.p(iw, j), -self.kc / dx));
@@ -280,27 +303,33 @@ impl<'a> Assembler<'a> {
         let full = form == ViscousForm::Full;
         let cyy = if full { 2.0 } else { 1.0 } / (dy * dy);
         let cxy = 1.0 / (dx * dy);
-        let (m_n, m_s) = (mu[[i, j]], mu[[i, js]]);
+        let (mut m_n, mut m_s) = (cyy * mu[[i, j]], cyy * mu[[i, js]]);
+        let (me, mw) = (g.node_mean(mu, ie, j), g.node_mean(mu, i, j));
+        let (mut ae, mut aw) = (me, mw);
+        if let Some(a) = self.pb.anisotropic {
+            m_n += a.cell_y[[i, j]] / (dy * dy);
+            m_s += a.cell_y[[i, js]] / (dy * dy);
+            ae += a.node_x[[ie, j]];
+            aw += a.node_x[[i, j]];
+        }
         e.push((
             lay.v(i, j),
-            cyy * (m_n + m_s) + self.pb.mass + self.drag(self.pb.penalty_v, i, j),
+            m_n + m_s + self.pb.mass + self.drag(self.pb.penalty_v, i, j),
         ));
         if let Some(jn) = g.north(j) {
-            e.push((lay.v(i, jn), -cyy * m_n));
+            e.push((lay.v(i, jn), -m_n));
         }
-        e.push((lay.v(i, js), -cyy * m_s));
-        let me = g.node_mean(mu, ie, j);
-        let mw = g.node_mean(mu, i, j);
+        e.push((lay.v(i, js), -m_s));
         if full {
             e.push((lay.u(ie, j), -me * cxy));
             e.push((lay.u(ie, js), me * cxy));
             e.push((lay.u(i, j), mw * cxy));
             e.push((lay.u(i, js), -mw * cxy));
         }
-        e.push((lay.v(ie, j), -me / (dx * dx)));
-        e.push((lay.v(i, j), me / (dx * dx)));
-        e.push((lay.v(i, j), mw / (dx * dx)));
-        e.push((lay.v(iw, j), -mw / (dx * dx)));
+        e.push((lay.v(ie, j), -ae / (dx * dx)));
+        e.push((lay.v(i, j), ae / (dx * dx)));
+        e.push((lay.v(i, j), aw / (dx * dx)));
+        e.push((lay.v(iw, j), -aw / (dx * dx)));
         e.push((lay.p(i, j), self.kc / dy));
         e.push((lay.p(i, js), -self.kc / dy));
     }
@@ -796,6 +825,7 @@ mod tests {
             force_u: None,
             force_v: None,
             viscosity_scale: mu[[0, 0]],
+            anisotropic: None,
             form: None,
         }
     }
@@ -1016,6 +1046,67 @@ mod tests {
                 full[r],
                 lap[r]
             );
+        }
+    }
+
+    #[test]
+    fn the_anisotropic_part_is_symmetric_and_isotropic_where_its_two_coefficients_agree() {
+        // Variable A = diag(a_x, a_y) on top of variable mu: the matrix stays symmetric. With
+        // a_x = a_y = c everywhere and mu uniform, the operator is the Laplacian form of mu + c.
+        for yb in [YBoundary::Walls, YBoundary::Periodic] {
+            let g = MacGrid::new(7, 5, 1.3, 0.9, yb);
+            let (mut mu, mut ax, mut ay) = (g.zeros(), g.zeros(), g.zeros());
+            for ((i, j), m) in mu.indexed_iter_mut() {
+                *m = 1.0 + (i * 3 + j * 7) as f64 % 5.0;
+                ax[[i, j]] = 40.0 * ((i + 2 * j) % 3) as f64;
+                ay[[i, j]] = 3.0 * ((2 * i + j) % 4) as f64;
+            }
+            let pen = g.zeros();
+            let with = |mu: &Array2<f64>, ax: &Array2<f64>, ay: &Array2<f64>| {
+                let (nx, ny) = (g.node_means(ax), g.node_means(ay));
+                assemble(
+                    &StokesProblem {
+                        anisotropic: Some(Anisotropic {
+                            cell_x: ax,
+                            cell_y: ay,
+                            node_x: &nx,
+                            node_y: &ny,
+                        }),
+                        penalty_u: Some(&pen),
+                        viscosity_scale: 1.0,
+                        ..unforced(&g, mu)
+                    },
+                    true,
+                )
+            };
+            let a = with(&mu, &ax, &ay);
+            assert!(a.system.matrix.asymmetry() < 1e-14, "{yb:?}");
+            assert!(
+                a.system.preconditioner.unwrap().asymmetry() < 1e-14,
+                "{yb:?}"
+            );
+            let c = g.filled(2.5);
+            let lhs = with(&g.filled(1.5), &c, &c).system.matrix;
+            let rhs = assemble(
+                &StokesProblem {
+                    penalty_u: Some(&pen),
+                    viscosity_scale: 1.0,
+                    ..unforced(&g, &g.filled(4.0))
+                },
+                false,
+            )
+            .system
+            .matrix;
+            let x: Vec<f64> = (0..3 * g.cells())
+                .map(|k| ((k * 7919) % 13) as f64)
+                .collect();
+            let (l, r) = (lhs.mul(&x), rhs.mul(&x));
+            for k in a.system.velocity_rows.iter().map(|&r| r as usize) {
+                assert!(
+                    (l[k] - r[k]).abs() <= 1e-12 * r[k].abs().max(1.0),
+                    "{yb:?} row {k}"
+                );
+            }
         }
     }
 

@@ -131,6 +131,18 @@ pub struct Solid {
     /// (at beta = 1 the solid then yields after G t / mu ~ 110). Not used by band =
     /// "reference-map", which derives phi from the transported map.
     pub interface_velocity: InterfaceVelocity,
+    /// How a step takes the elastic stress. "linearised": its increment over the step,
+    /// s G dt (grad u) diag(B), on the new velocity (an anisotropic viscosity); "stabilised": the
+    /// old stress alone, with the isotropic viscosity s G dt lambda_max(B) added on the new velocity
+    /// and taken back on the old one (src/physics/solid.rs `StressStep`).
+    pub stress_step: StressStep,
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum StressStep {
+    Linearised,
+    Stabilised,
 }
 
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
@@ -342,6 +354,7 @@ impl Default for Solid {
             b_reset_below: 0.1,
             band: BandTreatment::Extrapolate,
             interface_velocity: InterfaceVelocity::Solid,
+            stress_step: StressStep::Stabilised,
         }
     }
 }
@@ -505,15 +518,41 @@ pub fn parse(
     for o in overrides {
         apply_override(&mut table, o).map_err(|m| err(None, format!("--set {o}: {m}")))?;
     }
-    let mut scene: Scene = toml::Value::Table(table)
-        .try_into()
-        .map_err(|e: toml::de::Error| err(None, e.message().trim().to_string()))?;
+    // Read from the table's own text, so that an error's span names the key it is about.
+    let text = toml::to_string(&table).map_err(|e| err(None, e.to_string()))?;
+    let mut scene: Scene = toml::from_str(&text).map_err(|e: toml::de::Error| {
+        let key = e.span().and_then(|span| key_at(&text, span.start));
+        err(key, e.message().trim().to_string())
+    })?;
     let bed = expand_lattice(&mut scene).map_err(|(key, message)| err(Some(key), message))?;
     validate(&scene).map_err(|(key, message)| err(Some(key), message))?;
     Ok(LoadedScene {
         scene,
         source: path.map(Path::to_path_buf),
         bed,
+    })
+}
+
+/// The dotted key (`section.key`) whose line holds byte `at` of a TOML text written by
+/// `toml::to_string`: the line's key under the last table header above it. None on a header line
+/// or where the text has no key there.
+fn key_at(text: &str, at: usize) -> Option<String> {
+    let upto = text.get(..at)?;
+    let line_start = upto.rfind('\n').map_or(0, |n| n + 1);
+    let line = text[line_start..].lines().next()?;
+    let key = line.split_once('=')?.0.trim().trim_matches('"');
+    let section = upto[..line_start]
+        .lines()
+        .rev()
+        .find_map(|l| {
+            l.trim()
+                .strip_prefix('[')
+                .map(|h| h.trim_matches(['[', ']']))
+        })
+        .map(str::to_string);
+    Some(match section {
+        Some(sec) => format!("{sec}.{key}"),
+        None => key.to_string(),
     })
 }
 
@@ -1109,6 +1148,31 @@ mod tests {
             "cylinders[1]",
             "overlaps cylinders[0]",
         );
+    }
+
+    #[test]
+    fn a_value_of_the_wrong_kind_is_refused_naming_its_key() {
+        let soft =
+            "[solid]\nmodel = \"neo-hookean\"\n[[cylinders]]\nx = 0.5\ny = 0.5\nradius = 0.2\n";
+        for (set, key, words) in [
+            (
+                "solid.stress_step=\"foo\"",
+                "solid.stress_step",
+                "linearised",
+            ),
+            ("solid.band=\"foo\"", "solid.band", "reference-map"),
+            ("time.cfl=\"foo\"", "time.cfl", "expected f64"),
+            ("solid.bogus=1", "solid.bogus", "unknown field"),
+            (
+                "cylinders.0.radius=\"big\"",
+                "cylinders.radius",
+                "expected f64",
+            ),
+        ] {
+            let e = load_str(soft, &[set]).unwrap_err();
+            assert_eq!(e.key.as_deref(), Some(key), "{set}: {e}");
+            assert!(e.message.contains(words), "{set}: {e}");
+        }
     }
 
     #[test]

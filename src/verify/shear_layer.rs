@@ -18,8 +18,10 @@
 //!   first-order difference there; quadratic extrapolation inverts the map in the band). The
 //!   error of q on the finest grid must be at most its change from the next coarser one (a
 //!   convergent scheme's bound).
-//! - Full level: the paper's shared phi/B transport (`band = "extrapolate"`) on the same grids,
-//!   its errors reported beside the reference map's.
+//! - The scene takes the stress increment on the new velocity (`stress_step = "linearised"`).
+//!   Full level: the paper's shared phi/B transport (`band = "extrapolate"`) and the map with the
+//!   isotropic stabilisation (`stress_step = "stabilised"`) on the same grids, their errors, time
+//!   to steady and steps reported beside.
 
 use super::{Check, Level};
 use crate::error::Result;
@@ -42,7 +44,9 @@ fn force(gamma_w: f64) -> f64 {
     2.0 * gamma_w / (H_LAYER + HEIGHT)
 }
 
-fn scene(cells: usize, gamma_w: f64, band: &str) -> Result<Scene> {
+/// The shipped scene at `cells` across H and wall strain `gamma_w`, with `band` and, when given,
+/// `stress_step` (else the scene's, "linearised").
+fn scene(cells: usize, gamma_w: f64, band: &str, stress_step: Option<&str>) -> Result<Scene> {
     let length = COLUMNS as f64 * HEIGHT / cells as f64;
     let sets = vec![
         format!("domain.cells_x={COLUMNS}"),
@@ -51,6 +55,10 @@ fn scene(cells: usize, gamma_w: f64, band: &str) -> Result<Scene> {
         format!("drive.pressure_drop={}", force(gamma_w) * length),
         format!("solid.band=\"{band}\""),
     ];
+    let sets = match stress_step {
+        Some(step) => [sets, vec![format!("solid.stress_step=\"{step}\"")]].concat(),
+        None => sets,
+    };
     super::parse_scene(SCENE, &sets)
 }
 
@@ -70,9 +78,10 @@ fn run_case(
     cells: usize,
     gamma_w: f64,
     band: &str,
+    stress_step: Option<&str>,
 ) -> Result<Errors> {
     let t = Instant::now();
-    let sc = scene(cells, gamma_w, band)?;
+    let sc = scene(cells, gamma_w, band, stress_step)?;
     let run = stepper::run(&sc, session, setup, &mut (), None)?;
     let f = force(gamma_w);
     let q_exact = f * (HEIGHT - H_LAYER).powi(3) / (12.0 * sc.fluid.viscosity * HEIGHT);
@@ -110,7 +119,7 @@ pub fn run(session: &Session, level: Level) -> Result<Vec<Check>> {
     for gamma_w in WALL_STRAINS {
         let mut errors = Vec::new();
         for &cells in grids {
-            let e = run_case(session, &setup, cells, gamma_w, "reference-map")?;
+            let e = run_case(session, &setup, cells, gamma_w, "reference-map", None)?;
             let end = match e.run.stop {
                 Stop::Steady => format!("steady at G t / mu = {:.1}", e.run.state.t),
                 _ => e.run.reason.clone(),
@@ -173,34 +182,45 @@ pub fn run(session: &Session, level: Level) -> Result<Vec<Check>> {
             fine.wall,
         ));
         if level == Level::Full {
-            for &cells in grids {
-                // A run of the shared transport that stops on its own is reported as such.
-                let t = Instant::now();
-                let (what, q, wall) = match run_case(session, &setup, cells, gamma_w, "extrapolate")
-                {
-                    Ok(e) => (
-                        format!(
-                            "{:?} at G t / mu = {:.1}, {} steps; B_xy {:.3e}, B_xx {:.3e}",
-                            e.run.stop, e.run.state.t, e.run.state.step, e.b_xy, e.b_xx
-                        ),
-                        e.q,
-                        e.wall,
-                    ),
-                    Err(err) => (
-                        format!("stopped: {err}"),
-                        f64::NAN,
-                        t.elapsed().as_secs_f64(),
-                    ),
-                };
-                checks.push(Check::report(
-                    CASE,
-                    format!("band = \"extrapolate\" at gamma_w = {gamma_w}: q error ({what})"),
-                    q,
-                    0.0,
-                    "the paper's shared phi/B transport beside the reference map",
-                    format!("{cells} cells across H"),
-                    wall,
-                ));
+            // The paper's shared transport, and the map with the old stress and an isotropic
+            // stabilising viscosity: a run that stops on its own is reported as such.
+            let others = [
+                ("band = \"extrapolate\"", "extrapolate", None),
+                (
+                    "stress_step = \"stabilised\"",
+                    "reference-map",
+                    Some("stabilised"),
+                ),
+            ];
+            for (name, band, step) in others {
+                for &cells in grids {
+                    let t = Instant::now();
+                    let (what, q, wall) =
+                        match run_case(session, &setup, cells, gamma_w, band, step) {
+                            Ok(e) => (
+                                format!(
+                                    "{:?} at G t / mu = {:.1}, {} steps; B_xy {:.3e}, B_xx {:.3e}",
+                                    e.run.stop, e.run.state.t, e.run.state.step, e.b_xy, e.b_xx
+                                ),
+                                e.q,
+                                e.wall,
+                            ),
+                            Err(err) => (
+                                format!("stopped: {err}"),
+                                f64::NAN,
+                                t.elapsed().as_secs_f64(),
+                            ),
+                        };
+                    checks.push(Check::report(
+                        CASE,
+                        format!("{name} at gamma_w = {gamma_w}: q error ({what})"),
+                        q,
+                        0.0,
+                        "beside the reference map with the linearised stress step",
+                        format!("{cells} cells across H"),
+                        wall,
+                    ));
+                }
             }
         }
     }
