@@ -434,9 +434,16 @@ impl serde::Serialize for Flat<'_> {
     }
 }
 
+/// The layout of the checkpoints this build writes. A checkpoint without `format_version` has the
+/// layout of version 1 (it was written before the field existed); one of a later version is
+/// refused, naming both versions.
+pub const CHECKPOINT_VERSION: u64 = 1;
+
 /// What a checkpoint holds; see `write_checkpoint`.
 #[derive(serde::Serialize)]
 struct CheckpointDoc<'a> {
+    format: &'static str,
+    format_version: u64,
     scene: &'a str,
     t: f64,
     step: usize,
@@ -483,6 +490,8 @@ pub fn write_checkpoint(
         .as_ref()
         .map(|m| m.solid.mapv(|s| if s { 1.0 } else { 0.0 }));
     let doc = CheckpointDoc {
+        format: "softbed checkpoint",
+        format_version: CHECKPOINT_VERSION,
         scene: scene_toml,
         t: state.t,
         step: state.step,
@@ -520,6 +529,18 @@ pub fn read_checkpoint(path: &Path) -> Result<(String, State, Vec<HistoryRow>)> 
     };
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
     let doc: serde_json::Value = serde_json::from_str(&text).map_err(|e| bad(&e.to_string()))?;
+    let version = match doc.get("format_version") {
+        None => 1,
+        Some(v) => v
+            .as_u64()
+            .ok_or_else(|| bad("format_version is not a whole number"))?,
+    };
+    if version > CHECKPOINT_VERSION {
+        return Err(Error::Usage(format!(
+            "{}: checkpoint format_version {version} is newer than this build reads (up to {CHECKPOINT_VERSION}): restart it with the softbed that wrote it",
+            path.display()
+        )));
+    }
     let nx = doc["cells_x"].as_u64().ok_or_else(|| bad("cells_x"))? as usize;
     let ny = doc["cells_y"].as_u64().ok_or_else(|| bad("cells_y"))? as usize;
     let field_sized = |name: &str, nx: usize, ny: usize| -> Result<Array2<f64>> {
@@ -836,5 +857,44 @@ mod history_tests {
         w.serialize(&row).unwrap();
         let text = String::from_utf8(w.into_inner().unwrap()).unwrap();
         assert_eq!(text.lines().next(), Some(HISTORY_COLUMNS));
+    }
+
+    #[test]
+    fn a_checkpoint_names_its_format_version_and_one_from_a_newer_build_is_refused() {
+        let grid = MacGrid::new(3, 2, 1.0, 1.0, crate::grid::YBoundary::Walls);
+        let state = State {
+            t: 0.25,
+            step: 3,
+            dt: 0.1,
+            flow: Flow {
+                u: grid.filled(0.5),
+                v: grid.zeros(),
+                p: grid.zeros(),
+            },
+            phi: grid.filled(1.0),
+            b: BField::identity(&grid),
+            map: None,
+        };
+        let dir = std::env::temp_dir().join(format!("softbed-ckpt-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("checkpoint.json");
+        write_checkpoint(&path, &state, &grid, "[domain]\n", &[]).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let mut doc: serde_json::Value = serde_json::from_str(&text).unwrap();
+        assert_eq!(doc["format_version"], CHECKPOINT_VERSION);
+        let (_, back, _) = read_checkpoint(&path).unwrap();
+        assert_eq!((back.step, back.flow.u), (3, grid.filled(0.5)));
+        // Without the field: the first layout, read as before.
+        doc.as_object_mut().unwrap().remove("format_version");
+        std::fs::write(&path, doc.to_string()).unwrap();
+        assert_eq!(read_checkpoint(&path).unwrap().1.step, 3);
+        doc["format_version"] = (CHECKPOINT_VERSION + 1).into();
+        std::fs::write(&path, doc.to_string()).unwrap();
+        let e = read_checkpoint(&path).unwrap_err().to_string();
+        assert!(
+            e.contains("format_version 2 is newer") && e.contains("up to 1"),
+            "{e}"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }
