@@ -1,0 +1,124 @@
+//! The checks a step must pass before its fields are taken: B finite and positive definite,
+//! the elastic energy within the drive's work, and the diagnostics of B.
+
+use super::*;
+
+/// Cell-wise B diagnostics where the solid fraction is at least 1/2: smallest eigenvalue, det B
+/// range, elastic energy; on a slab over every rank's own rows (collective).
+pub(super) fn b_diagnostics(
+    b: &BField,
+    solid: &Array2<f64>,
+    model: &Constitutive,
+    area: f64,
+    slab: Option<&Decomposition>,
+) -> Result<(f64, f64, f64, f64)> {
+    let (nx, ny) = solid.dim();
+    let rows = slab.map_or(0..ny, |d| d.slab.own_in_window());
+    let (mut min_eig, mut dmin, mut dmax, mut energy) =
+        (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, 0.0);
+    for i in 0..nx {
+        for j in rows.clone() {
+            let s = solid[[i, j]];
+            let bij = b.at(i, j);
+            energy += s * model.energy(bij) * area;
+            if s >= 0.5 {
+                min_eig = min_eig.min(bij.eigenvalues().0);
+                let d = bij.det();
+                dmin = dmin.min(d);
+                dmax = dmax.max(d);
+            }
+        }
+    }
+    if slab.is_some() {
+        let mut small = [min_eig, dmin, -dmax];
+        crate::petsc::reduce_over_ranks(&mut small, Reduce::Min)?;
+        let mut sum = [energy];
+        crate::petsc::reduce_over_ranks(&mut sum, Reduce::Sum)?;
+        (min_eig, dmin, dmax, energy) = (small[0], small[1], -small[2], sum[0]);
+    }
+    Ok(if !min_eig.is_finite() {
+        (1.0, 1.0, 1.0, energy)
+    } else {
+        (min_eig, dmin, dmax, energy)
+    })
+}
+
+/// Without inertia the elastic energy grows at most by the drive's work, Delta P L_y q per unit
+/// time, less what viscosity dissipates. The transport's resets and band extrapolation move it by
+/// a few per cent of itself per step either way (on a coarse soft cylinder 4% at any dt), so a
+/// step fails only if it gains more than the work plus `ENERGY_JUMP` of the energy it started
+/// with: energy the discretisation created at once. (At beta = 100 on the 8 x 9 bed at 34 cells
+/// per D the energy doubled in one step once the smallest eigenvalue of B was below 1e-3, the
+/// solid ring of 8 cells squeezed to a fraction of one; a healthy bed stores at most 0.9 of the
+/// work.) `scale` bounds the round-off (the energy at the start plus G times the domain's area).
+pub(super) fn within_energy_budget(
+    gain: f64,
+    work: f64,
+    before: f64,
+    scale: f64,
+    min_eig_b: f64,
+) -> Result<()> {
+    if gain > work + ENERGY_JUMP * before.abs() + 1e-9 * scale {
+        return Err(Error::Usage(format!(
+            "the elastic energy jumped by {gain:.3e} in the step, more than the drive's work \
+             {work:.3e} (Delta P L_y q dt) plus {ENERGY_JUMP} of its {before:.3e}: the \
+             discretisation created energy (smallest eigenvalue of B {min_eig_b:.2e})"
+        )));
+    }
+    Ok(())
+}
+
+/// The share of the elastic energy a step may gain beyond the drive's work.
+pub(super) const ENERGY_JUMP: f64 = 0.1;
+
+/// Fails if B is not finite anywhere, or not positive definite where the solid fraction is at
+/// least `reset_below`; on a slab over every rank's own rows, the same on every rank
+/// (collective).
+pub(super) fn check_b(
+    b: &BField,
+    solid: &Array2<f64>,
+    reset_below: f64,
+    slab: Option<&Decomposition>,
+) -> Result<()> {
+    let (nx, ny) = solid.dim();
+    let rows = slab.map_or(0..ny, |d| d.slab.own_in_window());
+    let shift = slab.map_or(0, |d| d.slab.window.start);
+    // The first bad cell, in the order of one process's scan, and whether B is not finite there.
+    let mut first: Option<(usize, usize, bool)> = None;
+    'scan: for i in 0..nx {
+        for j in rows.clone() {
+            let bij = b.at(i, j);
+            let finite = bij.xx.is_finite() && bij.xy.is_finite() && bij.yy.is_finite();
+            if !finite || (solid[[i, j]] >= reset_below && bij.eigenvalues().0 <= 0.0) {
+                first = Some((i, j, !finite));
+                break 'scan;
+            }
+        }
+    }
+    let describe = |i: usize, j: usize, not_finite: bool, b: Option<Sym2>| match (not_finite, b) {
+        (true, _) => format!("B is not finite in cell ({i}, {j})"),
+        (false, Some(bij)) => format!("B lost positive definiteness in cell ({i}, {j}): {bij:?}"),
+        (false, None) => format!("B lost positive definiteness in cell ({i}, {j})"),
+    };
+    let Some(d) = slab else {
+        return match first {
+            Some((i, j, nf)) => Err(Error::Usage(describe(i, j, nf, Some(b.at(i, j))))),
+            None => Ok(()),
+        };
+    };
+    // The first over the ranks: the smallest of (i ny + j) 2 + not finite.
+    let code = |(i, j, nf): (usize, usize, bool)| {
+        (((i * d.slab.whole_rows() + j + shift) * 2) + usize::from(nf)) as f64
+    };
+    let mut smallest = [first.map_or(f64::INFINITY, code)];
+    crate::petsc::reduce_over_ranks(&mut smallest, Reduce::Min)?;
+    if !smallest[0].is_finite() {
+        return Ok(());
+    }
+    let c = smallest[0] as usize;
+    let (cell, nf) = (c / 2, c % 2 == 1);
+    let (i, j) = (cell / d.slab.whole_rows(), cell % d.slab.whole_rows());
+    let mine = first.is_some_and(|f| code(f) == smallest[0]);
+    let values = mine.then(|| b.at(i, j - shift));
+    Err(Error::Usage(describe(i, j, nf, values)))
+}

@@ -1,0 +1,129 @@
+//! The state a step advances and a checkpoint holds, its history rows, and the state gathered
+//! whole from the ranks' slabs.
+
+use super::*;
+
+/// One row of history.csv.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct HistoryRow {
+    pub step: usize,
+    pub t: f64,
+    pub dt: f64,
+    pub darcy_flux: f64,
+    pub max_solid_speed: f64,
+    pub min_eig_b: f64,
+    pub det_b_min: f64,
+    pub det_b_max: f64,
+    pub elastic_energy: f64,
+    pub ksp_iterations: usize,
+    /// Transport sub-steps the step took (`time.transport_substeps`; 1 in older checkpoints).
+    #[serde(default = "one")]
+    pub transport_substeps: usize,
+    /// Seconds of time stepping from the start of the run to the end of this step, summed over
+    /// restarts (0 in older checkpoints).
+    #[serde(default)]
+    pub wall_seconds: f64,
+    /// Cells and nodes that joined or left the solid interior in the step's transport
+    /// (`transport::interior_changes`; 0 in older checkpoints).
+    #[serde(default)]
+    pub interior_changes: usize,
+    /// The solid surface's smallest stretch along itself after the step (src/analysis/surface.rs;
+    /// empty without a surface and in older checkpoints).
+    #[serde(default)]
+    pub min_surface_stretch: Option<f64>,
+}
+
+pub(super) fn one() -> usize {
+    1
+}
+
+/// The state that a checkpoint holds. During a run on several ranks (a slab each, see
+/// src/physics/slab.rs) the flow, phi and B hold the rank's window of rows; a state handed out
+/// (to an observer, in a [`SoftSolution`]) is always whole.
+#[derive(Debug, Clone)]
+pub struct State {
+    pub t: f64,
+    pub step: usize,
+    pub dt: f64,
+    pub flow: Flow,
+    pub phi: Array2<f64>,
+    pub b: BField,
+    /// The displacement field when `solid.band = "reference-map"` (phi and B derive from it).
+    pub map: Option<ReferenceMap>,
+}
+
+/// The state as it is handed out: whole (on a slab gathered, collective).
+pub(super) fn handed_out<'s>(
+    state: &'s State,
+    slab: Option<&Decomposition>,
+) -> Result<Cow<'s, State>> {
+    match slab {
+        None => Ok(Cow::Borrowed(state)),
+        Some(d) => whole_state(state, d).map(Cow::Owned),
+    }
+}
+
+/// The whole state from a slab's (collective): phi and B gathered from every rank's own rows.
+pub(super) fn whole_state(state: &State, d: &Decomposition) -> Result<State> {
+    Ok(gathered_state(state, d, false)?.expect("every rank receives"))
+}
+
+/// The whole state on rank 0 alone (collective; None on the others).
+pub(super) fn whole_state_on_root(state: &State, d: &Decomposition) -> Result<Option<State>> {
+    gathered_state(state, d, true)
+}
+
+pub(super) fn gathered_state(
+    state: &State,
+    d: &Decomposition,
+    to_root: bool,
+) -> Result<Option<State>> {
+    let (f, b) = (&state.flow, &state.b);
+    let mut nodes: Vec<&Array2<f64>> = b.node_xy.iter().collect();
+    let mut cells = vec![&f.u, &f.v, &f.p, &state.phi, &b.xx, &b.xy, &b.yy];
+    if let Some(h) = &b.interior {
+        cells.push(&h.cells);
+        nodes.push(&h.nodes);
+    }
+    let gathered = if to_root {
+        d.slab.gather_to_root(&cells, &nodes)?
+    } else {
+        Some(d.slab.gather(&cells, &nodes)?)
+    };
+    let Some((cells, nodes)) = gathered else {
+        return Ok(None);
+    };
+    let mut cells = cells.into_iter();
+    let mut next = || cells.next().expect("the cell fields gathered");
+    let (flow, phi, xx, xy, yy) = (
+        Flow {
+            u: next(),
+            v: next(),
+            p: next(),
+        },
+        next(),
+        next(),
+        next(),
+        next(),
+    );
+    let held = b.interior.is_some().then(&mut next);
+    let mut nodes = nodes.into_iter();
+    let node_xy = b.node_xy.is_some().then(|| nodes.next()).flatten();
+    let interior = held.map(|cells| Interior {
+        cells,
+        nodes: nodes.next().expect("the interior's nodes gathered"),
+    });
+    Ok(Some(State {
+        flow,
+        phi,
+        b: BField {
+            xx,
+            xy,
+            yy,
+            node_xy,
+            interior,
+        },
+        map: state.map.clone(),
+        ..*state
+    }))
+}
