@@ -81,7 +81,7 @@ pub struct SoftSummary {
     pub surface_cells_past_crease: usize,
     pub step_retries: usize,
     /// Steps taken again with a shorter dt because their own flow outran the bound their dt was
-    /// read from (src/stepper.rs, `RETAKE`).
+    /// read from (src/stepper/dt.rs, `RETAKE`).
     pub steps_retaken: usize,
     /// Wall seconds of the whole run, over restarts: this process's, plus the time stepping of
     /// the runs it continued (a sweep's `wall_seconds`).

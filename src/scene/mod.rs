@@ -272,14 +272,14 @@ pub const MAX_SHAPE_CFL: f64 = 2.0;
 #[serde(deny_unknown_fields, default)]
 pub struct Time {
     /// "auto": dt = min(dt_max, cfl dx / (speed of the solid's shape), transport_substeps x the
-    /// transport's bound), growing by at most 1.5 per step (src/stepper.rs).
+    /// transport's bound), growing by at most 1.5 per step (src/stepper/dt.rs).
     pub dt: TimeStep,
     /// Hard stop (a time, or "N mu/G"); a run that reaches it is reported as not steady.
     pub max_time: MaxTime,
     /// Largest step of the automatic dt (a time, or "N mu/G").
     pub dt_max: MaxTime,
     /// Largest automatic step once the flow has settled (q changed by less than 1% over the last
-    /// 2 mu / G; src/stepper.rs); none: `dt_max` throughout.
+    /// 2 mu / G; src/stepper/dt.rs); none: `dt_max` throughout.
     pub dt_max_settled: Option<MaxTime>,
     /// Hard stop after this many steps in all (0: none); reported as not steady.
     pub max_steps: usize,

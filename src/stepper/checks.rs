@@ -3,15 +3,26 @@
 
 use super::*;
 
+/// B's health where the solid fraction is at least 1/2, and the elastic energy.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct BDiagnostics {
+    pub(super) min_eig: f64,
+    pub(super) det_min: f64,
+    pub(super) det_max: f64,
+    /// The integral of s W(B) over the domain.
+    pub(super) energy: f64,
+}
+
 /// Cell-wise B diagnostics where the solid fraction is at least 1/2: smallest eigenvalue, det B
-/// range, elastic energy; on a slab over every rank's own rows (collective).
+/// range, elastic energy; on a slab over every rank's own rows (collective). Without such cells,
+/// B = I's.
 pub(super) fn b_diagnostics(
     b: &BField,
     solid: &Array2<f64>,
     model: &Constitutive,
     area: f64,
     slab: Option<&Decomposition>,
-) -> Result<(f64, f64, f64, f64)> {
+) -> Result<BDiagnostics> {
     let (nx, ny) = solid.dim();
     let rows = slab.map_or(0..ny, |d| d.slab.own_in_window());
     let (mut min_eig, mut dmin, mut dmax, mut energy) =
@@ -36,10 +47,14 @@ pub(super) fn b_diagnostics(
         crate::petsc::reduce_over_ranks(&mut sum, Reduce::Sum)?;
         (min_eig, dmin, dmax, energy) = (small[0], small[1], -small[2], sum[0]);
     }
-    Ok(if !min_eig.is_finite() {
-        (1.0, 1.0, 1.0, energy)
-    } else {
-        (min_eig, dmin, dmax, energy)
+    if !min_eig.is_finite() {
+        (min_eig, dmin, dmax) = (1.0, 1.0, 1.0);
+    }
+    Ok(BDiagnostics {
+        min_eig,
+        det_min: dmin,
+        det_max: dmax,
+        energy,
     })
 }
 

@@ -132,3 +132,84 @@ pub(super) fn step_cap(
         _ => dt_max,
     }
 }
+
+/// The run's time limits, from the scene (times in units of mu / G where the scene says so).
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Limits {
+    /// `time.max_time`.
+    pub(super) max_time: f64,
+    /// The largest step: `time.dt_max` ("auto") or the fixed `time.dt`.
+    pub(super) dt_max: f64,
+    /// The largest step once q has settled (`time.dt_max_settled`, else `dt_max`).
+    pub(super) dt_settled: f64,
+    /// The steady test's window, 2 mu / G.
+    pub(super) window: f64,
+    /// The smallest cell spacing.
+    pub(super) h: f64,
+}
+
+impl Limits {
+    pub(super) fn of(scene: &Scene, grid: &MacGrid, relax: f64) -> Self {
+        let dt_max = match scene.time.dt {
+            TimeStep::Fixed(dt) => dt,
+            TimeStep::Auto => scene.time.dt_max.at(relax),
+        };
+        let dt_settled = match (scene.time.dt, scene.time.dt_max_settled) {
+            (TimeStep::Auto, Some(m)) => m.at(relax),
+            _ => dt_max,
+        };
+        Limits {
+            max_time: scene.time.max_time.at(relax),
+            dt_max,
+            dt_settled,
+            window: 2.0 * relax,
+            h: grid.dx.min(grid.dy),
+        }
+    }
+}
+
+/// How a step's transport is cut (`Substeps`): the reference map is carried in one step, which
+/// its transport's bound then limits.
+pub(super) fn substeps_of(scene: &Scene) -> Substeps {
+    let courant = match scene.time.dt {
+        TimeStep::Auto => scene.time.cfl,
+        TimeStep::Fixed(_) => 0.45,
+    };
+    Substeps {
+        most: match scene.solid.band {
+            BandTreatment::ReferenceMap => 1,
+            _ => scene.time.transport_substeps,
+        },
+        courant,
+        shape_courant: scene.time.shape_cfl.unwrap_or(courant),
+    }
+}
+
+/// The next step after the step of `row` (the rows `history` before it), bound by its flow's
+/// motion `by_motion`: automatic, at most the cap (`step_cap`) and 1.5 times the last; fixed, the
+/// scene's dt, or twice the last after a retry (growing back to it).
+pub(super) fn next_dt(
+    scene: &Scene,
+    limits: &Limits,
+    history: &[HistoryRow],
+    row: &HistoryRow,
+    by_motion: f64,
+    retried: bool,
+) -> f64 {
+    let last = row.dt;
+    if scene.time.dt == TimeStep::Auto {
+        let cap = step_cap(
+            history,
+            row,
+            limits.window,
+            limits.dt_max,
+            limits.dt_settled,
+        );
+        cap.min(by_motion).min(1.5 * last)
+    } else {
+        limits
+            .dt_max
+            .min(by_motion)
+            .min(if retried { last * 2.0 } else { limits.dt_max })
+    }
+}

@@ -66,6 +66,19 @@ pub(super) struct Operator<'a> {
 }
 
 impl Operator<'_> {
+    /// This rank's rows of A_mu, the viscous operator of the fluid alone (the stabilised step's
+    /// explicit half is the rest of the step's operator); the rest of its system is not kept.
+    pub(super) fn fluid_alone(&self) -> SparseRows {
+        let fluid = self.grid.filled(self.mu);
+        let coef = Coefficients {
+            viscosity: &fluid,
+            mass: 0.0,
+            drag: None,
+            anisotropic: None,
+        };
+        self.assemble(coef, None, None, false).system.matrix
+    }
+
     /// The step's problem: this scene's cores and drive with the given coefficients and forces.
     pub(super) fn problem<'p>(
         &'p self,

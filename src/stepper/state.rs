@@ -127,3 +127,78 @@ pub(super) fn gathered_state(
         ..*state
     }))
 }
+
+/// The state the run starts from: at rest (the bodies' shapes, B = I, no flow; the map at rest
+/// when it carries the solids), or `resume`'s, checked against the scene; on a slab, the window's
+/// rows of it. Also the history so far.
+pub(super) fn initial_state(
+    scene: &Scene,
+    grid: &MacGrid,
+    rest: &refmap::Bodies,
+    first_dt: f64,
+    slab: Option<&Decomposition>,
+    resume: Option<(State, Vec<HistoryRow>)>,
+) -> Result<(State, Vec<HistoryRow>)> {
+    let (mut state, history) = match resume {
+        Some((s, h)) => (resumed(scene, grid, s)?, h),
+        None => (at_rest(scene, grid, rest, first_dt), Vec::new()),
+    };
+    if state.map.is_none() {
+        // A checkpoint from before the shear moved to the nodes.
+        state.b.stagger(grid);
+    }
+    // On a slab the flow, phi and B are held as the window's rows from here on.
+    if let Some(d) = slab {
+        state.flow = d.slab.flow(&state.flow);
+        state.phi = d.slab.cells(&state.phi);
+        state.b = d.slab.b(&state.b);
+    }
+    Ok((state, history))
+}
+
+/// The scene at rest, its first step `dt`.
+fn at_rest(scene: &Scene, grid: &MacGrid, rest: &refmap::Bodies, dt: f64) -> State {
+    let map = (scene.solid.band == BandTreatment::ReferenceMap)
+        .then(|| ReferenceMap::at_rest(grid, rest));
+    let (phi, b) = match &map {
+        Some(m) => (
+            m.solid_fraction(grid, rest).mapv(|s| 1.0 - s),
+            BField::identity_centred(grid),
+        ),
+        None => (
+            bodies_fraction(grid, &scene.cylinders, &scene.layers).mapv(|s| 1.0 - s),
+            BField::identity(grid),
+        ),
+    };
+    State {
+        t: 0.0,
+        step: 0,
+        dt,
+        flow: Flow {
+            u: grid.zeros(),
+            v: grid.zeros(),
+            p: grid.zeros(),
+        },
+        phi,
+        b,
+        map,
+    }
+}
+
+/// A checkpoint's state, refused if its grid or its carrier is not the scene's.
+fn resumed(scene: &Scene, grid: &MacGrid, s: State) -> Result<State> {
+    if (s.phi.dim(), s.b.xx.dim()) != ((grid.nx, grid.ny), (grid.nx, grid.ny)) {
+        return Err(Error::Usage(format!(
+            "the checkpoint's grid {:?} is not the scene's {} x {}",
+            s.phi.dim(),
+            grid.nx,
+            grid.ny
+        )));
+    }
+    if (scene.solid.band == BandTreatment::ReferenceMap) != s.map.is_some() {
+        return Err(Error::Usage(
+            "the checkpoint's solid.band does not match the scene's (the reference map is either in both or in neither)".into(),
+        ));
+    }
+    Ok(s)
+}

@@ -104,3 +104,27 @@ pub(super) fn window_change(earlier: &[HistoryRow], last: &HistoryRow, window: f
     let then = flux_at(earlier, last.t - window)?;
     Some((last.darcy_flux - then).abs() / last.darcy_flux.abs().max(f64::MIN_POSITIVE))
 }
+
+/// The steady stop after a step: q steady over two consecutive windows with the solid at rest
+/// (`steadiness`), or no flow and no solid motion after two windows.
+pub(super) fn steady_stop(
+    scene: &Scene,
+    limits: &Limits,
+    steadiness: Option<Steadiness>,
+    darcy_flux: f64,
+    body_speed: f64,
+    t: f64,
+) -> Option<(Stop, String)> {
+    let window = limits.window;
+    if steadiness.is_some_and(|st| st.steady(scene.time.steady_tol)) {
+        return Some((
+            Stop::Steady,
+            format!(
+                "steady: q changed by less than {} over two windows of 2 mu/G = {window:.4e}",
+                scene.time.steady_tol
+            ),
+        ));
+    }
+    (darcy_flux == 0.0 && body_speed == 0.0 && t >= 2.0 * window)
+        .then(|| (Stop::Steady, "steady: no flow and the solid at rest".into()))
+}
