@@ -6,6 +6,13 @@
 //!   shape pulled to the present one; the solid fraction is a linear ramp of psi / |grad psi|
 //!   across the cell, s = clamp(1/2 - psi / (|grad psi| w), 0, 1), w = |n_x| dx + |n_y| dy;
 //! - the strain: F^-1 = grad xi = I - grad d (central differences), B = F F^T, scaled to det 1.
+//!   Material cells are those whose centre is inside a body. Along a grid line with one material
+//!   neighbour and one not, the difference is one-sided toward the material one: the other holds
+//!   d extrapolated into the fluid, which at a strongly compressed surface folds over itself
+//!   (on the anchored cylinder at beta = 5 grad xi inverted there at G t / mu = 6.7, three cells
+//!   from the surface). Where a gradient outside the bodies still inverts (a cell, or a node
+//!   with some non-material cells) the mean B of the material neighbours (the centres' mean B_xy
+//!   at a node) stands in; an inversion among material cells stops the step.
 //!
 //! Unlike B, d is smooth through the solid (it is continuous at the rigid core, where B jumps), so
 //! its advection error cannot balance the stretching and let the solid creep; and the interface
@@ -117,22 +124,40 @@ impl ReferenceMap {
     /// Central (one-sided next to undefined cells) difference of `a` at (i, j). At a wall,
     /// `at_wall` says what lies beyond: `Wall::Zero`, a field that vanishes on the wall (the
     /// displacement: material on a no-slip wall never moves, so a solid touching it is bonded to
-    /// it), taken as the mirror image -a; `Wall::Open`, nothing (one-sided).
-    fn gradient(grid: &MacGrid, a: &Array2<f64>, i: usize, j: usize, at_wall: Wall) -> (f64, f64) {
+    /// it), taken as the mirror image -a; `Wall::Open`, nothing (one-sided). With `material`,
+    /// where one neighbour along a line is material and the other is not, the difference is
+    /// one-sided toward the material one.
+    fn gradient(
+        grid: &MacGrid,
+        a: &Array2<f64>,
+        (i, j): (usize, usize),
+        at_wall: Wall,
+        material: Option<&Array2<bool>>,
+    ) -> (f64, f64) {
         let c = a[[i, j]];
+        let is_material = |n: (usize, usize)| material.is_none_or(|m| m[n]);
+        let value = |n: (usize, usize)| a[n].is_finite().then_some((a[n], is_material(n)));
         let beyond = |next: Option<usize>| match (next, at_wall) {
-            (Some(n), _) => a[[i, n]].is_finite().then_some(a[[i, n]]),
-            (None, Wall::Zero) => Some(-c),
+            (Some(n), _) => value((i, n)),
+            // The mirror of a material cell is material.
+            (None, Wall::Zero) => Some((-c, is_material((i, j)))),
             (None, Wall::Open) => None,
         };
-        let pair = |plus: Option<f64>, minus: Option<f64>, h: f64| match (plus, minus) {
-            (Some(p), Some(m)) => (p - m) / (2.0 * h),
-            (Some(p), None) => (p - c) / h,
-            (None, Some(m)) => (c - m) / h,
-            (None, None) => 0.0,
+        let pair = |plus: Option<(f64, bool)>, minus: Option<(f64, bool)>, h: f64| {
+            // Toward the material side where only one side is material.
+            let (plus, minus) = match (plus, minus) {
+                (Some((_, false)), Some((_, true))) => (None, minus),
+                (Some((_, true)), Some((_, false))) => (plus, None),
+                other => other,
+            };
+            match (plus, minus) {
+                (Some((p, _)), Some((m, _))) => (p - m) / (2.0 * h),
+                (Some((p, _)), None) => (p - c) / h,
+                (None, Some((m, _))) => (c - m) / h,
+                (None, None) => 0.0,
+            }
         };
-        let ok = |v: f64| v.is_finite().then_some(v);
-        let gx = pair(ok(a[[grid.east(i), j]]), ok(a[[grid.west(i), j]]), grid.dx);
+        let gx = pair(value((grid.east(i), j)), value((grid.west(i), j)), grid.dx);
         let gy = pair(beyond(grid.north(j)), beyond(grid.south(j)), grid.dy);
         (gx, gy)
     }
@@ -147,7 +172,7 @@ impl ReferenceMap {
             if !p.is_finite() || !near {
                 continue;
             }
-            let (gx, gy) = Self::gradient(grid, &psi, i, j, Wall::Open);
+            let (gx, gy) = Self::gradient(grid, &psi, (i, j), Wall::Open, None);
             let norm = gx.hypot(gy).max(1e-3);
             let w = (gx.abs() * grid.dx + gy.abs() * grid.dy) / norm;
             *out = (0.5 - p / (norm * w)).clamp(0.0, 1.0);
@@ -159,21 +184,55 @@ impl ReferenceMap {
     /// I elsewhere. Err names the cell where grad xi is singular or inverted.
     pub fn left_cauchy_green(&self, grid: &MacGrid, solid: &Array2<f64>) -> Result<BField, String> {
         let mut b = BField::identity_centred(grid);
+        // Cells outside the bodies (a sliver of solid, d extrapolated) whose gradient inverts.
+        let mut inverted = Vec::new();
         for ((i, j), &s) in solid.indexed_iter() {
             if s <= 0.0 || !self.defined(i, j) {
                 continue;
             }
-            let (dxx, dxy) = Self::gradient(grid, &self.dx, i, j, Wall::Zero);
-            let (dyx, dyy) = Self::gradient(grid, &self.dy, i, j, Wall::Zero);
+            let m = Some(&self.solid);
+            let (dxx, dxy) = Self::gradient(grid, &self.dx, (i, j), Wall::Zero, m);
+            let (dyx, dyy) = Self::gradient(grid, &self.dy, (i, j), Wall::Zero, m);
             // grad xi = [[1 - d(dx)/dx, -d(dx)/dy], [-d(dy)/dx, 1 - d(dy)/dy]]
             let (a, bb, c, d) = (1.0 - dxx, -dxy, -dyx, 1.0 - dyy);
             let det = a * d - bb * c;
-            if !(det.is_finite() && det > 0.0) {
+            if det.is_finite() && det > 0.0 {
+                b.set(i, j, strain(a, bb, c, d));
+            } else if self.solid[[i, j]] {
                 return Err(format!(
                     "the reference map is inverted in cell ({i}, {j}): det grad xi = {det:.3e}"
                 ));
+            } else {
+                inverted.push((i, j));
             }
-            b.set(i, j, strain(a, bb, c, d));
+        }
+        // There the mean B of the neighbours inside a body (I without any).
+        for (i, j) in inverted {
+            let inside: Vec<Sym2> = neighbours(grid, i, j)
+                .filter(|&a| self.solid[a])
+                .map(|(a, c)| b.at(a, c))
+                .collect();
+            if !inside.is_empty() {
+                let n = inside.len() as f64;
+                let sum = inside.iter().fold(
+                    Sym2 {
+                        xx: 0.0,
+                        xy: 0.0,
+                        yy: 0.0,
+                    },
+                    |s, t| Sym2 {
+                        xx: s.xx + t.xx,
+                        xy: s.xy + t.xy,
+                        yy: s.yy + t.yy,
+                    },
+                );
+                let mean = Sym2 {
+                    xx: sum.xx / n,
+                    xy: sum.xy / n,
+                    yy: sum.yy / n,
+                };
+                b.set(i, j, mean.isochoric());
+            }
         }
         b.node_xy = Some(self.node_shear(grid, solid, &b)?);
         Ok(b)
@@ -197,19 +256,29 @@ impl ReferenceMap {
                 if grid.node_mean(solid, i, j) <= 0.0 {
                     continue;
                 }
-                out[[i, j]] = match self.node_gradient(grid, i, j) {
+                // The node's cells that are material (centre inside a body): with all four the
+                // compact gradient must be invertible; with some, it mixes in d extrapolated
+                // into the fluid, and where that inverts the centres' mean stands in.
+                let material = grid.node_cells(i, j).filter(|&c| self.solid[c]).count();
+                let all = material == grid.node_cells(i, j).count();
+                let compact = match (material > 0)
+                    .then(|| self.node_gradient(grid, i, j))
+                    .flatten()
+                {
                     Some([gxx, gxy, gyx, gyy]) => {
                         let (a, bb, c, d) = (1.0 - gxx, -gxy, -gyx, 1.0 - gyy);
                         let det = a * d - bb * c;
-                        if !(det.is_finite() && det > 0.0) {
+                        let valid = det.is_finite() && det > 0.0;
+                        if all && !valid {
                             return Err(format!(
                                 "the reference map is inverted at node ({i}, {j}): det grad xi = {det:.3e}"
                             ));
                         }
-                        strain(a, bb, c, d).xy
+                        valid.then(|| strain(a, bb, c, d).xy)
                     }
-                    None => grid.node_mean(&b.xy, i, j),
+                    None => None,
                 };
+                out[[i, j]] = compact.unwrap_or_else(|| grid.node_mean(&b.xy, i, j));
             }
         }
         grid.repeat_first_node_row(&mut out);
