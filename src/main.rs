@@ -251,6 +251,32 @@ fn main() -> ExitCode {
     }
 }
 
+/// How to continue a run that ended before it was steady: from its checkpoint, with twice the
+/// time or steps it ran out of.
+fn go_on_hint(
+    scene: &softbed::scene::Scene,
+    stop: softbed::stepper::Stop,
+    out: &std::path::Path,
+) -> Option<String> {
+    use softbed::scene::MaxTime;
+    let more = match stop {
+        softbed::stepper::Stop::Steady => return None,
+        softbed::stepper::Stop::MaxTime => match scene.time.max_time {
+            MaxTime::Absolute(t) => format!("time.max_time={}", 2.0 * t),
+            MaxTime::Relaxations(n) => format!("time.max_time=\"{} mu/G\"", 2.0 * n),
+        },
+        softbed::stepper::Stop::MaxSteps => {
+            format!("time.max_steps={}", 2 * scene.time.max_steps)
+        }
+    };
+    (scene.time.checkpoint_every > 0).then(|| {
+        format!(
+            "to go on from its last state: softbed run --restart {} --set '{more}'",
+            out.display()
+        )
+    })
+}
+
 fn cmd_run(
     scene_file: Option<PathBuf>,
     set: Vec<String>,
@@ -299,6 +325,9 @@ fn cmd_run(
     if let Some(soft) = &s.soft {
         if !soft.steady {
             eprintln!("warning: {}", soft.stop_reason);
+            if let Some(hint) = go_on_hint(&loaded.scene, soft.stopped_by, &out) {
+                eprintln!("{hint}");
+            }
         }
         println!("{}", soft.stop_reason);
         println!(

@@ -394,6 +394,12 @@ fn soft_run_writes_history_checkpoint_and_soft_summary() {
     );
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(out.contains(reason), "{out}");
+    // And how to go on from its checkpoint, with twice the time.
+    assert!(
+        stderr(&o).contains("softbed run --restart o --set 'time.max_time=10'"),
+        "{}",
+        stderr(&o)
+    );
     assert!(s["solid_speed_ratio"].as_f64().unwrap() >= 0.0);
     for key in [
         "steady",
