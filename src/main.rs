@@ -81,7 +81,7 @@ enum Command {
         #[arg(long)]
         launcher: Option<String>,
     },
-    /// Figure 2 of a sweep folder (figure2.csv, figure2_q.png, figure2_k.png, collapse.json), or
+    /// Figure 2 of a sweep folder (figure2.csv, figure2_q.png, figure2_k.png, figure2.json), or
     /// figure 3 of a run folder (figure3.csv/.json/.png, porosity_map.png).
     Analyze {
         /// A folder written by `softbed sweep` or by `softbed run`.
@@ -185,8 +185,14 @@ fn main() -> ExitCode {
         Command::Analyze { dir, r#box } => {
             if dir.join("results.csv").is_file() {
                 cmd_analyze(&dir)
-            } else {
+            } else if dir.join("checkpoint.json").is_file() {
                 cmd_figure3(&dir, r#box)
+            } else {
+                Err(softbed::Error::Usage(format!(
+                    "{}: neither a sweep folder (results.csv, for figure 2) nor a run folder \
+                     (checkpoint.json, for figure 3)",
+                    dir.display()
+                )))
             }
         }
         Command::Theory { json, csv, png } => cmd_theory(json, csv, png),
@@ -287,6 +293,13 @@ fn cmd_run(
     let (loaded, resume, out) = match &restart {
         Some(dir) => {
             let path = dir.join("checkpoint.json");
+            if !path.is_file() {
+                return Err(softbed::Error::Usage(format!(
+                    "--restart {}: no checkpoint.json there (a soft run writes it every \
+                     time.checkpoint_every steps, at its end and when stopped)",
+                    dir.display()
+                )));
+            }
             let (text, state, history) = run::read_checkpoint(&path)?;
             eprintln!(
                 "restarting from {} at step {} (t = {:.4e})",
@@ -365,10 +378,27 @@ fn cmd_run(
         ),
     }
     println!(
-        "outputs           {}/summary.json, fields.vtr, petsc_options.txt, scene.toml",
-        out.display()
+        "outputs           {}/{}",
+        out.display(),
+        written_outputs(&loaded.scene, s.soft.is_some()).join(", ")
     );
     Ok(ExitCode::SUCCESS)
+}
+
+/// The files a run writes into its folder, as `softbed::run` writes them.
+fn written_outputs(scene: &softbed::scene::Scene, soft: bool) -> Vec<&'static str> {
+    let mut files = vec!["summary.json"];
+    if scene.output.vtk {
+        files.push("fields.vtr");
+    }
+    if soft && scene.time.output_every > 0 {
+        files.push("fields.pvd");
+    }
+    files.extend(["petsc_options.txt", "scene.toml", "checkpoint.json"]);
+    if soft {
+        files.push("history.csv");
+    }
+    files
 }
 
 fn cmd_verify(cases: Vec<String>, json: bool, fast: bool) -> softbed::Result<ExitCode> {
@@ -834,12 +864,16 @@ fn cmd_info() -> softbed::Result<ExitCode> {
     println!("packages  {}", petsc::external_packages());
     println!("solver recipes (configs/, also built in):");
     for (name, text) in scene::SHIPPED_OPTIONS {
-        let first = text
+        // The first sentence of the file's leading comment, whole.
+        let comment: Vec<&str> = text
             .lines()
-            .next()
-            .unwrap_or("")
-            .trim_start_matches('#')
-            .trim();
+            .take_while(|l| l.starts_with('#'))
+            .map(|l| l.trim_start_matches('#').trim())
+            .collect();
+        let comment = comment.join(" ");
+        let first = comment
+            .find(". ")
+            .map_or(comment.as_str(), |end| &comment[..=end]);
         println!("  {name:<24} {first}");
     }
     println!("verification cases:");

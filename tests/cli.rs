@@ -269,6 +269,43 @@ fn missing_options_file() {
 }
 
 #[test]
+fn a_missing_options_file_after_the_double_dash_is_named_without_petscs_trace() {
+    fails_cleanly(
+        "nofile_cli",
+        "[domain]\ncells_x = 8\ncells_y = 8\n",
+        &["--", "-options_file", "nope.opts"],
+        &["-options_file nope.opts: no such file"],
+    );
+    let d = scratch("nofile_cli_trace");
+    let o = softbed(
+        &["run", "--out", "o", "--", "-options_file", "nope.opts"],
+        &d,
+    );
+    assert!(!o.status.success());
+    assert!(!stderr(&o).contains("PETSC ERROR"), "{}", stderr(&o));
+}
+
+#[test]
+fn restart_and_analyze_say_what_they_looked_for() {
+    let d = scratch("wrong_folder");
+    fs::create_dir_all(d.join("empty")).unwrap();
+    let o = softbed(&["run", "--restart", "empty"], &d);
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("--restart empty: no checkpoint.json there"),
+        "{}",
+        stderr(&o)
+    );
+    let o = softbed(&["analyze", "empty"], &d);
+    assert!(!o.status.success());
+    let err = stderr(&o);
+    assert!(
+        err.contains("results.csv, for figure 2") && err.contains("checkpoint.json, for figure 3"),
+        "{err}"
+    );
+}
+
+#[test]
 fn a_solve_that_does_not_converge() {
     fails_cleanly(
         "diverged",

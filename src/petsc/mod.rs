@@ -83,6 +83,20 @@ pub fn initialize(args: &[String], options_file: Option<&Path>) -> Result<()> {
         }
         State::Fresh => {}
     }
+    // PETSc reports a missing options file with its whole error trace: named here first.
+    for pair in args.windows(2) {
+        if pair[0] == "-options_file" && !Path::new(&pair[1]).is_file() {
+            return Err(Error::Usage(format!(
+                "-options_file {}: no such file (PETSc options after `--`)",
+                pair[1]
+            )));
+        }
+    }
+    if args.last().is_some_and(|a| a == "-options_file") {
+        return Err(Error::Usage(
+            "-options_file needs a file after it (PETSc options after `--`)".into(),
+        ));
+    }
     let mut argv: Vec<*mut c_char> = std::iter::once("softbed".to_string())
         .chain(args.iter().cloned())
         .map(|a| CString::new(a).map(|c| c.into_raw()))
