@@ -24,7 +24,7 @@ enum Command {
         after_help = "PETSc options after `--` override the scene's options file, PETSC_OPTIONS and the scene's solver.options, e.g.\n  softbed run configs/default.toml -- -ksp_monitor -options_file configs/lu.opts"
     )]
     Run {
-        /// Scene file (TOML); see configs/ and the README for its keys.
+        /// Scene file (TOML); see configs/ and docs/guide/scenes.md for its keys.
         scene: Option<PathBuf>,
         /// Override a scene key, e.g. --set drive.pressure_drop=5 (repeatable, applied in order).
         #[arg(long = "set", value_name = "KEY=VALUE")]

@@ -1,5 +1,5 @@
-//! Soft (neo-Hookean) cylinders: the properties the time stepper must have today. See the README's
-//! soft-solid section for what is not yet established (steady state at large beta, convergence).
+//! Soft (neo-Hookean) cylinders: the properties the time stepper must have today. See README.md
+//! "What is established, and what is not" for what is not yet established (steady state at large beta, convergence).
 
 use softbed::analysis::surface::CREASE_STRETCH;
 use softbed::petsc::Session;

@@ -1151,6 +1151,48 @@ mod tests {
     }
 
     #[test]
+    fn every_scene_key_is_in_the_guide() {
+        // Every key of the schema (a cylinder, a layer and a lattice present, so that their keys
+        // are too; None values serialise as null) must appear in docs/guide/scenes.md, as
+        // `section.key`, `key` or `key = ` (the TOML example).
+        let guide = include_str!("../../docs/guide/scenes.md");
+        let scene = Scene {
+            cylinders: vec![crate::geometry::Cylinder {
+                x: 0.5,
+                y: 0.5,
+                radius: 0.1,
+            }],
+            layers: vec![crate::geometry::Layer {
+                wall: crate::geometry::Wall::Bottom,
+                thickness: 0.1,
+            }],
+            lattice: Some(crate::geometry::lattice::Lattice::default()),
+            ..Scene::default()
+        };
+        let value = serde_json::to_value(&scene).unwrap();
+        let mut missing = Vec::new();
+        for (section, body) in value.as_object().unwrap() {
+            let body = match body {
+                serde_json::Value::Array(items) => &items[0],
+                other => other,
+            };
+            for key in body.as_object().unwrap().keys() {
+                let named = [
+                    format!("`{section}.{key}`"),
+                    format!("`{key}`"),
+                    format!("\n{key} = "),
+                ]
+                .iter()
+                .any(|form| guide.contains(form.as_str()));
+                if !named {
+                    missing.push(format!("{section}.{key}"));
+                }
+            }
+        }
+        assert!(missing.is_empty(), "docs/guide/scenes.md lacks {missing:?}");
+    }
+
+    #[test]
     fn a_value_of_the_wrong_kind_is_refused_naming_its_key() {
         let soft =
             "[solid]\nmodel = \"neo-hookean\"\n[[cylinders]]\nx = 0.5\ny = 0.5\nradius = 0.2\n";
