@@ -203,7 +203,7 @@ pub fn run(
                 .map_err(|e| Error::io("signal handler", e))?;
         }
         let history = resume.as_ref().map(|r| r.1.clone()).unwrap_or_default();
-        let mut observer = RunObserver::new(out, loaded, history, stop, root);
+        let mut observer = RunObserver::new(out, loaded, history, stop, root)?;
         let sol = stepper::run(s, &session, &SolverSetup::default(), &mut observer, resume);
         observer.finish();
         Outcome::Soft(Box::new(sol?))
@@ -273,6 +273,32 @@ struct RunObserver {
     bar: indicatif::ProgressBar,
     /// Whether this rank writes files (rank 0).
     root: bool,
+    /// Without a terminal (a batch job, a pipe): when the last progress line was written (with
+    /// history.csv), in place of the bar.
+    plain: Option<Instant>,
+    /// How often (`SOFTBED_PROGRESS_SECONDS`, default 10).
+    every_seconds: f64,
+    started: Instant,
+}
+
+/// The environment variable that sets how often a run off a terminal reports, in seconds.
+pub const PROGRESS_VARIABLE: &str = "SOFTBED_PROGRESS_SECONDS";
+
+/// `SOFTBED_PROGRESS_SECONDS` (default 10), refused unless a number > 0.
+fn progress_seconds() -> Result<f64> {
+    match std::env::var(PROGRESS_VARIABLE) {
+        Err(_) => Ok(10.0),
+        Ok(v) => v
+            .trim()
+            .parse::<f64>()
+            .ok()
+            .filter(|s| s.is_finite() && *s > 0.0)
+            .ok_or_else(|| {
+                Error::Usage(format!(
+                    "{PROGRESS_VARIABLE}={v}: must be a number of seconds > 0"
+                ))
+            }),
+    }
 }
 
 impl RunObserver {
@@ -282,7 +308,7 @@ impl RunObserver {
         history: Vec<HistoryRow>,
         stop: Arc<AtomicBool>,
         root: bool,
-    ) -> Self {
+    ) -> Result<Self> {
         let bar = if root {
             indicatif::ProgressBar::new(1000)
         } else {
@@ -290,11 +316,11 @@ impl RunObserver {
         };
         bar.set_style(
             indicatif::ProgressStyle::with_template(
-                "{elapsed_precise} [{bar:30}] t/max_time {percent}% {msg}",
+                "{elapsed_precise} [{bar:30}] t/max_time {percent}%, at most {eta} left {msg}",
             )
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
         );
-        RunObserver {
+        Ok(RunObserver {
             out: out.to_path_buf(),
             every: loaded.scene.time.output_every,
             checkpoint_every: loaded.scene.time.checkpoint_every,
@@ -304,7 +330,32 @@ impl RunObserver {
             snapshots: Vec::new(),
             bar,
             root,
+            plain: (!std::io::IsTerminal::is_terminal(&std::io::stderr())).then(Instant::now),
+            every_seconds: progress_seconds()?,
+            started: Instant::now(),
+        })
+    }
+
+    /// Off a terminal, every `every_seconds`: a line on stderr and history.csv written.
+    fn plain_progress(&mut self, row: &HistoryRow, max_time: f64) -> Result<()> {
+        let Some(last) = self.plain else {
+            return Ok(());
+        };
+        if !self.root || last.elapsed().as_secs_f64() < self.every_seconds {
+            return Ok(());
         }
+        self.plain = Some(Instant::now());
+        eprintln!(
+            "step {} t {:.4e} ({:.1}% of time.max_time) q {:.6e} dt {:.2e} its {}; {:.1} s so far",
+            row.step,
+            row.t,
+            100.0 * row.t / max_time,
+            row.darcy_flux,
+            row.dt,
+            row.ksp_iterations,
+            self.started.elapsed().as_secs_f64()
+        );
+        write_history(&self.out, &self.history)
     }
 
     fn finish(&self) {
@@ -352,6 +403,7 @@ impl stepper::Observer for RunObserver {
             row.step, row.darcy_flux, row.dt, row.ksp_iterations
         ));
         self.history.push(row.clone());
+        self.plain_progress(row, max_time)?;
         if !(self.root && self.wants_state(row.step)) {
             return Ok(());
         }

@@ -468,6 +468,40 @@ fn soft_run_writes_history_checkpoint_and_soft_summary() {
 }
 
 #[test]
+fn a_run_off_a_terminal_reports_its_progress() {
+    let d = scratch("progress");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_softbed"))
+        .args(small_soft(
+            &["time.max_time=5", "time.checkpoint_every=0"],
+            &["--out", "o"],
+        ))
+        .env("SOFTBED_PROGRESS_SECONDS", "0.001")
+        .current_dir(&*d)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let err = stderr(&o);
+    let lines: Vec<&str> = err
+        .lines()
+        .filter(|l| l.contains("% of time.max_time) q "))
+        .collect();
+    assert!(lines.len() > 3, "{err}");
+    assert!(lines[0].starts_with("step 1 t "), "{}", lines[0]);
+    let bad = std::process::Command::new(env!("CARGO_BIN_EXE_softbed"))
+        .args(small_soft(&["time.max_time=1"], &["--out", "o2"]))
+        .env("SOFTBED_PROGRESS_SECONDS", "-3")
+        .current_dir(&*d)
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(
+        stderr(&bad).contains("SOFTBED_PROGRESS_SECONDS=-3: must be a number of seconds > 0"),
+        "{}",
+        stderr(&bad)
+    );
+}
+
+#[test]
 fn bad_soft_keys() {
     fails_cleanly("shear", "[solid]\nmodel = \"neo-hookean\"\nshear_modulus = -1.0\n[[cylinders]]\nx = 0.5\ny = 0.5\nradius = 0.2\n", &[], &["solid.shear_modulus", "> 0"]);
     fails_cleanly("cfl", "[solid]\nmodel = \"neo-hookean\"\n[time]\ncfl = 0.9\n[[cylinders]]\nx = 0.5\ny = 0.5\nradius = 0.2\n", &[], &["time.cfl", "(0, 0.5]"]);
