@@ -247,6 +247,32 @@ fn an_anchored_soft_cylinder_comes_to_rest_beyond_the_linear_response() {
 }
 
 #[test]
+fn the_reference_map_holds_the_anchored_cylinder_to_a_true_steady_state() {
+    // beta = 1 with the map and the linearised stress step, 17 cells per D: after the loading
+    // transient a slow grid-scale mode decays (docs/soft_solids.md "The reference map on the
+    // anchored cylinder"; its time doubles with the resolution), and the run ends steady by both
+    // tests. Measured: at G t / mu = 546.2 in 555 steps, k = 4.9671e-3 (5.1483e-3 at 34 cells
+    // per D, 5.2406e-3 at 68). One body throughout.
+    let scene = soft_cylinder(&[
+        "solid.band=\"reference-map\"",
+        "solid.stress_step=\"linearised\"",
+        "domain.cells_x=34",
+        "domain.cells_y=34",
+        "time.max_time=1000",
+    ]);
+    let sol = run_soft(&scene);
+    assert!(sol.steady(), "{}", sol.reason);
+    assert_solid_at_rest(&sol, "the map at beta 1");
+    assert!(
+        sol.min_eig_b > 0.0 && sol.min_eig_b < 0.7,
+        "{}",
+        sol.min_eig_b
+    );
+    let bodies = softbed::analysis::solid_bodies(&sol.grid, &sol.state.phi);
+    assert_eq!(bodies, 1, "the solid is in {bodies} pieces");
+}
+
+#[test]
 fn the_soft_channel_at_128_cells_comes_to_rest_with_the_automatic_step() {
     // Two half-cylinders on the walls at beta = 1. Measured: steady at G t / mu = 148.8 (401
     // steps). Before the band went to I smoothly across the reset level and the interior was held,
@@ -557,18 +583,25 @@ fn the_tether_alone_carries_the_whole_drive_in_a_periodic_cell() {
     // cell the viscous, elastic and pressure forces are differences that sum to zero, so the
     // tether's force at the new time level, -kappa s^n (d^n + dt u^{n+1}) summed over the
     // x-faces, is the drive's f Lx Ly at every step, to the solver's tolerance. Taken over a
-    // step restarted from a state 40 steps in (the cylinder displaced, q falling to its rest).
+    // step restarted from a state 40 steps in (the cylinder displaced, q falling to its rest),
+    // with either stress step (each takes the tether's drag's explicit half its own way).
+    for step in ["stabilised", "linearised"] {
+        tether_balance(&format!("solid.stress_step=\"{step}\""));
+    }
+}
+
+fn tether_balance(stress_step: &str) {
     let session = Session::get().unwrap();
     let setup = shipped_solver(&session, "schur_hypre.opts").unwrap();
     let before = stepper::run(
-        &tethered_cylinder(&["time.max_steps=40"]),
+        &tethered_cylinder(&["time.max_steps=40", stress_step]),
         &session,
         &setup,
         &mut (),
         None,
     )
     .unwrap();
-    let scene = tethered_cylinder(&["time.max_steps=41"]);
+    let scene = tethered_cylinder(&["time.max_steps=41", stress_step]);
     let resume = (before.state.clone(), before.history.clone());
     let after = stepper::run(&scene, &session, &setup, &mut (), Some(resume)).unwrap();
     let grid = &after.grid;
@@ -598,11 +631,11 @@ fn the_tether_alone_carries_the_whole_drive_in_a_periodic_cell() {
         * grid.dy;
     assert!(
         displaced > 0.5 * drive / 40.0,
-        "mean displacement {displaced}"
+        "{stress_step}: mean displacement {displaced}"
     );
     assert!(
         (-total - drive).abs() <= 1e-6 * drive,
-        "tether force {} against the drive {drive}",
+        "{stress_step}: tether force {} against the drive {drive}",
         -total
     );
 }
