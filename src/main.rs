@@ -54,6 +54,17 @@ enum Command {
     },
     /// Print the softbed, PETSc, hypre and MPI versions and the available solver recipes.
     Info,
+    /// Draw a field of a run folder's last state (its checkpoint.json) as a PNG, the solid outlined.
+    Plot {
+        /// A folder written by `softbed run`.
+        dir: PathBuf,
+        /// The field: |u| at cell centres, the pressure, the fluid fraction, or B_xx + B_yy.
+        #[arg(long, value_enum, default_value_t = PlotField::Speed)]
+        field: PlotField,
+        /// The PNG to write (default DIR/FIELD.png).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// The paper's theory: Winkler channel f(beta), honeycomb networks, effective medium, harmonic mean.
     Theory {
         /// Print the whole report as JSON.
@@ -196,6 +207,7 @@ fn main() -> ExitCode {
             }
         }
         Command::Theory { json, csv, png } => cmd_theory(json, csv, png),
+        Command::Plot { dir, field, out } => cmd_plot(&dir, field, out.as_deref()),
         Command::Bench {
             what:
                 BenchKind::Accuracy {
@@ -281,6 +293,37 @@ fn go_on_hint(
             out.display()
         )
     })
+}
+
+fn cmd_plot(
+    dir: &std::path::Path,
+    field: PlotField,
+    out: Option<&std::path::Path>,
+) -> softbed::Result<ExitCode> {
+    let written = run::picture_of_run(dir, field.into(), out)?;
+    println!("{}", written.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The fields `softbed plot` draws.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum PlotField {
+    Speed,
+    P,
+    Phi,
+    #[value(name = "b_trace")]
+    BTrace,
+}
+
+impl From<PlotField> for run::PictureField {
+    fn from(f: PlotField) -> Self {
+        match f {
+            PlotField::Speed => run::PictureField::Speed,
+            PlotField::P => run::PictureField::Pressure,
+            PlotField::Phi => run::PictureField::Phi,
+            PlotField::BTrace => run::PictureField::BTrace,
+        }
+    }
 }
 
 fn cmd_run(
@@ -380,14 +423,18 @@ fn cmd_run(
     println!(
         "outputs           {}/{}",
         out.display(),
-        written_outputs(&loaded.scene, s.soft.is_some()).join(", ")
+        written_outputs(&loaded, s.soft.is_some()).join(", ")
     );
     Ok(ExitCode::SUCCESS)
 }
 
 /// The files a run writes into its folder, as `softbed::run` writes them.
-fn written_outputs(scene: &softbed::scene::Scene, soft: bool) -> Vec<&'static str> {
+fn written_outputs(loaded: &softbed::scene::LoadedScene, soft: bool) -> Vec<&'static str> {
+    let scene = &loaded.scene;
     let mut files = vec!["summary.json"];
+    if soft || loaded.bed.is_some() {
+        files.push("fields.png");
+    }
     if scene.output.vtk {
         files.push("fields.vtr");
     }

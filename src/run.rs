@@ -851,6 +851,22 @@ fn write_outputs(
             &scene_text,
             &[],
         )?;
+        if loaded.bed.is_some() {
+            picture(
+                &out.join("fields.png"),
+                &sol.grid,
+                &state,
+                PictureField::Speed,
+            )?;
+        }
+    }
+    if let Outcome::Soft(sol) = result {
+        picture(
+            &out.join("fields.png"),
+            &sol.grid,
+            &sol.state,
+            PictureField::Speed,
+        )?;
     }
     if loaded.scene.output.vtk {
         let fields = match result {
@@ -881,6 +897,87 @@ pub fn shipped_solver(session: &Session, file_name: &str) -> Result<SolverSetup>
         prefix,
         options_file: None,
     })
+}
+
+/// A field a picture can show.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PictureField {
+    /// |u| at cell centres.
+    Speed,
+    /// The pressure.
+    Pressure,
+    /// The fluid fraction.
+    Phi,
+    /// B_xx + B_yy.
+    BTrace,
+}
+
+impl PictureField {
+    fn name(self) -> &'static str {
+        match self {
+            PictureField::Speed => "speed",
+            PictureField::Pressure => "p",
+            PictureField::Phi => "phi",
+            PictureField::BTrace => "b_trace",
+        }
+    }
+}
+
+/// `field` of `state` as a PNG at `path`, the solid outlined (written atomically).
+pub fn picture(path: &Path, grid: &MacGrid, state: &State, field: PictureField) -> Result<()> {
+    let values = match field {
+        PictureField::Speed => Array2::from_shape_fn((grid.nx, grid.ny), |(i, j)| {
+            let (u, v) = state.flow.centre_velocity(grid, i, j);
+            u.hypot(v)
+        }),
+        PictureField::Pressure => state.flow.p.clone(),
+        PictureField::Phi => state.phi.clone(),
+        PictureField::BTrace => &state.b.xx + &state.b.yy,
+    };
+    let solid = state.phi.mapv(|p| 1.0 - p);
+    let label = match field {
+        PictureField::Speed => "|u|",
+        PictureField::Pressure => "p",
+        PictureField::Phi => "phi",
+        PictureField::BTrace => "B_xx + B_yy",
+    };
+    let title = format!(
+        "{} at t = {:.4} (step {}), solid outlined",
+        field.name(),
+        state.t,
+        state.step
+    );
+    io::fieldplot::png(
+        path,
+        grid,
+        &io::fieldplot::FieldPicture {
+            title: &title,
+            label,
+            values: &values,
+            solid: Some(&solid),
+        },
+    )
+}
+
+/// The picture of a run folder's last state (its checkpoint.json): `out`, or
+/// `DIR/FIELD.png`. Returns the file written.
+pub fn picture_of_run(dir: &Path, field: PictureField, out: Option<&Path>) -> Result<PathBuf> {
+    let path = dir.join("checkpoint.json");
+    if !path.is_file() {
+        return Err(Error::Usage(format!(
+            "{}: no checkpoint.json there (softbed run writes one into its folder)",
+            dir.display()
+        )));
+    }
+    let (text, state, _) = read_checkpoint(&path)?;
+    let loaded = scene::parse(&text, Some(&path), &[])?;
+    let grid = loaded.scene.grid();
+    let target = out.map_or_else(
+        || dir.join(format!("{}.png", field.name())),
+        Path::to_path_buf,
+    );
+    picture(&target, &grid, &state, field)?;
+    Ok(target)
 }
 
 #[cfg(test)]

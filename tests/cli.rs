@@ -502,6 +502,36 @@ fn a_run_off_a_terminal_reports_its_progress() {
 }
 
 #[test]
+fn plot_draws_each_field_of_a_run_with_the_solid_outlined() {
+    let d = scratch("plot");
+    let o = softbed(&small_soft(&["time.max_time=2"], &["--out", "o"]), &d);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // A soft run draws its speed at the end.
+    let png_magic = [0x89u8, b'P', b'N', b'G'];
+    assert_eq!(fs::read(d.join("o/fields.png")).unwrap()[..4], png_magic);
+    for field in ["speed", "p", "phi", "b_trace"] {
+        let o = softbed(&["plot", "o", "--field", field], &d);
+        assert!(o.status.success(), "{field}: {}", stderr(&o));
+        let path = d.join(format!("o/{field}.png"));
+        assert_eq!(fs::read(&path).unwrap()[..4], png_magic, "{field}");
+        assert!(String::from_utf8_lossy(&o.stdout).contains(&format!("{field}.png")));
+    }
+    let o = softbed(&["plot", "o", "--out", "mine.png"], &d);
+    assert!(
+        o.status.success() && d.join("mine.png").is_file(),
+        "{}",
+        stderr(&o)
+    );
+    let o = softbed(&["plot", "nowhere"], &d);
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("no checkpoint.json there"),
+        "{}",
+        stderr(&o)
+    );
+}
+
+#[test]
 fn bad_soft_keys() {
     fails_cleanly("shear", "[solid]\nmodel = \"neo-hookean\"\nshear_modulus = -1.0\n[[cylinders]]\nx = 0.5\ny = 0.5\nradius = 0.2\n", &[], &["solid.shear_modulus", "> 0"]);
     fails_cleanly("cfl", "[solid]\nmodel = \"neo-hookean\"\n[time]\ncfl = 0.9\n[[cylinders]]\nx = 0.5\ny = 0.5\nradius = 0.2\n", &[], &["time.cfl", "(0, 0.5]"]);

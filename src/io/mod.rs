@@ -1,6 +1,7 @@
 //! Output files. Each is written to a temporary file in its folder and renamed into place, so a
 //! reader (or a crash) never sees half a file, and an earlier good file is replaced only whole.
 
+pub mod fieldplot;
 pub mod plot;
 pub mod vtk;
 

@@ -12,7 +12,7 @@ const FONT_PATHS: &[&str] = &[
     "/usr/share/fonts/TTF/DejaVuSans.ttf",
 ];
 
-fn ensure_font() -> Result<()> {
+pub(crate) fn ensure_font() -> Result<()> {
     static FONT: OnceLock<std::result::Result<(), String>> = OnceLock::new();
     FONT.get_or_init(|| {
         let bytes = FONT_PATHS
@@ -30,6 +30,11 @@ fn ensure_font() -> Result<()> {
     })
     .clone()
     .map_err(Error::Usage)
+}
+
+/// The error of a drawing that failed, naming the file.
+pub(crate) fn draw_error(path: &Path, e: impl std::fmt::Display) -> Error {
+    Error::Usage(format!("{}: cannot draw: {e}", path.display()))
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -65,7 +70,7 @@ const COLOURS: [RGBColor; 8] = [
 
 /// A short axis label: plain with up to three significant digits between 1e-2 and 1e4, else
 /// in e-notation.
-fn tick(v: f64) -> String {
+pub(crate) fn tick(v: f64) -> String {
     let a = v.abs();
     if v == 0.0 {
         "0".into()
@@ -180,7 +185,12 @@ pub fn png(path: &Path, fig: &Figure, series: &[Series]) -> Result<()> {
 }
 
 /// RGB8 buffer to PNG bytes.
-fn encode_png(rgb: &[u8], w: u32, h: u32, out: &mut Vec<u8>) -> std::result::Result<(), String> {
+pub(crate) fn encode_png(
+    rgb: &[u8],
+    w: u32,
+    h: u32,
+    out: &mut Vec<u8>,
+) -> std::result::Result<(), String> {
     let mut enc = png::Encoder::new(out, w, h);
     enc.set_color(png::ColorType::Rgb);
     enc.set_depth(png::BitDepth::Eight);
