@@ -305,6 +305,19 @@ fn cmd_plot(
     Ok(ExitCode::SUCCESS)
 }
 
+/// A table number: five significant digits, plain from 1e-3 to 1e6, else in e-notation.
+fn number(v: f64) -> String {
+    let a = v.abs();
+    if v == 0.0 {
+        "0".into()
+    } else if (1e-3..1e6).contains(&a) {
+        let digits = (4 - a.log10().floor() as i32).max(0) as usize;
+        format!("{v:.digits$}")
+    } else {
+        format!("{v:.4e}")
+    }
+}
+
 /// The fields `softbed plot` draws.
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
 enum PlotField {
@@ -693,14 +706,21 @@ fn cmd_theory(json: bool, csv: Option<PathBuf>, png: Option<PathBuf>) -> softbed
         println!("{}", serde_json::to_string_pretty(&r).unwrap_or_default());
     } else {
         println!("Deformable channel, Winkler walls: K = h0^3 f(beta), f = (1 + 3/2 b + b^2 + b^3/4) / 12");
+        println!("  beta = Delta p / (kappa h0), the total gap change at the inlet; K0 = h0^3 / 12, the rigid");
+        println!("  channel's; K/K0 = 12 f(beta) in closed form, by shooting on the lubrication ODE, and when");
+        println!("  each wall moves by p / kappa (12 f(2 beta))");
         println!(
-            "{:>10} {:>12} {:>14} {:>14} {:>14}",
+            "{:>10} {:>12} {:>12} {:>12} {:>16}",
             "beta", "f(beta)", "K/K0", "K/K0 (ODE)", "K/K0 each wall"
         );
         for c in r.channel.iter().step_by(5) {
             println!(
-                "{:>10.4} {:>12.6e} {:>14.6e} {:>14.6e} {:>14.6e}",
-                c.beta, c.f, c.k_over_rigid, c.k_over_rigid_ode, c.k_over_rigid_each_wall
+                "{:>10} {:>12} {:>12} {:>12} {:>16}",
+                number(c.beta),
+                number(c.f),
+                number(c.k_over_rigid),
+                number(c.k_over_rigid_ode),
+                number(c.k_over_rigid_each_wall)
             );
         }
         println!("\nHoneycomb resistor network, 8 x 9 hexagons, bus bars, unit bonds (gamma = G_eff / g):");
