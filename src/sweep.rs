@@ -297,6 +297,18 @@ pub fn load(path: &Path) -> Result<Sweep> {
         first.get_or_insert(loaded);
     }
     let loaded = first.expect("at least one point");
+    // A rigid scene ignores G: its points would differ only by name.
+    if loaded.scene.solid.model == crate::scene::SolidModel::Rigid && spec.shear_modulus.len() > 1 {
+        return Err(bad(
+            "shear_modulus",
+            format!(
+                "lists {} values, but the scene {} is rigid (solid.model = \"rigid\"), which G does \
+                 not change: give one value, or a soft model in the scene or the sweep's set",
+                spec.shear_modulus.len(),
+                scene.display()
+            ),
+        ));
+    }
     let diameter = loaded
         .scene
         .lattice

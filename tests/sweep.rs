@@ -8,7 +8,7 @@ use std::fs;
 fn rigid_bed_sweep_is_linear_and_resumes() {
     let d = scratch("sweep");
     let sweep = format!(
-        "scene = \"{}/configs/quick.toml\"\nshear_modulus = [1.0, 2.0]\npressure_drop = [1.0, 2.0]\nset = [\"lattice.cells_per_diameter=14\"]\n",
+        "scene = \"{}/configs/quick.toml\"\nshear_modulus = [1.0]\npressure_drop = [1.0, 2.0, 3.0, 4.0]\nset = [\"lattice.cells_per_diameter=14\"]\n",
         repo().display()
     );
     fs::write(d.join("s.toml"), sweep).unwrap();
@@ -25,7 +25,7 @@ fn rigid_bed_sweep_is_linear_and_resumes() {
         .map(|l| l.split(',').map(str::to_string).collect())
         .collect();
     assert_eq!(rows.len(), 4);
-    // Rigid cylinders: Darcy's law holds exactly, k is the same at every Delta P and G, to the
+    // Rigid cylinders: Darcy's law holds exactly, k is the same at every Delta P, to the
     // solver's relative tolerance (1e-9; 1e-8 allows a factor 10 from residual to k).
     let k: Vec<f64> = rows
         .iter()
@@ -35,8 +35,7 @@ fn rigid_bed_sweep_is_linear_and_resumes() {
         assert!((x - k[0]).abs() <= 1e-8 * k[0], "{k:?}");
     }
     assert!(rows.iter().all(|r| r[col("status")] == "ok"));
-    // Figure 2 and the collapse: beta = 1 is reached by (G 1, dP 1) and (G 2, dP 2); a rigid bed's
-    // k / K_t is the same at both, to the solver tolerance.
+    // Figure 2; no beta is reached by two values of G.
     for f in [
         "figure2.csv",
         "figure2_q.png",
@@ -47,9 +46,7 @@ fn rigid_bed_sweep_is_linear_and_resumes() {
     }
     let f: serde_json::Value =
         serde_json::from_str(&fs::read_to_string(d.join("o/figure2.json")).unwrap()).unwrap();
-    let c = &f["collapse"];
-    assert_eq!(c["groups"].as_array().unwrap().len(), 1);
-    assert!(c["max_spread"].as_f64().unwrap() <= 1e-8, "{c}");
+    assert!(f["collapse"]["groups"].as_array().unwrap().is_empty());
     // Darcy's law at each G: q ~ Delta P^1 to the solver tolerance.
     for d in f["darcy"].as_array().unwrap() {
         let n = d["exponent"].as_f64().unwrap();
@@ -87,6 +84,21 @@ fn bad_sweep_values_are_refused_before_compute() {
     assert!(!o.status.success());
     assert!(
         stderr(&o).contains("shear_modulus") && stderr(&o).contains("> 0"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!d.join("o").exists(), "nothing may be computed or written");
+    // A rigid scene ignores G: a list of several is refused, naming the key.
+    fs::write(
+        d.join("r.toml"),
+        format!("scene = \"{scene}\"\nshear_modulus = [1.0, 2.0]\npressure_drop = [1.0]\n"),
+    )
+    .unwrap();
+    let o = softbed(&["sweep", "r.toml", "--out", "o"], &d);
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("r.toml: shear_modulus: lists 2 values, but the scene")
+            && stderr(&o).contains("is rigid"),
         "{}",
         stderr(&o)
     );
