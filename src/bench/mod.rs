@@ -422,23 +422,26 @@ pub enum AccuracyCase {
     SoftBed,
 }
 
-/// The soft-bed point: the built-in default bed made soft, run to t = 2.
-fn soft_bed(cells_per_diameter: usize, recipe: &str) -> (String, usize) {
-    let text = crate::scene::DEFAULT_SCENE
-        .replace(
-            "cells_per_diameter = 20",
-            &format!("cells_per_diameter = {cells_per_diameter}"),
-        )
-        .replace(
-            "model = \"rigid\"",
-            "model = \"neo-hookean\"\nshear_modulus = 1.0",
-        )
-        .replace("configs/bed_schur.opts", &format!("configs/{recipe}"));
-    let text = format!(
-        "{text}\n[time]\ndt = \"auto\"\nmax_time = 2.0\nsteady_tol = 1e-15\n\n[output]\nvtk = false\n"
-    );
+/// The soft-bed point: the built-in default bed made soft, run to t = 2, through the same
+/// overrides as `softbed run --set`. The scene as run (its lattice expanded), and its cells.
+fn soft_bed(cells_per_diameter: usize, recipe: &str) -> Result<(String, usize)> {
+    let sets = [
+        format!("lattice.cells_per_diameter={cells_per_diameter}"),
+        "solid.model=\"neo-hookean\"".into(),
+        "solid.shear_modulus=1.0".into(),
+        format!("solver.options_file=\"configs/{recipe}\""),
+        "time.dt=\"auto\"".into(),
+        "time.max_time=2.0".into(),
+        "time.steady_tol=1e-15".into(),
+        "output.vtk=false".into(),
+    ];
+    let loaded = crate::scene::parse(crate::scene::DEFAULT_SCENE, None, &sets)
+        .map_err(|e| Error::Usage(e.to_string()))?;
     // 8 x 9 D at cells_per_diameter cells per D.
-    (text, 72 * cells_per_diameter * cells_per_diameter)
+    Ok((
+        loaded.as_run_toml(),
+        72 * cells_per_diameter * cells_per_diameter,
+    ))
 }
 
 #[derive(Debug, Clone, serde::Serialize)]
@@ -478,7 +481,7 @@ pub fn accuracy(opts: &AccuracyOptions) -> Result<Vec<AccuracyRow>> {
         for recipe in &opts.recipes {
             let (scene, cells) = match opts.case {
                 AccuracyCase::HexArray => hexagonal_cell(opts.solid_fraction, cpd, recipe),
-                AccuracyCase::SoftBed => soft_bed(cpd, recipe),
+                AccuracyCase::SoftBed => soft_bed(cpd, recipe)?,
             };
             let file = opts.out.join(format!("hex-{cpd}-{recipe}.toml"));
             io::write_atomic(&file, scene.as_bytes())?;
