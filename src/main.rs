@@ -433,12 +433,41 @@ fn cmd_run(
             s.wall_seconds, s.timings.assembly, s.timings.setup, s.timings.solve
         ),
     }
-    println!(
-        "outputs           {}/{}",
-        out.display(),
-        written_outputs(&loaded, s.soft.is_some()).join(", ")
-    );
+    let written = written_outputs(&loaded, s.soft.is_some());
+    println!("outputs           {}/{}", out.display(), written.join(", "));
+    let stale = stale_outputs(&out, &written, loaded.scene.time.output_every > 0);
+    if !stale.is_empty() {
+        eprintln!(
+            "warning: {} also holds files this run did not write (an earlier run's?): {}",
+            out.display(),
+            stale.join(", ")
+        );
+    }
     Ok(ExitCode::SUCCESS)
+}
+
+/// softbed's kinds of output in `out` that this run did not write (`written`, and `snapshots/`
+/// when it took them); other files are the user's own and not named.
+fn stale_outputs(out: &std::path::Path, written: &[&str], snapshots: bool) -> Vec<String> {
+    const OURS: [&str; 9] = [
+        "summary.json",
+        "fields.png",
+        "fields.vtr",
+        "fields.pvd",
+        "petsc_options.txt",
+        "scene.toml",
+        "checkpoint.json",
+        "history.csv",
+        "snapshots",
+    ];
+    let mut stale: Vec<String> = OURS
+        .iter()
+        .filter(|f| !written.contains(f) && !(snapshots && **f == "snapshots"))
+        .filter(|f| out.join(f).exists())
+        .map(|f| f.to_string())
+        .collect();
+    stale.sort();
+    stale
 }
 
 /// The files a run writes into its folder, as `softbed::run` writes them.

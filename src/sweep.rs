@@ -447,6 +447,19 @@ fn run_point(
         Ok(o) => o,
         Err(e) => return failed(format!("cannot start softbed: {e}")),
     };
+    // The run's own warnings, but for its not being steady (results.csv says that).
+    let warnings: Vec<String> = String::from_utf8_lossy(&output.stderr)
+        .lines()
+        .filter(|l| l.starts_with("warning:") && !l.starts_with("warning: not steady"))
+        .map(|l| format!("G {} dP {}: {l}", p.shear_modulus, p.pressure_drop))
+        .collect();
+    for w in warnings {
+        if bar.is_hidden() {
+            eprintln!("{w}");
+        } else {
+            bar.println(w);
+        }
+    }
     if !output.status.success() {
         let err = String::from_utf8_lossy(&output.stderr);
         // softbed's own error line, else the first line with words in it (a launcher's message

@@ -529,6 +529,16 @@ fn plot_draws_each_field_of_a_run_with_the_solid_outlined() {
         "{}",
         stderr(&o)
     );
+    // A rigid run into the same folder says which of the soft run's files it left there.
+    let o = small_default_run(&["--out", "o"], &d);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains(
+            "warning: o also holds files this run did not write (an earlier run's?): fields.png, history.csv"
+        ),
+        "{}",
+        stderr(&o)
+    );
 }
 
 #[test]

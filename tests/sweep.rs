@@ -16,6 +16,12 @@ fn rigid_bed_sweep_is_linear_and_resumes() {
     assert!(o.status.success(), "{}", stderr(&o));
     // Without a terminal the progress comes as one line per finished point.
     assert!(stderr(&o).contains("[4/4] G "), "{}", stderr(&o));
+    // Each point's own warnings come with it (at 14 cells per D the gaps get 2.1 cells).
+    assert!(
+        stderr(&o).contains("G 1 dP 3: warning: the narrowest gap of the bed gets"),
+        "{}",
+        stderr(&o)
+    );
     let csv = fs::read_to_string(d.join("o/results.csv")).unwrap();
     let mut lines = csv.lines();
     let header = lines.next().unwrap();
