@@ -462,7 +462,7 @@ fn stale_outputs(out: &std::path::Path, written: &[&str], snapshots: bool) -> Ve
     ];
     let mut stale: Vec<String> = OURS
         .iter()
-        .filter(|f| !written.contains(f) && !(snapshots && **f == "snapshots"))
+        .filter(|f| !(written.contains(f) || snapshots && **f == "snapshots"))
         .filter(|f| out.join(f).exists())
         .map(|f| f.to_string())
         .collect();
