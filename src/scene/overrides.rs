@@ -20,10 +20,16 @@ pub fn apply_override(table: &mut toml::Table, assignment: &str) -> Result<(), S
         let next_is_index = parts[n + 1].parse::<usize>().is_ok();
         if next_is_index {
             let k: usize = parts[n + 1].parse().unwrap();
+            let generated = node.contains_key("lattice");
             let arr = node
                 .get_mut(*part)
                 .and_then(|v| v.as_array_mut())
-                .ok_or(format!("`{part}` is not an array in this scene"))?;
+                .ok_or_else(|| match (*part, generated) {
+                    ("cylinders", true) => "this scene's cylinders are generated from its \
+                                            [lattice]: set lattice keys instead"
+                        .to_string(),
+                    _ => format!("`{part}` is not an array in this scene"),
+                })?;
             let len = arr.len();
             let elem = arr
                 .get_mut(k)
@@ -68,5 +74,15 @@ mod tests {
         assert_eq!(t["output"]["vtk"].as_bool(), Some(false));
         assert!(apply_override(&mut t, "noequals").is_err());
         assert!(apply_override(&mut t, "drive.pressure_drop.x=1").is_err());
+    }
+
+    #[test]
+    fn a_beds_cylinders_are_set_through_its_lattice() {
+        let mut t: toml::Table = "[lattice]\ncolumns = 4\n".parse().unwrap();
+        let e = apply_override(&mut t, "cylinders.0.radius=0.2").unwrap_err();
+        assert!(e.contains("generated from its [lattice]"), "{e}");
+        let mut t: toml::Table = "[domain]\ncells_x = 4\n".parse().unwrap();
+        let e = apply_override(&mut t, "cylinders.0.radius=0.2").unwrap_err();
+        assert_eq!(e, "`cylinders` is not an array in this scene");
     }
 }
