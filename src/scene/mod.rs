@@ -519,10 +519,30 @@ pub fn parse(
         apply_override(&mut table, o).map_err(|m| err(None, format!("--set {o}: {m}")))?;
     }
     // Read from the table's own text, so that an error's span names the key it is about.
-    let text = toml::to_string(&table).map_err(|e| err(None, e.to_string()))?;
-    let mut scene: Scene = toml::from_str(&text).map_err(|e: toml::de::Error| {
-        let key = e.span().and_then(|span| key_at(&text, span.start));
-        err(key, e.message().trim().to_string())
+    let written = toml::to_string(&table).map_err(|e| err(None, e.to_string()))?;
+    let mut scene: Scene = toml::from_str(&written).map_err(|e: toml::de::Error| {
+        let key = e.span().and_then(|span| key_at(&written, span.start));
+        let message = in_words(e.message().trim());
+        // A value given by --set is blamed on it, not on the file.
+        let set = key.as_ref().and_then(|k| {
+            overrides.iter().find(|o| {
+                o.split_once('=').is_some_and(|(ok, _)| {
+                    // An entry's index is not part of the key (`cylinders.0.radius`).
+                    let named: Vec<&str> = ok
+                        .trim()
+                        .split('.')
+                        .filter(|p| p.parse::<usize>().is_err())
+                        .collect();
+                    named.join(".") == *k
+                })
+            })
+        });
+        let file = match (set, key.as_deref().and_then(|k| line_of(text, k))) {
+            (Some(o), _) => format!("--set {o}"),
+            (None, Some(line)) => format!("{file}:{line}"),
+            (None, None) => file.clone(),
+        };
+        SceneError { file, key, message }
     })?;
     let bed = expand_lattice(&mut scene).map_err(|(key, message)| err(Some(key), message))?;
     validate(&scene).map_err(|(key, message)| err(Some(key), message))?;
@@ -530,6 +550,42 @@ pub fn parse(
         scene,
         source: path.map(Path::to_path_buf),
         bed,
+    })
+}
+
+/// The line (from 1) of `text` that sets the dotted `key` (`section.key`, or `key` at the top):
+/// the first `key = ...` under a `[section]` or `[[section]]` header.
+fn line_of(text: &str, key: &str) -> Option<usize> {
+    let (section, name) = key.rsplit_once('.').unwrap_or(("", key));
+    let mut current = String::new();
+    for (n, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if let Some(h) = line.strip_prefix('[') {
+            current = h.trim_matches(['[', ']']).trim().to_string();
+        } else if current == section
+            && line
+                .split_once('=')
+                .is_some_and(|(k, _)| k.trim().trim_matches('"') == name)
+        {
+            return Some(n + 1);
+        }
+    }
+    None
+}
+
+/// A deserialiser's message with Rust's type names in words.
+fn in_words(message: &str) -> String {
+    [
+        ("expected usize", "expected a whole number (0 or more)"),
+        ("expected u64", "expected a whole number (0 or more)"),
+        ("expected i64", "expected a whole number"),
+        ("expected f64", "expected a number"),
+        ("expected a boolean", "expected true or false"),
+        ("floating point `", "the number `"),
+    ]
+    .iter()
+    .fold(message.to_string(), |m, (rust, words)| {
+        m.replace(rust, words)
     })
 }
 
@@ -1203,18 +1259,29 @@ mod tests {
                 "linearised",
             ),
             ("solid.band=\"foo\"", "solid.band", "reference-map"),
-            ("time.cfl=\"foo\"", "time.cfl", "expected f64"),
+            ("time.cfl=\"foo\"", "time.cfl", "expected a number"),
             ("solid.bogus=1", "solid.bogus", "unknown field"),
             (
                 "cylinders.0.radius=\"big\"",
                 "cylinders.radius",
-                "expected f64",
+                "expected a number",
             ),
         ] {
             let e = load_str(soft, &[set]).unwrap_err();
             assert_eq!(e.key.as_deref(), Some(key), "{set}: {e}");
             assert!(e.message.contains(words), "{set}: {e}");
+            // Blamed on the --set that gave it, not on the scene file.
+            if !words.contains("unknown") {
+                assert_eq!(e.file, format!("--set {set}"), "{e}");
+            }
         }
+        // In the file: its line, and Rust's type names in words.
+        let e = load_str(&format!("{soft}[domain]\ncells_x = 1.5\n"), &[]).unwrap_err();
+        assert!(e.file.ends_with(":8"), "{e}");
+        assert!(
+            e.message.contains("expected a whole number (0 or more)"),
+            "{e}"
+        );
     }
 
     #[test]
