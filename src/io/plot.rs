@@ -104,7 +104,10 @@ pub fn png(path: &Path, fig: &Figure, series: &[Series]) -> Result<()> {
                 (a.min(v), b.max(v))
             });
         if log {
-            (lo / 1.3, hi * 1.3)
+            // Whole decades, at least one, so that the axis has labelled ticks, and the data a
+            // tenth of a decade in from both ends.
+            let (a, b) = ((lo.log10() - 0.1).floor(), (hi.log10() + 0.1).ceil());
+            (10f64.powf(a), 10f64.powf(b.max(a + 1.0)))
         } else {
             let pad = 0.05 * (hi - lo).max(1e-300);
             (lo - pad, hi + pad)
@@ -135,7 +138,19 @@ pub fn png(path: &Path, fig: &Figure, series: &[Series]) -> Result<()> {
                         .copied()
                         .filter(|&(x, y)| keep(x, fig.log_x) && keep(y, fig.log_y))
                         .collect();
-                    let anno = match s.style {
+                    // A line through one point is not drawn: it is drawn as a point, and said.
+                    let style = match (s.style, data.len()) {
+                        (Style::Line, 1) => {
+                            eprintln!(
+                                "warning: {}: {} has one point, drawn as a point",
+                                path.display(),
+                                s.name
+                            );
+                            Style::Points
+                        }
+                        (style, _) => style,
+                    };
+                    let anno = match style {
                         Style::Line => {
                             chart.draw_series(LineSeries::new(data, colour.stroke_width(2)))
                         }
