@@ -128,20 +128,23 @@ pub fn analyze(dir: &Path, box_d: f64) -> Result<Figure3> {
         ],
     )?;
     let (bx, by) = (grid.nx / box_cells, grid.ny / box_cells);
-    let values: Vec<f64> = (0..by)
-        .flat_map(|j| (0..bx).map(move |i| (i, j)))
-        .map(|(i, j)| fig.boxes[j * bx + i].porosity)
-        .collect();
-    plot::grey_map(
-        &dir.join("porosity_map.png"),
-        "Sub-domain porosity Phi_L (black 0.3, white 0.6)",
+    let boxes = crate::grid::MacGrid::new(
         bx,
         by,
-        &values,
-        0.3,
-        0.6,
         bx as f64 * box_cells as f64 * grid.dx,
         by as f64 * box_cells as f64 * grid.dy,
+        crate::grid::YBoundary::Walls,
+    );
+    let values = ndarray::Array2::from_shape_fn((bx, by), |(i, j)| fig.boxes[j * bx + i].porosity);
+    crate::io::fieldplot::png(
+        &dir.join("porosity_map.png"),
+        &boxes,
+        &crate::io::fieldplot::FieldPicture {
+            title: &format!("Sub-domain porosity Phi_L, boxes of {box_d} D"),
+            label: "Phi_L",
+            values: &values,
+            solid: None,
+        },
     )?;
     Ok(fig)
 }
