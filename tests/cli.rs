@@ -717,6 +717,15 @@ fn figure3_of_a_rigid_bed() {
     for file in ["figure3.csv", "figure3.png", "porosity_map.png"] {
         assert!(d.join("bed").join(file).exists(), "{file}");
     }
+    assert!(!stderr(&o).contains("too few"), "{}", stderr(&o));
+    // Boxes of 10 D: two fit, and the fit is said to rest on too few.
+    let o = softbed(&["analyze", "bed", "--box", "10"], &d);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("warning: 2 box(es) of 10 D fit in this run"),
+        "{}",
+        stderr(&o)
+    );
 }
 
 #[test]

@@ -34,6 +34,9 @@ struct Figure3Row {
     porosity_cubed: f64,
 }
 
+/// Fewer boxes than this and figure 3 says its fit and mean rest on too few.
+const MIN_BOXES: usize = 4;
+
 /// Analyses the run in `dir` (its checkpoint.json and summary.json) with boxes of `box_d` D.
 pub fn analyze(dir: &Path, box_d: f64) -> Result<Figure3> {
     let (text, state, _) = crate::run::read_checkpoint(&dir.join("checkpoint.json"))?;
@@ -59,6 +62,14 @@ pub fn analyze(dir: &Path, box_d: f64) -> Result<Figure3> {
         s.fluid.viscosity,
         body_force,
     );
+    // A fit of P(Phi_L) and a mean over boxes want several boxes.
+    if boxes.len() < MIN_BOXES {
+        eprintln!(
+            "warning: {} box(es) of {box_d} D fit in this run: the Gaussian fit of P(Phi_L) and the \
+             boxes' harmonic mean rest on too few (at least {MIN_BOXES}: a smaller --box)",
+            boxes.len()
+        );
+    }
     let (mean, sd) = subdomains::gaussian_fit(&boxes);
     let beta = s
         .solid
