@@ -9,7 +9,7 @@ use crate::scene::Scene;
 use ndarray::Array2;
 use std::time::Instant;
 
-#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Default, serde::Serialize, serde::Deserialize)]
 pub struct Timings {
     /// Geometry and matrix assembly in Rust.
     pub assembly: f64,

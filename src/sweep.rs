@@ -13,6 +13,7 @@
 
 use crate::error::{Error, Result};
 use crate::io;
+use crate::stepper::Stop;
 use crate::theory::homogenisation::C_AS_PUBLISHED;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, VecDeque};
@@ -476,58 +477,38 @@ fn run_point(
             .unwrap_or("failed");
         return failed(last.trim_start_matches("error: ").to_string());
     }
-    match read_summary(&dir) {
-        Some(summary) => measured(row, &summary, sweep.diameter),
-        None => failed("no summary.json".into()),
+    match crate::run::read_summary(&dir) {
+        Ok(summary) => measured(row, &summary, sweep.diameter),
+        Err(e) => failed(e.to_string()),
     }
 }
 
-fn read_summary(dir: &Path) -> Option<serde_json::Value> {
-    std::fs::read_to_string(dir.join("summary.json"))
-        .ok()
-        .and_then(|s| serde_json::from_str(&s).ok())
-}
-
 /// A point's row from its run's summary.json (`diameter`: the lattice spacing of K_t).
-fn measured(row: ResultRow, summary: &serde_json::Value, diameter: f64) -> ResultRow {
-    let num = |k: &str| summary[k].as_f64().unwrap_or(f64::NAN);
-    let (q, k, phi) = (num("darcy_flux"), num("permeability"), num("porosity"));
+fn measured(row: ResultRow, summary: &crate::run::Summary, diameter: f64) -> ResultRow {
+    let (q, k, phi) = (summary.darcy_flux, summary.permeability, summary.porosity);
     let kt = C_AS_PUBLISHED * diameter * diameter * phi.powi(3);
-    let steady = summary["steady"].as_bool().unwrap_or(true);
-    let steps = summary["steps"].as_u64().unwrap_or(0);
-    // A soft point's iterations over all its steps (a rigid point has its one solve's) and its
-    // wall time over restarts.
-    let its = summary["total_ksp_iterations"]
-        .as_u64()
-        .or(summary["ksp_iterations"].as_u64())
-        .unwrap_or(0);
-    let wall = summary["run_wall_seconds"]
-        .as_f64()
-        .unwrap_or(num("wall_seconds"));
+    let soft = summary.soft.as_ref();
+    // A rigid point is one steady solve; a soft one says how it ended, its iterations over all
+    // its steps and its wall time over restarts.
+    let steady = soft.is_none_or(|s| s.steady);
     ResultRow {
         darcy_flux: Some(q),
         permeability: Some(k),
         k_over_kt: Some(k / kt),
         porosity: Some(phi),
-        steps: Some(steps),
+        steps: Some(soft.map_or(0, |s| s.steps as u64)),
         steady: Some(steady),
-        sim_time: summary["sim_time"].as_f64(),
-        q_change: summary["q_change"].as_f64(),
-        min_surface_stretch: summary["min_surface_stretch"].as_f64(),
-        wall_seconds: Some(wall),
-        ksp_iterations: Some(its),
-        status: if steady {
-            "ok"
-        } else if summary["stopped_by"] == "max_steps"
-            // A summary written before `stopped_by` says it in words.
-            || summary["stopped_by"].is_null()
-                && summary["stop_reason"]
-                    .as_str()
-                    .is_some_and(|r| r.contains("time.max_steps"))
-        {
-            CUT
-        } else {
-            "not steady"
+        sim_time: soft.map(|s| s.sim_time),
+        q_change: soft.and_then(|s| s.q_change),
+        min_surface_stretch: soft.and_then(|s| s.min_surface_stretch),
+        wall_seconds: Some(soft.map_or(summary.wall_seconds, |s| s.run_wall_seconds)),
+        ksp_iterations: Some(
+            soft.map_or(summary.ksp_iterations, |s| s.total_ksp_iterations) as u64,
+        ),
+        status: match soft.map(|s| s.stopped_by) {
+            None | Some(Stop::Steady) => "ok",
+            Some(Stop::MaxSteps) => CUT,
+            Some(Stop::MaxTime) => "not steady",
         }
         .into(),
         taken_from: None,
@@ -579,9 +560,9 @@ pub fn run(sweep: &Sweep, out: &Path, jobs: usize, launcher: &[String]) -> Resul
     // A finished point's row is read again from its summary.json, so that results.csv follows
     // what the runs wrote as this version of softbed reads it.
     for p in &order {
-        if let (Some(row), Some(summary)) = (
+        if let (Some(row), Ok(summary)) = (
             rows.get_mut(&p.key()),
-            read_summary(&out.join("points").join(p.dir_name())),
+            crate::run::read_summary(&out.join("points").join(p.dir_name())),
         ) {
             if !row.failed() {
                 *row = measured(row.clone(), &summary, sweep.diameter);
@@ -852,6 +833,36 @@ mod tests {
         assert!(e.contains("bad.csv: line 3"), "{e}");
     }
 
+    /// A summary with the measures `measured` reads, the rest zero.
+    fn summary(
+        q: f64,
+        k: f64,
+        phi: f64,
+        soft: Option<crate::run::SoftSummary>,
+    ) -> crate::run::Summary {
+        crate::run::Summary {
+            darcy_flux: q,
+            permeability: k,
+            porosity: phi,
+            ksp_iterations: 9,
+            wall_seconds: 40.0,
+            soft,
+            ..crate::run::Summary::default()
+        }
+    }
+
+    /// A soft run's part: how it ended, its steps, all its iterations and its wall time.
+    fn soft(stopped_by: Stop, steps: usize, its: usize, wall: f64) -> crate::run::SoftSummary {
+        crate::run::SoftSummary {
+            steady: stopped_by == Stop::Steady,
+            stopped_by,
+            steps,
+            total_ksp_iterations: its,
+            run_wall_seconds: wall,
+            ..crate::run::SoftSummary::default()
+        }
+    }
+
     #[test]
     fn a_soft_points_row_counts_its_whole_run() {
         let p = Point {
@@ -862,33 +873,62 @@ mod tests {
         // A soft run continued from a checkpoint and cut by time.max_steps: `ksp_iterations` is
         // the last solve's, `total_ksp_iterations` the run's; `run_wall_seconds` adds the part
         // before the restart.
-        let soft = serde_json::json!({
-            "darcy_flux": 2e-4, "permeability": 1e-5, "porosity": 0.5, "steady": false,
-            "stopped_by": "max_steps", "steps": 300, "ksp_iterations": 9,
-            "total_ksp_iterations": 3100, "wall_seconds": 40.0, "run_wall_seconds": 100.0,
-        });
-        let r = measured(ResultRow::unmeasured(&p), &soft, 0.2);
+        let cut = summary(
+            2e-4,
+            1e-5,
+            0.5,
+            Some(soft(Stop::MaxSteps, 300, 3100, 100.0)),
+        );
+        let r = measured(ResultRow::unmeasured(&p), &cut, 0.2);
         assert_eq!(r.ksp_iterations, Some(3100));
         assert_eq!(r.wall_seconds, Some(100.0));
         assert!(r.cut() && r.steady == Some(false));
         approx::assert_relative_eq!(r.k_over_kt.unwrap(), 1e-5 / (C_AS_PUBLISHED * 0.04 * 0.125));
-        // The same from an older summary, without `stopped_by`.
-        let mut older = soft.clone();
-        older.as_object_mut().unwrap().remove("stopped_by");
-        older["stop_reason"] = "not steady: reached time.max_steps = 300".into();
-        assert!(measured(ResultRow::unmeasured(&p), &older, 0.2).cut());
-        older["stop_reason"] = "not steady: reached time.max_time = 40 mu/G".into();
+        let late = summary(2e-4, 1e-5, 0.5, Some(soft(Stop::MaxTime, 300, 3100, 100.0)));
         assert_eq!(
-            measured(ResultRow::unmeasured(&p), &older, 0.2).status,
+            measured(ResultRow::unmeasured(&p), &late, 0.2).status,
             "not steady"
         );
         // A rigid point: one solve, no restarts.
-        let rigid = serde_json::json!({
-            "darcy_flux": 2e-4, "permeability": 1e-5, "porosity": 0.5,
-            "ksp_iterations": 80, "wall_seconds": 3.0,
-        });
+        let rigid = summary(2e-4, 1e-5, 0.5, None);
         let r = measured(ResultRow::unmeasured(&p), &rigid, 0.2);
-        assert_eq!((r.ksp_iterations, r.wall_seconds), (Some(80), Some(3.0)));
+        assert_eq!((r.ksp_iterations, r.wall_seconds), (Some(9), Some(40.0)));
         assert_eq!(r.status, "ok");
+    }
+
+    #[test]
+    fn a_summary_is_read_typed_and_one_of_another_version_or_short_of_a_key_is_refused() {
+        let dir = std::env::temp_dir().join(format!("softbed-summary-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("summary.json");
+        let written = summary(2e-4, 1e-5, 0.5, Some(soft(Stop::MaxTime, 30, 310, 10.0)));
+        let mut value = serde_json::to_value(crate::run::Summary {
+            format_version: crate::run::SUMMARY_VERSION,
+            true_relative_residual: f64::NAN,
+            ..written
+        })
+        .unwrap();
+        std::fs::write(&file, value.to_string()).unwrap();
+        let back = crate::run::read_summary(&dir).unwrap();
+        assert_eq!(back.soft.as_ref().map(|s| s.steps), Some(30));
+        // NaN went out as null and comes back.
+        assert!(back.true_relative_residual.is_nan());
+        value["format_version"] = 2.into();
+        std::fs::write(&file, value.to_string()).unwrap();
+        let e = crate::run::read_summary(&dir).unwrap_err().to_string();
+        assert!(
+            e.contains("summary.json: format_version 2, where this build reads 1"),
+            "{e}"
+        );
+        value.as_object_mut().unwrap().remove("format_version");
+        std::fs::write(&file, value.to_string()).unwrap();
+        let e = crate::run::read_summary(&dir).unwrap_err().to_string();
+        assert!(e.contains("no format_version"), "{e}");
+        value["format_version"] = 1.into();
+        value.as_object_mut().unwrap().remove("porosity");
+        std::fs::write(&file, value.to_string()).unwrap();
+        let e = crate::run::read_summary(&dir).unwrap_err().to_string();
+        assert!(e.contains("summary.json") && e.contains("porosity"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -76,15 +76,12 @@ pub fn analyze(dir: &Path, box_d: f64) -> Result<Figure3> {
         .constitutive()
         .map_or(0.0, |m| s.drive.pressure_drop / m.shear_modulus());
     let c = homogenisation::C_AS_PUBLISHED;
-    let summary: serde_json::Value = std::fs::read_to_string(dir.join("summary.json"))
-        .ok()
-        .and_then(|t| serde_json::from_str(&t).ok())
-        .unwrap_or_default();
+    let summary = crate::run::read_summary(dir)?;
     let fig = Figure3 {
         box_diameters: box_d,
         k_harmonic_of_boxes: subdomains::harmonic_mean(&boxes),
         k_theory_harmonic: homogenisation::harmonic_mean(c, diameter, mean, sd, beta, 4000),
-        k_measured: summary["permeability"].as_f64().unwrap_or(f64::NAN),
+        k_measured: summary.permeability,
         mean_porosity: mean,
         sd_porosity: sd,
         boxes,

@@ -84,10 +84,11 @@ use step::*;
 const CORE_THETA_FIXED: f64 = 0.1;
 
 /// What ended a soft run (summary.json `stopped_by`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Stop {
     /// q steady over two windows with the solid at rest, or no flow at all.
+    #[default]
     Steady,
     /// `time.max_time` reached: not steady.
     MaxTime,
@@ -137,7 +138,7 @@ impl SoftSolution {
 }
 
 /// Seconds spent per part of a step, summed over the steps run.
-#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Default, serde::Serialize, serde::Deserialize)]
 pub struct StepTimings {
     /// Elastic force, viscosity, both assemblies and the explicit half of the stabilisation.
     pub assembly: f64,
