@@ -43,12 +43,20 @@ pub fn read_summary(dir: &Path) -> Result<Summary> {
                 path.display()
             )))
         }
-        None => return Err(Error::Usage(format!(
+        None => {
+            return Err(Error::Usage(format!(
             "{}: no format_version (written by a softbed before {SUMMARY_VERSION}): run it again",
             path.display()
-        ))),
+        )))
+        }
     }
-    serde_json::from_value(value).map_err(|e| Error::Usage(format!("{}: {e}", path.display())))
+    let bad = |e: serde_json::Error| Error::Usage(format!("{}: {e}", path.display()));
+    // The soft part is flattened and optional: a soft run's summary short of one of its keys
+    // would read as a rigid run's, so it is read on its own to name the key.
+    if value.get("stopped_by").is_some() {
+        serde_json::from_value::<SoftSummary>(value.clone()).map_err(bad)?;
+    }
+    serde_json::from_value(value).map_err(bad)
 }
 
 /// What `summary.json` holds.

@@ -929,6 +929,12 @@ mod tests {
         std::fs::write(&file, value.to_string()).unwrap();
         let e = crate::run::read_summary(&dir).unwrap_err().to_string();
         assert!(e.contains("summary.json") && e.contains("porosity"), "{e}");
+        // A soft part short of a key is not read as a rigid run.
+        value["porosity"] = 0.5.into();
+        value.as_object_mut().unwrap().remove("run_wall_seconds");
+        std::fs::write(&file, value.to_string()).unwrap();
+        let e = crate::run::read_summary(&dir).unwrap_err().to_string();
+        assert!(e.contains("run_wall_seconds"), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
