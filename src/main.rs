@@ -51,6 +51,10 @@ enum Command {
         /// The coarse grids that `cargo test` uses, instead of the full resolution.
         #[arg(long)]
         fast: bool,
+        /// Also write the checks as Markdown to FILE (docs/validation.md: the build, the machine,
+        /// and per case its checks, references and tolerances).
+        #[arg(long, value_name = "FILE")]
+        report: Option<PathBuf>,
     },
     /// Print the softbed, PETSc, hypre and MPI versions and the available solver recipes.
     Info,
@@ -185,7 +189,12 @@ fn main() -> ExitCode {
             restart,
             petsc,
         } => cmd_run(scene, set, out, restart, petsc),
-        Command::Verify { cases, json, fast } => cmd_verify(cases, json, fast),
+        Command::Verify {
+            cases,
+            json,
+            fast,
+            report,
+        } => cmd_verify(cases, json, fast, report),
         Command::Info => cmd_info(),
         Command::Sweep {
             sweep,
@@ -490,7 +499,12 @@ fn written_outputs(loaded: &softbed::scene::LoadedScene, soft: bool) -> Vec<&'st
     files
 }
 
-fn cmd_verify(cases: Vec<String>, json: bool, fast: bool) -> softbed::Result<ExitCode> {
+fn cmd_verify(
+    cases: Vec<String>,
+    json: bool,
+    fast: bool,
+    report: Option<PathBuf>,
+) -> softbed::Result<ExitCode> {
     let session = Session::get()?;
     let level = if fast {
         verify::Level::Fast
@@ -498,6 +512,16 @@ fn cmd_verify(cases: Vec<String>, json: bool, fast: bool) -> softbed::Result<Exi
         verify::Level::Full
     };
     let checks = verify::run(&session, &cases, level)?;
+    if let Some(path) = &report {
+        let mut command = vec!["softbed verify".to_string()];
+        command.extend(cases.iter().cloned());
+        if fast {
+            command.push("--fast".into());
+        }
+        command.push(format!("--report {}", path.display()));
+        let text = verify::report(&checks, level, &command.join(" "));
+        softbed::io::write_atomic(path, text.as_bytes())?;
+    }
     if json {
         println!(
             "{}",

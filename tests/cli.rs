@@ -376,6 +376,25 @@ fn info_names_the_libraries() {
 }
 
 #[test]
+fn verify_writes_its_report_as_markdown() {
+    let d = scratch("verify-report");
+    let o = softbed(&["verify", "poiseuille", "--fast", "--report", "v.md"], &d);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let md = fs::read_to_string(d.join("v.md")).unwrap();
+    assert!(md.starts_with("# Validation\n"), "{md}");
+    assert!(
+        md.contains("`softbed verify poiseuille --fast --report v.md`"),
+        "{md}"
+    );
+    assert!(md.contains("8 passed, 0 failed, 0 reported."), "{md}");
+    assert!(
+        md.contains("## poiseuille") && md.contains("| Darcy flux q |"),
+        "{md}"
+    );
+    assert!(md.contains("- reference: "), "{md}");
+}
+
+#[test]
 fn verify_fails_on_an_unknown_case() {
     let o = softbed(&["verify", "no-such-case"], &repo());
     assert!(!o.status.success());

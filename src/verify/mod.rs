@@ -213,3 +213,65 @@ pub fn run(session: &Session, names: &[String], level: Level) -> Result<Vec<Chec
     }
     Ok(out)
 }
+
+/// The checks as Markdown (docs/validation.md): the build and the machine at the head, then per
+/// case a table of its checks and the references and tolerances they rest on.
+pub fn report(checks: &[Check], level: Level, command: &str) -> String {
+    let mut out = format!(
+        "# Validation\n\nWritten by `{command}`: softbed {}, on {} ({} level). Each check's \
+         reference and the reason for its tolerance follow its case's table.\n",
+        crate::version(),
+        crate::bench::machine(),
+        match level {
+            Level::Fast => "fast",
+            Level::Full => "full",
+        }
+    );
+    let failed = checks.iter().filter(|c| !c.pass).count();
+    let reported = checks.iter().filter(|c| c.comparison == "report").count();
+    out.push_str(&format!(
+        "\n{} passed, {failed} failed, {reported} reported.\n",
+        checks.len() - failed - reported
+    ));
+    let mut cases: Vec<&str> = checks.iter().map(|c| c.case.as_str()).collect();
+    cases.dedup();
+    for case in cases {
+        out.push_str(&format!(
+            "\n## {case}\n\n| check | value | reference | error | tolerance | result | grid | s |\n|---|---:|---:|---:|---:|---|---|---:|\n"
+        ));
+        let mine: Vec<&Check> = checks.iter().filter(|c| c.case == case).collect();
+        for c in &mine {
+            let (error, tolerance, result) = match c.comparison {
+                "report" => ("".to_string(), "reported".to_string(), "info"),
+                "at least" => (
+                    "".to_string(),
+                    format!(">= {:.4e}", c.reference),
+                    if c.pass { "pass" } else { "FAIL" },
+                ),
+                _ => (
+                    format!("{:.2e}", c.rel_error),
+                    format!("{:.2e}", c.tolerance),
+                    if c.pass { "pass" } else { "FAIL" },
+                ),
+            };
+            out.push_str(&format!(
+                "| {} | {:.6e} | {:.6e} | {error} | {tolerance} | {result} | {} | {:.1} |\n",
+                c.quantity.replace('|', "\\|"),
+                c.value,
+                c.reference,
+                c.cells,
+                c.wall_seconds
+            ));
+        }
+        let mut grounds: Vec<(&str, &str)> = mine
+            .iter()
+            .map(|c| (c.reference_source.as_str(), c.tolerance_reason.as_str()))
+            .collect();
+        grounds.dedup();
+        out.push('\n');
+        for (source, reason) in grounds {
+            out.push_str(&format!("- reference: {source}; tolerance: {reason}\n"));
+        }
+    }
+    out
+}
