@@ -14,6 +14,11 @@ pub enum Error {
     },
     #[error("{0}")]
     Usage(String),
+    /// The numerics failed, not the input: a NaN, B no longer positive definite, an elastic energy
+    /// that jumped, an inverted reference map, a transport that outran its sub-steps, and the
+    /// stop after a step failed for good.
+    #[error("{0}")]
+    Numerical(String),
 }
 
 pub type Result<T> = std::result::Result<T, Error>;
@@ -29,6 +34,7 @@ impl Error {
             self,
             Error::Scene(_)
                 | Error::Usage(_)
+                | Error::Numerical(_)
                 | Error::Petsc(crate::petsc::Error::NotConverged { .. })
                 | Error::Petsc(crate::petsc::Error::Inaccurate { .. })
         )

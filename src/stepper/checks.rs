@@ -74,7 +74,7 @@ pub(super) fn within_energy_budget(
     min_eig_b: f64,
 ) -> Result<()> {
     if gain > work + ENERGY_JUMP * before.abs() + 1e-9 * scale {
-        return Err(Error::Usage(format!(
+        return Err(Error::Numerical(format!(
             "the elastic energy jumped by {gain:.3e} in the step, more than the drive's work \
              {work:.3e} (Delta P L_y q dt) plus {ENERGY_JUMP} of its {before:.3e}: the \
              discretisation created energy (smallest eigenvalue of B {min_eig_b:.2e})"
@@ -117,7 +117,7 @@ pub(super) fn check_b(
     };
     let Some(d) = slab else {
         return match first {
-            Some((i, j, nf)) => Err(Error::Usage(describe(i, j, nf, Some(b.at(i, j))))),
+            Some((i, j, nf)) => Err(Error::Numerical(describe(i, j, nf, Some(b.at(i, j))))),
             None => Ok(()),
         };
     };
@@ -135,5 +135,5 @@ pub(super) fn check_b(
     let (i, j) = (cell / d.slab.whole_rows(), cell % d.slab.whole_rows());
     let mine = first.is_some_and(|f| code(f) == smallest[0]);
     let values = mine.then(|| b.at(i, j - shift));
-    Err(Error::Usage(describe(i, j, nf, values)))
+    Err(Error::Numerical(describe(i, j, nf, values)))
 }

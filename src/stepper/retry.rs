@@ -220,7 +220,7 @@ fn stopped(
     let note = surface
         .creasing_note()
         .map_or(String::new(), |n| format!("; {n}"));
-    Ok(Error::Usage(format!(
+    Ok(Error::Numerical(format!(
         "the run stopped at step {} (t = {:.4e}), {why}: {e}{note}",
         state.step, state.t
     )))

@@ -376,7 +376,7 @@ fn solve<'a>(
         Some(_) => crate::petsc::any_rank(not_finite)?,
     };
     if not_finite {
-        return Err(Error::Usage("the solution has NaN or Inf".into()));
+        return Err(Error::Numerical("the solution has NaN or Inf".into()));
     }
     let flow = match slab {
         None => stokes::unpack(grid, &x, &stokes),
@@ -405,7 +405,9 @@ fn carry_solids(ctx: &StepContext, state: &State, flow: &Flow, dt: f64) -> Resul
         let mut map = map.clone();
         map.advance(grid, flow, rest, dt);
         let solid = map.solid_fraction(grid, rest);
-        let b = map.left_cauchy_green(grid, &solid).map_err(Error::Usage)?;
+        let b = map
+            .left_cauchy_green(grid, &solid)
+            .map_err(Error::Numerical)?;
         return Ok(Carried {
             phi: solid.mapv(|s| 1.0 - s),
             solid,
