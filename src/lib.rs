@@ -6,6 +6,7 @@
 pub mod analysis;
 pub mod bench;
 pub mod error;
+pub mod figures;
 pub mod geometry;
 pub mod grid;
 pub mod io;

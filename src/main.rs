@@ -910,7 +910,7 @@ fn cmd_sweep(
 }
 
 fn cmd_analyze(dir: &std::path::Path) -> softbed::Result<ExitCode> {
-    let f = softbed::analysis::figure2::analyze(dir)?;
+    let f = softbed::figures::figure2::analyze(dir)?;
     let c = &f.collapse;
     println!(
         "figure 2: {}/figure2.csv, figure2_q.png, figure2_k.png, figure2.json",
@@ -950,7 +950,7 @@ fn cmd_figure3(dir: &std::path::Path, box_d: f64) -> softbed::Result<ExitCode> {
             "--box {box_d}: must be a number of diameters > 0"
         )));
     }
-    let f = softbed::analysis::figure3::analyze(dir, box_d)?;
+    let f = softbed::figures::figure3::analyze(dir, box_d)?;
     println!(
         "figure 3: {} boxes of {} D: {}/figure3.csv, figure3.png, porosity_map.png",
         f.boxes.len(),

@@ -1,8 +1,6 @@
 //! Scalars measured on a flow: Darcy flux, permeability, porosity, and checks of the solve; and the
-//! analysis of sweeps (figure 2).
+//! in-run diagnostics (surfaces, sub-domains). The figures are in src/figures/.
 
-pub mod figure2;
-pub mod figure3;
 pub mod subdomains;
 pub mod surface;
 

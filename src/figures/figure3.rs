@@ -1,7 +1,7 @@
 //! Figure 3 of the paper for one run: sub-domain porosity and permeability, the porosity map, the
 //! Gaussian fit of P(Phi_L), and the harmonic-mean estimate of k against the measured k.
 
-use super::subdomains::{self, SubDomain};
+use crate::analysis::subdomains::{self, SubDomain};
 use crate::error::{Error, Result};
 use crate::io::{self, plot};
 use crate::theory::{channel, homogenisation};

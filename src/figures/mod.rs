@@ -1,0 +1,6 @@
+//! The paper's figures from finished runs: figure 2 from a sweep folder, figure 3 from a run
+//! folder. Post-processing above `run` and `sweep`, whose outputs it reads; nothing below them
+//! imports it.
+
+pub mod figure2;
+pub mod figure3;
