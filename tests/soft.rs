@@ -273,6 +273,32 @@ fn the_reference_map_holds_the_anchored_cylinder_to_a_true_steady_state() {
 }
 
 #[test]
+fn the_reference_map_ends_steady_with_its_surface_past_the_creasing_stretch() {
+    // beta = 3 with the map and the stabilised step, 17 cells per D: the upstream surface is
+    // compressed along itself past 0.65, and the run still ends steady by both tests, in one
+    // piece. Measured: at G t / mu = 334.4 in 564 steps, the surface at 0.631 with 8 cells past
+    // the creasing stretch (at 34 cells per D: 1539.1, 0.633, 10 cells).
+    let scene = soft_cylinder(&[
+        "solid.band=\"reference-map\"",
+        "drive.pressure_drop=3",
+        "domain.cells_x=34",
+        "domain.cells_y=34",
+        "time.max_time=1000",
+    ]);
+    let sol = run_soft(&scene);
+    assert!(sol.steady(), "{}", sol.reason);
+    assert_solid_at_rest(&sol, "the map at beta 3");
+    let stretch = sol.surface.min.expect("a surface");
+    assert!(
+        stretch < CREASE_STRETCH && sol.surface.past_crease > 0,
+        "{:?}",
+        sol.surface
+    );
+    let bodies = softbed::analysis::solid_bodies(&sol.grid, &sol.state.phi);
+    assert_eq!(bodies, 1, "the solid is in {bodies} pieces");
+}
+
+#[test]
 fn the_soft_channel_at_128_cells_comes_to_rest_with_the_automatic_step() {
     // Two half-cylinders on the walls at beta = 1. Measured: steady at G t / mu = 148.8 (401
     // steps). Before the band went to I smoothly across the reset level and the interior was held,
