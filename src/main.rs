@@ -442,9 +442,9 @@ fn cmd_run(
             s.wall_seconds, s.timings.assembly, s.timings.setup, s.timings.solve
         ),
     }
-    let written = written_outputs(&loaded, s.soft.is_some());
+    let written = run::written_outputs(&loaded, s.soft.is_some());
     println!("outputs           {}/{}", out.display(), written.join(", "));
-    let stale = stale_outputs(&out, &written, loaded.scene.time.output_every > 0);
+    let stale = run::stale_outputs(&out, &written);
     if !stale.is_empty() {
         eprintln!(
             "warning: {} also holds files this run did not write (an earlier run's?): {}",
@@ -453,50 +453,6 @@ fn cmd_run(
         );
     }
     Ok(ExitCode::SUCCESS)
-}
-
-/// softbed's kinds of output in `out` that this run did not write (`written`, and `snapshots/`
-/// when it took them); other files are the user's own and not named.
-fn stale_outputs(out: &std::path::Path, written: &[&str], snapshots: bool) -> Vec<String> {
-    const OURS: [&str; 9] = [
-        "summary.json",
-        "fields.png",
-        "fields.vtr",
-        "fields.pvd",
-        "petsc_options.txt",
-        "scene.toml",
-        "checkpoint.json",
-        "history.csv",
-        "snapshots",
-    ];
-    let mut stale: Vec<String> = OURS
-        .iter()
-        .filter(|f| !(written.contains(f) || snapshots && **f == "snapshots"))
-        .filter(|f| out.join(f).exists())
-        .map(|f| f.to_string())
-        .collect();
-    stale.sort();
-    stale
-}
-
-/// The files a run writes into its folder, as `softbed::run` writes them.
-fn written_outputs(loaded: &softbed::scene::LoadedScene, soft: bool) -> Vec<&'static str> {
-    let scene = &loaded.scene;
-    let mut files = vec!["summary.json"];
-    if soft || loaded.bed.is_some() {
-        files.push("fields.png");
-    }
-    if scene.output.vtk {
-        files.push("fields.vtr");
-    }
-    if soft && scene.time.output_every > 0 {
-        files.push("fields.pvd");
-    }
-    files.extend(["petsc_options.txt", "scene.toml", "checkpoint.json"]);
-    if soft {
-        files.push("history.csv");
-    }
-    files
 }
 
 fn cmd_verify(

@@ -872,6 +872,52 @@ fn summarise(
     }
 }
 
+/// softbed's kinds of output in `out` that this run did not write (`written`; `snapshots/` goes
+/// with `fields.pvd`); other files are the user's own and not named.
+pub fn stale_outputs(out: &Path, written: &[&str]) -> Vec<String> {
+    let snapshots = written.contains(&"fields.pvd");
+    // Every name `written_outputs` can give, and the snapshots' folder.
+    const OURS: [&str; 9] = [
+        "summary.json",
+        "fields.png",
+        "fields.vtr",
+        "fields.pvd",
+        "petsc_options.txt",
+        "scene.toml",
+        "checkpoint.json",
+        "history.csv",
+        "snapshots",
+    ];
+    let mut stale: Vec<String> = OURS
+        .iter()
+        .filter(|f| !(written.contains(f) || snapshots && **f == "snapshots"))
+        .filter(|f| out.join(f).exists())
+        .map(|f| f.to_string())
+        .collect();
+    stale.sort();
+    stale
+}
+
+/// The files a run writes into its folder, as `write_outputs` and the observer write them.
+pub fn written_outputs(loaded: &LoadedScene, soft: bool) -> Vec<&'static str> {
+    let scene = &loaded.scene;
+    let mut files = vec!["summary.json"];
+    if soft || loaded.bed.is_some() {
+        files.push("fields.png");
+    }
+    if scene.output.vtk {
+        files.push("fields.vtr");
+    }
+    if soft && scene.time.output_every > 0 {
+        files.push("fields.pvd");
+    }
+    files.extend(["petsc_options.txt", "scene.toml", "checkpoint.json"]);
+    if soft {
+        files.push("history.csv");
+    }
+    files
+}
+
 fn write_outputs(
     loaded: &LoadedScene,
     out: &Path,

@@ -397,6 +397,15 @@ fn resumable(sweep: &Sweep, p: &Point, dir: &Path) -> Option<(usize, crate::scen
     (then == now.scene).then_some((state.step, now.scene.time))
 }
 
+/// A line on stderr, above the progress bar when there is one.
+fn say(bar: &indicatif::ProgressBar, line: String) {
+    if bar.is_hidden() {
+        eprintln!("{line}");
+    } else {
+        bar.println(line);
+    }
+}
+
 /// Runs one point as `LAUNCHER... softbed run` (no launcher: softbed itself), continuing from the
 /// point's checkpoint when an earlier sweep was stopped during it.
 fn run_point(
@@ -421,11 +430,7 @@ fn run_point(
             "G {} dP {}: continuing from its checkpoint at step {step}",
             p.shear_modulus, p.pressure_drop
         );
-        if bar.is_hidden() {
-            eprintln!("{note}");
-        } else {
-            bar.println(note);
-        }
+        say(bar, note);
         // The checkpoint holds the scene as run; only the time limits are taken from the sweep.
         cmd.arg("run").arg("--restart").arg(&dir);
         cmd.arg("--set")
@@ -455,11 +460,7 @@ fn run_point(
         .map(|l| format!("G {} dP {}: {l}", p.shear_modulus, p.pressure_drop))
         .collect();
     for w in warnings {
-        if bar.is_hidden() {
-            eprintln!("{w}");
-        } else {
-            bar.println(w);
-        }
+        say(bar, w);
     }
     if !output.status.success() {
         let err = String::from_utf8_lossy(&output.stderr);

@@ -240,7 +240,6 @@ pub fn run(
         a_mu: &a_mu,
         session,
         setup,
-        g_mod,
         rest: &rest,
         slab,
         cuts: substeps_of(scene),

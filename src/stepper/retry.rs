@@ -126,7 +126,8 @@ fn evaluate(ctx: &StepContext, stepped: Stepped, dt: f64, before: (f64, f64)) ->
         let (energy_before, q_before) = before;
         let q = measures.darcy_flux.abs().max(q_before.abs());
         let work = scene.drive.pressure_drop * scene.domain.height * q * dt;
-        let scale = energy_before.abs() + ctx.g_mod * scene.domain.length * scene.domain.height;
+        let scale = energy_before.abs()
+            + ctx.model.shear_modulus() * scene.domain.length * scene.domain.height;
         within_energy_budget(
             diagnostics.energy - energy_before,
             work,

@@ -25,7 +25,6 @@ pub(super) struct StepContext<'a> {
     pub(super) a_mu: &'a SparseRows,
     pub(super) session: &'a Session,
     pub(super) setup: &'a SolverSetup,
-    pub(super) g_mod: f64,
     pub(super) rest: &'a refmap::Bodies<'a>,
     pub(super) slab: Option<&'a Decomposition>,
     pub(super) cuts: Substeps,
@@ -114,7 +113,8 @@ pub(super) struct Stress {
 /// its own rows and the next ones) and embedded in the whole grid; then every rank agrees on the
 /// viscous form (collective).
 fn stress(ctx: &StepContext, state: &State, dt: f64) -> Result<Stress> {
-    let (scene, model, g_mod) = (ctx.scene, ctx.model, ctx.g_mod);
+    let (scene, model) = (ctx.scene, ctx.model);
+    let g_mod = model.shear_modulus();
     let mu = scene.fluid.viscosity;
     let solid = state.phi.mapv(|p| 1.0 - p);
     let own = |g: &MacGrid| {
