@@ -10,6 +10,7 @@ pub mod figures;
 pub mod geometry;
 pub mod grid;
 pub mod io;
+pub mod outputs;
 pub mod petsc;
 pub mod physics;
 pub mod run;

@@ -365,7 +365,7 @@ fn cmd_run(
                     dir.display()
                 )));
             }
-            let (text, state, history) = run::read_checkpoint(&path)?;
+            let (text, state, history) = softbed::outputs::read_checkpoint(&path)?;
             eprintln!(
                 "restarting from {} at step {} (t = {:.4e})",
                 path.display(),

@@ -3,9 +3,11 @@
 use crate::error::{Error, Result};
 use crate::grid::MacGrid;
 use crate::io::{self, vtk};
+use crate::outputs::{
+    self, read_checkpoint, write_checkpoint, write_history, SoftSummary, Summary, SUMMARY_VERSION,
+};
 use crate::petsc::{self, Session, SolverSetup};
-use crate::physics::refmap::ReferenceMap;
-use crate::physics::solid::{BField, Interior};
+use crate::physics::solid::BField;
 use crate::physics::stokes::Flow;
 use crate::scene::SolidModel;
 use crate::scene::{self, LoadedScene, OptionsSource};
@@ -16,149 +18,6 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
-
-/// The layout of the summary.json this build writes; one of another version is refused.
-pub const SUMMARY_VERSION: u64 = 1;
-
-/// An f64 that JSON wrote as null (serde_json writes NaN so): NaN.
-fn null_is_nan<'de, D: serde::Deserializer<'de>>(d: D) -> std::result::Result<f64, D::Error> {
-    Ok(<Option<f64> as serde::Deserialize>::deserialize(d)?.unwrap_or(f64::NAN))
-}
-
-/// A run folder's summary.json, typed: refused, naming the file and the key, if a key is
-/// missing or its version is not this build's.
-pub fn read_summary(dir: &Path) -> Result<Summary> {
-    let path = dir.join("summary.json");
-    let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
-    let value: serde_json::Value = serde_json::from_str(&text)
-        .map_err(|e| Error::Usage(format!("{}: not JSON: {e}", path.display())))?;
-    match value
-        .get("format_version")
-        .and_then(serde_json::Value::as_u64)
-    {
-        Some(SUMMARY_VERSION) => {}
-        Some(v) => {
-            return Err(Error::Usage(format!(
-                "{}: format_version {v}, where this build reads {SUMMARY_VERSION}",
-                path.display()
-            )))
-        }
-        None => {
-            return Err(Error::Usage(format!(
-            "{}: no format_version (written by a softbed before {SUMMARY_VERSION}): run it again",
-            path.display()
-        )))
-        }
-    }
-    let bad = |e: serde_json::Error| Error::Usage(format!("{}: {e}", path.display()));
-    // The soft part is flattened and optional: a soft run's summary short of one of its keys
-    // would read as a rigid run's, so it is read on its own to name the key.
-    if value.get("stopped_by").is_some() {
-        serde_json::from_value::<SoftSummary>(value.clone()).map_err(bad)?;
-    }
-    serde_json::from_value(value).map_err(bad)
-}
-
-/// What `summary.json` holds.
-#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
-pub struct Summary {
-    /// The layout of this file (`SUMMARY_VERSION`).
-    pub format_version: u64,
-    pub softbed: String,
-    pub scene: String,
-    pub options_file: String,
-    #[serde(deserialize_with = "null_is_nan")]
-    pub darcy_flux: f64,
-    #[serde(deserialize_with = "null_is_nan")]
-    pub permeability: f64,
-    #[serde(deserialize_with = "null_is_nan")]
-    pub porosity: f64,
-    #[serde(deserialize_with = "null_is_nan")]
-    pub pressure_drop: f64,
-    #[serde(deserialize_with = "null_is_nan")]
-    pub viscosity: f64,
-    pub cells_x: usize,
-    pub cells_y: usize,
-    pub unknowns: usize,
-    pub ksp_type: String,
-    pub pc_type: String,
-    pub ksp_iterations: usize,
-    pub ksp_reason: String,
-    #[serde(deserialize_with = "null_is_nan")]
-    pub ksp_residual_norm: f64,
-    #[serde(deserialize_with = "null_is_nan")]
-    pub true_relative_residual: f64,
-    pub inner_solves: Vec<(String, String)>,
-    #[serde(deserialize_with = "null_is_nan")]
-    pub max_divergence: f64,
-    #[serde(deserialize_with = "null_is_nan")]
-    pub flux_spread: f64,
-    pub timings: Timings,
-    #[serde(deserialize_with = "null_is_nan")]
-    pub wall_seconds: f64,
-    /// MPI ranks of the run (each solves its slab's rows; a soft run holds only its window of
-    /// the fields).
-    pub mpi_ranks: usize,
-    /// Peak resident memory (VmHWM) of the largest rank, MiB; 0 where /proc is not available.
-    #[serde(deserialize_with = "null_is_nan")]
-    pub peak_memory_mib: f64,
-    pub unused_petsc_options: Vec<String>,
-    /// Time-stepping results of a soft scene.
-    #[serde(flatten, skip_serializing_if = "Option::is_none")]
-    pub soft: Option<SoftSummary>,
-}
-
-#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
-pub struct SoftSummary {
-    pub steady: bool,
-    /// "steady", "max_time" (not steady at time.max_time) or "max_steps" (cut short by
-    /// time.max_steps: a transient).
-    pub stopped_by: stepper::Stop,
-    pub stop_reason: String,
-    pub steps: usize,
-    #[serde(deserialize_with = "null_is_nan")]
-    pub sim_time: f64,
-    /// |q(t) - q(t - 2 mu/G)| / |q(t)| at the end (null before one window): how far from steady.
-    pub q_change: Option<f64>,
-    /// The solid interior's largest face speed over the mean interstitial speed at the end (null
-    /// before two windows of 2 mu/G): the steady test asks for at most time.steady_tol.
-    pub solid_speed_ratio: Option<f64>,
-    #[serde(deserialize_with = "null_is_nan")]
-    pub shear_modulus: f64,
-    /// beta = Delta P / G.
-    #[serde(deserialize_with = "null_is_nan")]
-    pub beta: f64,
-    #[serde(deserialize_with = "null_is_nan")]
-    pub min_eig_b: f64,
-    #[serde(deserialize_with = "null_is_nan")]
-    pub max_det_b_error: f64,
-    /// Cylinders minus connected solid bodies at the end (0: none merged).
-    pub solid_merges: i64,
-    /// The smallest stretch of the solid's surface along itself at the end (null without a
-    /// surface); below 0.65 a neo-Hookean surface creases (src/analysis/surface.rs).
-    pub min_surface_stretch: Option<f64>,
-    /// Surface cells stretched along the surface by less than 0.65.
-    pub surface_cells_past_crease: usize,
-    pub step_retries: usize,
-    /// Steps taken again with a shorter dt because their own flow outran the bound their dt was
-    /// read from (src/stepper/dt.rs, `RETAKE`).
-    pub steps_retaken: usize,
-    /// Wall seconds of the whole run, over restarts: this process's, plus the time stepping of
-    /// the runs it continued (a sweep's `wall_seconds`).
-    #[serde(deserialize_with = "null_is_nan")]
-    pub run_wall_seconds: f64,
-    /// run_wall_seconds / steps.
-    #[serde(deserialize_with = "null_is_nan")]
-    pub seconds_per_step: f64,
-    /// Krylov iterations over all steps, over restarts.
-    pub total_ksp_iterations: usize,
-    /// Preconditioner set-ups (fewer than the steps when `-softbed_pc_lag` keeps one for several).
-    pub preconditioner_setups: usize,
-    /// Transport sub-steps over all steps (`time.transport_substeps`).
-    pub transport_substeps: usize,
-    /// Seconds per part, summed over the steps (assembly, setup, solve, transport, output).
-    pub step_timings: stepper::StepTimings,
-}
 
 /// The options file a scene names, as a path PETSc can read (a shipped file compiled into softbed is
 /// written to a temporary file first, removed when this is dropped), and how to name it in reports.
@@ -265,7 +124,7 @@ pub fn run(
                 .map_err(|e| Error::io("signal handler", e))?;
         }
         let history = resume.as_ref().map(|r| r.1.clone()).unwrap_or_default();
-        let mut observer = RunObserver::new(out, loaded, history, stop, root)?;
+        let mut observer = RunObserver::new(out, loaded, history, stop, session.comm(), root)?;
         let sol = stepper::run(s, &session, &SolverSetup::default(), &mut observer, resume);
         observer.finish();
         Outcome::Soft(Box::new(sol?))
@@ -280,7 +139,7 @@ pub fn run(
             );
         }
     }
-    let peak_memory = petsc::max_over_ranks(peak_memory_mib())?;
+    let peak_memory = session.comm().max_over_ranks(peak_memory_mib())?;
     let summary = summarise(
         loaded,
         &shown,
@@ -331,6 +190,8 @@ struct RunObserver {
     scene_toml: String,
     history: Vec<HistoryRow>,
     stop: Arc<AtomicBool>,
+    /// The ranks, to agree on a stop.
+    comm: petsc::Comm,
     snapshots: Vec<(f64, String)>,
     bar: indicatif::ProgressBar,
     /// Whether this rank writes files (rank 0).
@@ -369,6 +230,7 @@ impl RunObserver {
         loaded: &LoadedScene,
         history: Vec<HistoryRow>,
         stop: Arc<AtomicBool>,
+        comm: petsc::Comm,
         root: bool,
     ) -> Result<Self> {
         let bar = if root {
@@ -389,6 +251,7 @@ impl RunObserver {
             scene_toml: loaded.as_run_toml(),
             history,
             stop,
+            comm,
             snapshots: Vec::new(),
             bar,
             root,
@@ -502,7 +365,7 @@ impl stepper::Observer for RunObserver {
 
     fn interrupted(&self) -> Result<bool> {
         // Collective: every rank stops at the same step, whichever of them saw the signal.
-        Ok(petsc::any_rank(self.stop.load(Ordering::Relaxed))?)
+        Ok(self.comm.any_rank(self.stop.load(Ordering::Relaxed))?)
     }
 
     fn failed(&mut self, state: &State, grid: &MacGrid) -> Result<()> {
@@ -526,202 +389,6 @@ impl stepper::Observer for RunObserver {
         );
         Ok(())
     }
-}
-
-/// Writes `out/history.csv` (atomically): at every checkpoint, on failure and at the end.
-fn write_history(out: &Path, rows: &[HistoryRow]) -> Result<()> {
-    let path = out.join("history.csv");
-    io::write_atomic(&path, &io::csv_bytes(rows, Some(HISTORY_COLUMNS), &path)?)
-}
-
-/// The columns of history.csv: HistoryRow's fields, in order.
-pub const HISTORY_COLUMNS: &str =
-    "step,t,dt,darcy_flux,max_solid_speed,min_eig_b,det_b_min,det_b_max,elastic_energy,ksp_iterations,transport_substeps,wall_seconds,interior_changes,min_surface_stretch";
-
-/// A field in unknown order (i fastest), serialised as it is read, without a copy.
-struct Flat<'a>(&'a Array2<f64>);
-
-impl serde::Serialize for Flat<'_> {
-    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
-        // Non-finite values (undefined displacements far in the fluid are NaN) become null.
-        s.collect_seq(self.0.t().iter())
-    }
-}
-
-/// The layout of the checkpoints this build writes. A checkpoint without `format_version` has the
-/// layout of version 1 (it was written before the field existed); one of a later version is
-/// refused, naming both versions.
-pub const CHECKPOINT_VERSION: u64 = 1;
-
-/// What a checkpoint holds; see `write_checkpoint`.
-#[derive(serde::Serialize)]
-struct CheckpointDoc<'a> {
-    format: &'static str,
-    format_version: u64,
-    scene: &'a str,
-    t: f64,
-    step: usize,
-    dt: f64,
-    cells_x: usize,
-    cells_y: usize,
-    u: Flat<'a>,
-    v: Flat<'a>,
-    p: Flat<'a>,
-    phi: Flat<'a>,
-    b_xx: Flat<'a>,
-    b_xy: Flat<'a>,
-    b_yy: Flat<'a>,
-    /// B_xy at the nodes, cells_x x (cells_y + 1), i fastest (absent when the shear lives at the centres).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    b_xy_node: Option<Flat<'a>>,
-    /// 1 where a cell (`interior`) or node (`interior_node`, as b_xy_node) is held as solid
-    /// interior by the band extension, else 0 (absent before it first ran).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    interior: Option<Flat<'a>>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    interior_node: Option<Flat<'a>>,
-    history: &'a [HistoryRow],
-    #[serde(skip_serializing_if = "Option::is_none")]
-    map_dx: Option<Flat<'a>>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    map_dy: Option<Flat<'a>>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    map_solid: Option<Flat<'a>>,
-}
-
-/// The full state as JSON: the scene as run (TOML), time, step, dt, grid size, every field in
-/// unknown order (i fastest), and the history so far; `softbed run --restart DIR` continues from it.
-/// Streamed to the file (atomically), so writing it costs no copy of the state.
-pub fn write_checkpoint(
-    path: &Path,
-    state: &State,
-    grid: &MacGrid,
-    scene_toml: &str,
-    history: &[HistoryRow],
-) -> Result<()> {
-    let solid = state
-        .map
-        .as_ref()
-        .map(|m| m.solid.mapv(|s| if s { 1.0 } else { 0.0 }));
-    let doc = CheckpointDoc {
-        format: "softbed checkpoint",
-        format_version: CHECKPOINT_VERSION,
-        scene: scene_toml,
-        t: state.t,
-        step: state.step,
-        dt: state.dt,
-        cells_x: grid.nx,
-        cells_y: grid.ny,
-        u: Flat(&state.flow.u),
-        v: Flat(&state.flow.v),
-        p: Flat(&state.flow.p),
-        phi: Flat(&state.phi),
-        b_xx: Flat(&state.b.xx),
-        b_xy: Flat(&state.b.xy),
-        b_yy: Flat(&state.b.yy),
-        b_xy_node: state.b.node_xy.as_ref().map(Flat),
-        interior: state.b.interior.as_ref().map(|h| Flat(&h.cells)),
-        interior_node: state.b.interior.as_ref().map(|h| Flat(&h.nodes)),
-        history,
-        map_dx: state.map.as_ref().map(|m| Flat(&m.dx)),
-        map_dy: state.map.as_ref().map(|m| Flat(&m.dy)),
-        map_solid: solid.as_ref().map(Flat),
-    };
-    io::write_atomic_with(path, |w| {
-        serde_json::to_writer(&mut *w, &doc).map_err(std::io::Error::other)?;
-        w.write_all(b"\n")
-    })
-}
-
-/// A checkpoint written by `write_checkpoint`: the scene text, the state and the history.
-pub fn read_checkpoint(path: &Path) -> Result<(String, State, Vec<HistoryRow>)> {
-    let bad = |what: &str| {
-        Error::Usage(format!(
-            "{}: not a softbed checkpoint ({what})",
-            path.display()
-        ))
-    };
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    let doc: serde_json::Value = serde_json::from_str(&text).map_err(|e| bad(&e.to_string()))?;
-    let version = match doc.get("format_version") {
-        None => 1,
-        Some(v) => v
-            .as_u64()
-            .ok_or_else(|| bad("format_version is not a whole number"))?,
-    };
-    if version > CHECKPOINT_VERSION {
-        return Err(Error::Usage(format!(
-            "{}: checkpoint format_version {version} is newer than this build reads (up to {CHECKPOINT_VERSION}): restart it with the softbed that wrote it",
-            path.display()
-        )));
-    }
-    let nx = doc["cells_x"].as_u64().ok_or_else(|| bad("cells_x"))? as usize;
-    let ny = doc["cells_y"].as_u64().ok_or_else(|| bad("cells_y"))? as usize;
-    let field_sized = |name: &str, nx: usize, ny: usize| -> Result<Array2<f64>> {
-        let v: Vec<f64> = doc[name]
-            .as_array()
-            .ok_or_else(|| bad(name))?
-            .iter()
-            .map(|x| x.as_f64().unwrap_or(f64::NAN))
-            .collect();
-        if v.len() != nx * ny {
-            return Err(bad(&format!(
-                "{name} has {} values, not {}",
-                v.len(),
-                nx * ny
-            )));
-        }
-        // Stored i fastest: as an (ny, nx) row-major array, transposed to (nx, ny).
-        Ok(Array2::from_shape_vec((ny, nx), v)
-            .map_err(|e| bad(&e.to_string()))?
-            .reversed_axes())
-    };
-    let field = |name: &str| field_sized(name, nx, ny);
-    let state = State {
-        t: doc["t"].as_f64().ok_or_else(|| bad("t"))?,
-        step: doc["step"].as_u64().ok_or_else(|| bad("step"))? as usize,
-        dt: doc["dt"].as_f64().ok_or_else(|| bad("dt"))?,
-        flow: Flow {
-            u: field("u")?,
-            v: field("v")?,
-            p: field("p")?,
-        },
-        phi: field("phi")?,
-        b: BField {
-            xx: field("b_xx")?,
-            xy: field("b_xy")?,
-            yy: field("b_yy")?,
-            node_xy: if doc.get("b_xy_node").is_some() {
-                Some(field_sized("b_xy_node", nx, ny + 1)?)
-            } else {
-                None
-            },
-            interior: if doc.get("interior").is_some() {
-                Some(Interior {
-                    cells: field("interior")?,
-                    nodes: field_sized("interior_node", nx, ny + 1)?,
-                })
-            } else {
-                None
-            },
-        },
-        map: if doc.get("map_dx").is_some() {
-            Some(ReferenceMap {
-                dx: field("map_dx")?,
-                dy: field("map_dy")?,
-                solid: field("map_solid")?.mapv(|s| s > 0.5),
-            })
-        } else {
-            None
-        },
-    };
-    let history: Vec<HistoryRow> =
-        serde_json::from_value(doc["history"].clone()).map_err(|e| bad(&e.to_string()))?;
-    let scene = doc["scene"]
-        .as_str()
-        .ok_or_else(|| bad("scene"))?
-        .to_string();
-    Ok((scene, state, history))
 }
 
 /// Cell fields for VTK: p, phi, velocity at cell centres, the face velocities, and B with its
@@ -988,7 +655,7 @@ fn write_outputs(
         )?;
     }
     // The summary goes last: its presence marks a complete run.
-    io::write_json(&out.join("summary.json"), summary)
+    outputs::write_summary(out, summary)
 }
 
 /// A solver set up from one of the shipped options files, inserted now into PETSc's options under
@@ -1087,72 +754,4 @@ pub fn picture_of_run(dir: &Path, field: PictureField, out: Option<&Path>) -> Re
     );
     picture(&target, &grid, &state, field)?;
     Ok(target)
-}
-
-#[cfg(test)]
-mod history_tests {
-    use super::*;
-
-    #[test]
-    fn history_rows_serialise_under_history_columns() {
-        let row = HistoryRow {
-            step: 1,
-            t: 0.5,
-            dt: 0.5,
-            darcy_flux: 1e-3,
-            max_solid_speed: 0.0,
-            min_eig_b: 1.0,
-            det_b_min: 1.0,
-            det_b_max: 1.0,
-            elastic_energy: 0.0,
-            ksp_iterations: 7,
-            transport_substeps: 1,
-            wall_seconds: 2.5,
-            interior_changes: 2,
-            min_surface_stretch: Some(0.9),
-        };
-        let mut w = csv::Writer::from_writer(Vec::new());
-        w.serialize(&row).unwrap();
-        let text = String::from_utf8(w.into_inner().unwrap()).unwrap();
-        assert_eq!(text.lines().next(), Some(HISTORY_COLUMNS));
-    }
-
-    #[test]
-    fn a_checkpoint_names_its_format_version_and_one_from_a_newer_build_is_refused() {
-        let grid = MacGrid::new(3, 2, 1.0, 1.0, crate::grid::YBoundary::Walls);
-        let state = State {
-            t: 0.25,
-            step: 3,
-            dt: 0.1,
-            flow: Flow {
-                u: grid.filled(0.5),
-                v: grid.zeros(),
-                p: grid.zeros(),
-            },
-            phi: grid.filled(1.0),
-            b: BField::identity(&grid),
-            map: None,
-        };
-        let dir = std::env::temp_dir().join(format!("softbed-ckpt-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("checkpoint.json");
-        write_checkpoint(&path, &state, &grid, "[domain]\n", &[]).unwrap();
-        let text = std::fs::read_to_string(&path).unwrap();
-        let mut doc: serde_json::Value = serde_json::from_str(&text).unwrap();
-        assert_eq!(doc["format_version"], CHECKPOINT_VERSION);
-        let (_, back, _) = read_checkpoint(&path).unwrap();
-        assert_eq!((back.step, back.flow.u), (3, grid.filled(0.5)));
-        // Without the field: the first layout, read as before.
-        doc.as_object_mut().unwrap().remove("format_version");
-        std::fs::write(&path, doc.to_string()).unwrap();
-        assert_eq!(read_checkpoint(&path).unwrap().1.step, 3);
-        doc["format_version"] = (CHECKPOINT_VERSION + 1).into();
-        std::fs::write(&path, doc.to_string()).unwrap();
-        let e = read_checkpoint(&path).unwrap_err().to_string();
-        assert!(
-            e.contains("format_version 2 is newer") && e.contains("up to 1"),
-            "{e}"
-        );
-        std::fs::remove_dir_all(&dir).unwrap();
-    }
 }

@@ -12,10 +12,10 @@
 //! Delta P, times by mu/G, k, k / K_t and the rest as they are (`taken_from` names the run).
 
 use crate::error::{Error, Result};
-use crate::io;
+use crate::outputs::{self, ResultRow, SweepMeta, CUT};
 use crate::stepper::Stop;
 use crate::theory::homogenisation::C_AS_PUBLISHED;
-use serde::{Deserialize, Serialize};
+use serde::Deserialize;
 use std::collections::{BTreeMap, VecDeque};
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -69,48 +69,11 @@ impl Point {
     }
 }
 
-pub const COLUMNS: &str = "shear_modulus,pressure_drop,beta,darcy_flux,permeability,k_over_kt,porosity,steps,steady,sim_time,q_change,wall_seconds,ksp_iterations,seed,status,taken_from,min_surface_stretch";
-
-/// The status of a point that stopped at time.max_steps before time.max_time.
-pub const CUT: &str = "stopped at time.max_steps";
-
-/// One line of results.csv (the columns of `COLUMNS`, in order); empty fields for a failed point.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct ResultRow {
-    pub shear_modulus: f64,
-    pub pressure_drop: f64,
-    pub beta: f64,
-    pub darcy_flux: Option<f64>,
-    pub permeability: Option<f64>,
-    pub k_over_kt: Option<f64>,
-    pub porosity: Option<f64>,
-    pub steps: Option<u64>,
-    pub steady: Option<bool>,
-    /// The time reached, and the relative change of q over its last 2 mu/G (soft points).
-    #[serde(default)]
-    pub sim_time: Option<f64>,
-    #[serde(default)]
-    pub q_change: Option<f64>,
-    pub wall_seconds: Option<f64>,
-    pub ksp_iterations: Option<u64>,
-    pub seed: Option<u64>,
-    /// "ok", "not steady" (stopped at time.max_time), `CUT` (stopped at time.max_steps, before
-    /// time.max_time: a transient, left out of the Darcy fits), or "failed: " and the reason.
-    pub status: String,
-    /// The folder (under points/) of the run this row was taken from by the similarity at equal
-    /// beta (module docs); empty for a point run itself.
-    #[serde(default)]
-    pub taken_from: Option<String>,
-    /// The solid surface's smallest stretch along itself at the end (soft points; below 0.65 a
-    /// neo-Hookean surface creases, src/analysis/surface.rs).
-    #[serde(default)]
-    pub min_surface_stretch: Option<f64>,
-}
-
 impl ResultRow {
     /// The point's own columns, with every measured one empty and no status yet.
     fn unmeasured(p: &Point) -> Self {
         ResultRow {
+            format_version: outputs::RESULTS_VERSION,
             shear_modulus: p.shear_modulus,
             pressure_drop: p.pressure_drop,
             beta: p.pressure_drop / p.shear_modulus,
@@ -159,19 +122,11 @@ impl ResultRow {
         }
     }
 
-    pub fn failed(&self) -> bool {
-        self.status.starts_with("failed")
-    }
-
     /// The point's own run finished (not failed, not taken from a twin): nothing to redo.
     fn done_itself(&self) -> bool {
         self.taken_from.is_none() && !self.failed()
     }
 
-    /// Stopped by time.max_steps before time.max_time.
-    pub fn cut(&self) -> bool {
-        self.status == CUT
-    }
     fn point(&self) -> Point {
         Point {
             shear_modulus: self.shear_modulus,
@@ -179,30 +134,6 @@ impl ResultRow {
             seed: self.seed,
         }
     }
-}
-
-/// The rows of a results.csv that parse; a row that does not is dropped (a sweep reruns its point).
-pub fn read_results(path: &Path) -> Result<Vec<ResultRow>> {
-    read_rows(path)?.into_iter().collect()
-}
-
-/// Each row of a results.csv, or why it does not read (named by file and line).
-fn read_rows(path: &Path) -> Result<Vec<Result<ResultRow>>> {
-    let mut reader = csv::Reader::from_path(path).map_err(|e| match e.into_kind() {
-        csv::ErrorKind::Io(io) => Error::io(path, io),
-        other => Error::Usage(format!("{}: {other:?}", path.display())),
-    })?;
-    Ok(reader
-        .deserialize()
-        .map(|r| {
-            r.map_err(|e| {
-                let line = e
-                    .position()
-                    .map_or(String::new(), |p| format!(" line {}", p.line()));
-                Error::Usage(format!("{}:{line}: {e}", path.display()))
-            })
-        })
-        .collect())
 }
 
 /// A validated sweep, ready to run.
@@ -362,18 +293,20 @@ fn point_overrides(spec: &SweepFile, p: &Point) -> Vec<String> {
     sets
 }
 
-/// Rows already in `results.csv`, by point key.
-/// A row that does not read is left out (its point is run again), with a warning.
-fn existing(path: &Path) -> BTreeMap<String, ResultRow> {
-    read_rows(path)
-        .unwrap_or_default()
+/// Rows already in `results.csv`, by point key (none without the file). A row that does not read
+/// is left out (its point is run again), with a warning; a file of another layout is refused.
+fn existing(path: &Path) -> Result<BTreeMap<String, ResultRow>> {
+    if !path.exists() {
+        return Ok(BTreeMap::new());
+    }
+    Ok(outputs::results::read_rows(path)?
         .into_iter()
         .filter_map(|r| {
             r.map_err(|e| eprintln!("warning: {e}; that row's point is run again"))
                 .ok()
         })
         .map(|r| (r.point().key(), r))
-        .collect()
+        .collect())
 }
 
 /// Whether the point's folder holds the checkpoint of an unfinished run of this same point: the
@@ -385,7 +318,7 @@ fn resumable(sweep: &Sweep, p: &Point, dir: &Path) -> Option<(usize, crate::scen
     if !checkpoint.is_file() || dir.join("summary.json").is_file() {
         return None;
     }
-    let (text, state, _) = crate::run::read_checkpoint(&checkpoint).ok()?;
+    let (text, state, _) = outputs::read_checkpoint(&checkpoint).ok()?;
     let then = crate::scene::parse(&text, Some(&checkpoint), &[]).ok()?;
     let now = crate::scene::load(Some(&sweep.scene), &point_overrides(&sweep.spec, p)).ok()?;
     let mut then = then.scene;
@@ -478,14 +411,14 @@ fn run_point(
             .unwrap_or("failed");
         return failed(last.trim_start_matches("error: ").to_string());
     }
-    match crate::run::read_summary(&dir) {
+    match outputs::read_summary(&dir) {
         Ok(summary) => measured(row, &summary, sweep.diameter),
         Err(e) => failed(e.to_string()),
     }
 }
 
 /// A point's row from its run's summary.json (`diameter`: the lattice spacing of K_t).
-fn measured(row: ResultRow, summary: &crate::run::Summary, diameter: f64) -> ResultRow {
+fn measured(row: ResultRow, summary: &outputs::Summary, diameter: f64) -> ResultRow {
     let (q, k, phi) = (summary.darcy_flux, summary.permeability, summary.porosity);
     let kt = C_AS_PUBLISHED * diameter * diameter * phi.powi(3);
     let soft = summary.soft.as_ref();
@@ -517,9 +450,9 @@ fn measured(row: ResultRow, summary: &crate::run::Summary, diameter: f64) -> Res
     }
 }
 
+/// Writes results.csv with the points' rows in the sweep's order.
 fn write_results(path: &Path, order: &[Point], rows: &BTreeMap<String, ResultRow>) -> Result<()> {
-    let rows = order.iter().filter_map(|p| rows.get(&p.key()));
-    io::write_atomic(path, &io::csv_bytes(rows, Some(COLUMNS), path)?)
+    outputs::write_results(path, order.iter().filter_map(|p| rows.get(&p.key())))
 }
 
 /// What a sweep did.
@@ -557,13 +490,13 @@ pub fn run(sweep: &Sweep, out: &Path, jobs: usize, launcher: &[String]) -> Resul
     let exe = std::env::current_exe().map_err(|e| Error::io("softbed executable", e))?;
     let results = out.join("results.csv");
     let order = points(&sweep.spec);
-    let mut rows = existing(&results);
+    let mut rows = existing(&results)?;
     // A finished point's row is read again from its summary.json, so that results.csv follows
     // what the runs wrote as this version of softbed reads it.
     for p in &order {
         if let (Some(row), Ok(summary)) = (
             rows.get_mut(&p.key()),
-            crate::run::read_summary(&out.join("points").join(p.dir_name())),
+            outputs::read_summary(&out.join("points").join(p.dir_name())),
         ) {
             if !row.failed() {
                 *row = measured(row.clone(), &summary, sweep.diameter);
@@ -583,9 +516,16 @@ pub fn run(sweep: &Sweep, out: &Path, jobs: usize, launcher: &[String]) -> Resul
         .collect();
     let taken = sweep.twins.len();
     let skipped = order.len() - todo.len() - taken;
-    io::write_json(
-        &out.join("sweep.json"),
-        &serde_json::json!({"sweep": sweep.file, "scene": sweep.scene, "length": sweep.length, "diameter": sweep.diameter, "c": C_AS_PUBLISHED}),
+    outputs::write_sweep_meta(
+        out,
+        &SweepMeta {
+            format_version: outputs::RESULTS_VERSION,
+            sweep: sweep.file.clone(),
+            scene: sweep.scene.clone(),
+            length: sweep.length,
+            diameter: sweep.diameter,
+            c: C_AS_PUBLISHED,
+        },
     )?;
     write_results(&results, &order, &rows)?;
     let total = todo.len();
@@ -784,83 +724,28 @@ mod tests {
             .ends_with("failed: the reason (10 s so far, about 0 s left)"));
     }
 
-    #[test]
-    fn result_rows_serialise_in_the_order_of_columns_and_read_back() {
-        // write_results writes COLUMNS as the header: the fields must be in the same order.
-        let row = ResultRow {
-            status: "failed: the reason".into(),
-            ..ResultRow::unmeasured(&Point {
-                shear_modulus: 0.5,
-                pressure_drop: 50.0,
-                seed: Some(2),
-            })
-        };
-        let mut w = csv::Writer::from_writer(Vec::new());
-        w.serialize(&row).unwrap();
-        let text = String::from_utf8(w.into_inner().unwrap()).unwrap();
-        let mut lines = text.lines();
-        assert_eq!(lines.next(), Some(COLUMNS));
-        assert_eq!(
-            lines.next(),
-            Some("0.5,50.0,100.0,,,,,,,,,,,2,failed: the reason,,")
-        );
-        let back: ResultRow = csv::Reader::from_reader(text.as_bytes())
-            .deserialize()
-            .next()
-            .unwrap()
-            .unwrap();
-        assert!(back.failed() && back.seed == Some(2) && back.darcy_flux.is_none());
-        assert_eq!(back.point().key(), row.point().key());
-        // A results.csv written before the surface's stretch was measured still reads.
-        let old = "shear_modulus,pressure_drop,beta,darcy_flux,permeability,k_over_kt,porosity,\
-                   steps,steady,sim_time,q_change,wall_seconds,ksp_iterations,seed,status,\
-                   taken_from\n1,5,5,1e-4,3.5e-5,0.06,0.42,59,false,200,1e-3,197,900,1,\
-                   not steady,\n";
-        let back: ResultRow = csv::Reader::from_reader(old.as_bytes())
-            .deserialize()
-            .next()
-            .unwrap()
-            .unwrap();
-        assert_eq!((back.steps, back.min_surface_stretch), (Some(59), None));
-        // A row that does not read is named, not dropped.
-        let path = std::env::temp_dir().join(format!("softbed-{}-bad.csv", std::process::id()));
-        std::fs::write(
-            &path,
-            format!("{COLUMNS}\n{}\n0.5,50\n", &text.lines().nth(1).unwrap()),
-        )
-        .unwrap();
-        let e = read_results(&path).unwrap_err().to_string();
-        let _ = std::fs::remove_file(&path);
-        assert!(e.contains("bad.csv: line 3"), "{e}");
-    }
-
     /// A summary with the measures `measured` reads, the rest zero.
-    fn summary(
-        q: f64,
-        k: f64,
-        phi: f64,
-        soft: Option<crate::run::SoftSummary>,
-    ) -> crate::run::Summary {
-        crate::run::Summary {
+    fn summary(q: f64, k: f64, phi: f64, soft: Option<outputs::SoftSummary>) -> outputs::Summary {
+        outputs::Summary {
             darcy_flux: q,
             permeability: k,
             porosity: phi,
             ksp_iterations: 9,
             wall_seconds: 40.0,
             soft,
-            ..crate::run::Summary::default()
+            ..outputs::Summary::default()
         }
     }
 
     /// A soft run's part: how it ended, its steps, all its iterations and its wall time.
-    fn soft(stopped_by: Stop, steps: usize, its: usize, wall: f64) -> crate::run::SoftSummary {
-        crate::run::SoftSummary {
+    fn soft(stopped_by: Stop, steps: usize, its: usize, wall: f64) -> outputs::SoftSummary {
+        outputs::SoftSummary {
             steady: stopped_by == Stop::Steady,
             stopped_by,
             steps,
             total_ksp_iterations: its,
             run_wall_seconds: wall,
-            ..crate::run::SoftSummary::default()
+            ..outputs::SoftSummary::default()
         }
     }
 
@@ -903,38 +788,38 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let file = dir.join("summary.json");
         let written = summary(2e-4, 1e-5, 0.5, Some(soft(Stop::MaxTime, 30, 310, 10.0)));
-        let mut value = serde_json::to_value(crate::run::Summary {
-            format_version: crate::run::SUMMARY_VERSION,
+        let mut value = serde_json::to_value(outputs::Summary {
+            format_version: outputs::SUMMARY_VERSION,
             true_relative_residual: f64::NAN,
             ..written
         })
         .unwrap();
         std::fs::write(&file, value.to_string()).unwrap();
-        let back = crate::run::read_summary(&dir).unwrap();
+        let back = outputs::read_summary(&dir).unwrap();
         assert_eq!(back.soft.as_ref().map(|s| s.steps), Some(30));
         // NaN went out as null and comes back.
         assert!(back.true_relative_residual.is_nan());
         value["format_version"] = 2.into();
         std::fs::write(&file, value.to_string()).unwrap();
-        let e = crate::run::read_summary(&dir).unwrap_err().to_string();
+        let e = outputs::read_summary(&dir).unwrap_err().to_string();
         assert!(
             e.contains("summary.json: format_version 2, where this build reads 1"),
             "{e}"
         );
         value.as_object_mut().unwrap().remove("format_version");
         std::fs::write(&file, value.to_string()).unwrap();
-        let e = crate::run::read_summary(&dir).unwrap_err().to_string();
+        let e = outputs::read_summary(&dir).unwrap_err().to_string();
         assert!(e.contains("no format_version"), "{e}");
         value["format_version"] = 1.into();
         value.as_object_mut().unwrap().remove("porosity");
         std::fs::write(&file, value.to_string()).unwrap();
-        let e = crate::run::read_summary(&dir).unwrap_err().to_string();
+        let e = outputs::read_summary(&dir).unwrap_err().to_string();
         assert!(e.contains("summary.json") && e.contains("porosity"), "{e}");
         // A soft part short of a key is not read as a rigid run.
         value["porosity"] = 0.5.into();
         value.as_object_mut().unwrap().remove("run_wall_seconds");
         std::fs::write(&file, value.to_string()).unwrap();
-        let e = crate::run::read_summary(&dir).unwrap_err().to_string();
+        let e = outputs::read_summary(&dir).unwrap_err().to_string();
         assert!(e.contains("run_wall_seconds"), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
     }

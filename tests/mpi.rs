@@ -234,7 +234,7 @@ fn a_sweep_runs_each_point_through_the_launcher() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
-    let rows = softbed::sweep::read_results(&d.join("o/results.csv")).unwrap();
+    let rows = softbed::outputs::read_results(&d.join("o/results.csv")).unwrap();
     assert_eq!(rows.len(), 2);
     assert!(rows.iter().all(|r| r.status == "ok"));
     let points: Vec<_> = std::fs::read_dir(d.join("o/points"))

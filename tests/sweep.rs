@@ -25,7 +25,7 @@ fn rigid_bed_sweep_is_linear_and_resumes() {
     let csv = fs::read_to_string(d.join("o/results.csv")).unwrap();
     let mut lines = csv.lines();
     let header = lines.next().unwrap();
-    assert_eq!(header, softbed::sweep::COLUMNS);
+    assert_eq!(header, softbed::outputs::COLUMNS);
     let col = |name: &str| header.split(',').position(|c| c == name).unwrap();
     let rows: Vec<Vec<String>> = lines
         .map(|l| l.split(',').map(str::to_string).collect())
@@ -142,7 +142,7 @@ fn a_point_stopped_partway_continues_from_its_checkpoint() {
     let fresh = softbed(&["sweep", "six.toml", "--out", "fresh"], &d);
     assert!(fresh.status.success(), "{}", stderr(&fresh));
     let row = |dir: &str| {
-        let rows = softbed::sweep::read_results(&d.join(dir).join("results.csv")).unwrap();
+        let rows = softbed::outputs::read_results(&d.join(dir).join("results.csv")).unwrap();
         assert_eq!(rows.len(), 1);
         rows[0].clone()
     };
@@ -197,11 +197,11 @@ fn a_soft_point_at_the_beta_of_another_is_taken_from_it() {
     fs::write(d.join("all.toml"), sweep(false)).unwrap();
     fs::write(d.join("once.toml"), sweep(true)).unwrap();
     let rows = |dir: &str| {
-        let rows = softbed::sweep::read_results(&d.join(dir).join("results.csv")).unwrap();
+        let rows = softbed::outputs::read_results(&d.join(dir).join("results.csv")).unwrap();
         assert_eq!(rows.len(), 4);
         rows
     };
-    let at = |rows: &[softbed::sweep::ResultRow], g: f64, dp: f64| {
+    let at = |rows: &[softbed::outputs::ResultRow], g: f64, dp: f64| {
         rows.iter()
             .find(|r| r.shear_modulus == g && r.pressure_drop == dp)
             .unwrap()

@@ -111,20 +111,19 @@ struct Finished {
     /// stdout and stderr.
     text: String,
     /// Its summary.json, if the run succeeded.
-    summary: Option<serde_json::Value>,
+    summary: Option<crate::outputs::Summary>,
 }
 
 impl Finished {
     /// Runs `cmd` (a `softbed run` writing into `dir`), timed as a whole process.
     fn run(cmd: &mut Command, dir: &Path) -> Result<Self> {
         let (seconds, text, ok) = timed(cmd)?;
-        let summary = ok
-            .then(|| {
-                std::fs::read_to_string(dir.join("summary.json"))
-                    .ok()
-                    .and_then(|s| serde_json::from_str(&s).ok())
-            })
-            .flatten();
+        // A run that succeeded wrote its summary: one that does not read is this build's fault.
+        let summary = if ok {
+            Some(crate::outputs::read_summary(dir)?)
+        } else {
+            None
+        };
         Ok(Finished {
             seconds,
             text,
@@ -233,13 +232,8 @@ pub fn stokes(opts: &BenchOptions) -> Result<Vec<Row>> {
                 cells: n * n,
                 unknowns: 3 * n * n,
                 solver: format!("softbed {recipe}"),
-                iterations: summary
-                    .as_ref()
-                    .and_then(|s| s["ksp_iterations"].as_u64())
-                    .map(|v| v as usize),
-                solve_seconds: summary
-                    .as_ref()
-                    .and_then(|s| s["timings"]["solve"].as_f64()),
+                iterations: summary.as_ref().map(|s| s.ksp_iterations),
+                solve_seconds: summary.as_ref().map(|s| s.timings.solve),
                 process_seconds: done.seconds,
                 status: done.status("converged"),
             });
@@ -497,14 +491,11 @@ pub fn accuracy(opts: &AccuracyOptions) -> Result<Vec<AccuracyRow>> {
                 cells_per_diameter: cpd,
                 cells,
                 recipe: recipe.clone(),
-                permeability: summary.as_ref().and_then(|s| s["permeability"].as_f64()),
+                permeability: summary.as_ref().map(|s| s.permeability),
                 rel_error: None,
-                iterations: summary
-                    .as_ref()
-                    .and_then(|s| s["ksp_iterations"].as_u64())
-                    .map(|v| v as usize),
+                iterations: summary.as_ref().map(|s| s.ksp_iterations),
                 process_seconds: done.seconds,
-                peak_memory_mib: summary.as_ref().and_then(|s| s["peak_memory_mib"].as_f64()),
+                peak_memory_mib: summary.as_ref().map(|s| s.peak_memory_mib),
                 status: done.status("converged"),
             });
         }

@@ -128,24 +128,10 @@ fn run_case(
     cmd.args(["--", "-log_view"]);
     let done = Finished::run(&mut cmd, dir)?;
     let s = done.summary.as_ref();
-    let soft = s.is_some_and(|s| s.get("steps").is_some());
-    let iterations = s
-        .and_then(|s| {
-            if soft {
-                s["total_ksp_iterations"].as_u64()
-            } else {
-                s["ksp_iterations"].as_u64()
-            }
-        })
-        .map(|v| v as usize);
-    let solve_seconds = s.and_then(|s| {
-        if soft {
-            s["step_timings"]["solve"].as_f64()
-        } else {
-            s["timings"]["solve"].as_f64()
-        }
-    });
-    let later_steps_seconds = soft.then(|| later_steps(dir)).flatten();
+    let soft = s.and_then(|s| s.soft.as_ref());
+    let iterations = s.map(|s| soft.map_or(s.ksp_iterations, |f| f.total_ksp_iterations));
+    let solve_seconds = s.map(|s| soft.map_or(s.timings.solve, |f| f.step_timings.solve));
+    let later_steps_seconds = soft.and_then(|_| later_steps(dir));
     let per_iteration = |label: &str| {
         let its = iterations? as f64;
         (ranks > 1)
@@ -155,16 +141,16 @@ fn run_case(
     };
     Ok(MpiRow {
         case: case.name.into(),
-        unknowns: s.and_then(|s| s["unknowns"].as_u64()).unwrap_or(0) as usize,
-        cells_x: s.and_then(|s| s["cells_x"].as_u64()).unwrap_or(0) as usize,
+        unknowns: s.map_or(0, |s| s.unknowns),
+        cells_x: s.map_or(0, |s| s.cells_x),
         ranks,
         process_seconds: done.seconds,
         solve_seconds,
         later_steps_seconds,
         iterations,
-        darcy_flux: s.and_then(|s| s["darcy_flux"].as_f64()),
+        darcy_flux: s.map(|s| s.darcy_flux),
         flux_difference: None,
-        peak_memory_per_rank_mib: s.and_then(|s| s["peak_memory_mib"].as_f64()),
+        peak_memory_per_rank_mib: s.map(|s| s.peak_memory_mib),
         messages_per_iteration: per_iteration("MPI Msg Count:"),
         bytes_per_iteration: per_iteration("MPI Msg Len (bytes):"),
         status: done.status("ok"),
@@ -173,11 +159,7 @@ fn run_case(
 
 /// Seconds from the end of the first step to the end of the last, from a soft run's history.csv.
 fn later_steps(dir: &Path) -> Option<f64> {
-    let rows: Vec<crate::stepper::HistoryRow> = csv::Reader::from_path(dir.join("history.csv"))
-        .ok()?
-        .deserialize()
-        .collect::<std::result::Result<_, _>>()
-        .ok()?;
+    let rows = crate::outputs::read_history(&dir.join("history.csv")).ok()?;
     match (rows.first(), rows.last()) {
         (Some(a), Some(b)) if rows.len() > 1 => Some(b.wall_seconds - a.wall_seconds),
         _ => None,
@@ -393,7 +375,7 @@ mod tests {
     fn later_steps_leave_out_the_first_step() {
         let dir = std::env::temp_dir().join(format!("softbed-later-steps-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        let head = crate::run::HISTORY_COLUMNS;
+        let head = crate::outputs::HISTORY_COLUMNS;
         let row =
             |step: usize, wall: f64| format!("{step},0.1,0.1,1e-4,0,1,1,1,0,10,1,{wall},0,0.9\n");
         let text = format!("{head}\n{}{}{}", row(1, 4.0), row(2, 5.5), row(3, 7.25));

@@ -188,38 +188,42 @@ pub fn soft(opts: &SoftOptions) -> Result<Vec<SoftRow>> {
                 &opts.out.join(format!("case{k}-n{p}")),
             )?;
             let s = done.summary.as_ref();
-            let num = |key: &str| s.and_then(|s| s[key].as_f64());
-            let steps = s.and_then(|s| s["steps"].as_u64()).map(|v| v as usize);
+            let soft = s.and_then(|s| s.soft.as_ref());
+            let steps = soft.map(|f| f.steps);
             let per_step = |v: Option<f64>| Some(v? / steps.filter(|&n| n > 0)? as f64);
-            let relaxation_times =
-                (|| Some(num("sim_time")? * num("shear_modulus")? / num("viscosity")?))();
+            let relaxation_times = s
+                .zip(soft)
+                .map(|(s, f)| f.sim_time * f.shear_modulus / s.viscosity);
             rows.push(SoftRow {
                 case: case.name.clone(),
                 ranks: p,
-                unknowns: num("unknowns").unwrap_or(0.0) as usize,
+                unknowns: s.map_or(0, |s| s.unknowns),
                 to_steady: case.to_steady,
                 speed_goal: case.speed_goal,
-                steady: s.and_then(|s| s["steady"].as_bool()),
-                stopped_by: s.and_then(|s| s["stopped_by"].as_str().map(String::from)),
+                steady: soft.map(|f| f.steady),
+                stopped_by: soft.map(|f| stop_name(f.stopped_by)),
                 steps,
                 relaxation_times,
                 process_seconds: done.seconds,
                 seconds_per_step: per_step(Some(done.seconds)),
-                solve_seconds_per_step: per_step(
-                    s.and_then(|s| s["step_timings"]["solve"].as_f64()),
-                ),
-                iterations_per_solve: per_step(num("total_ksp_iterations")),
-                permeability: num("permeability"),
+                solve_seconds_per_step: per_step(soft.map(|f| f.step_timings.solve)),
+                iterations_per_solve: per_step(soft.map(|f| f.total_ksp_iterations as f64)),
+                permeability: s.map(|s| s.permeability),
                 rigid_seconds: rigid.summary.is_some().then_some(rigid.seconds),
-                rigid_permeability: rigid
-                    .summary
-                    .as_ref()
-                    .and_then(|s| s["permeability"].as_f64()),
+                rigid_permeability: rigid.summary.as_ref().map(|s| s.permeability),
                 status: done.status("ok"),
             });
         }
     }
     Ok(rows)
+}
+
+/// `stopped_by` as summary.json writes it.
+fn stop_name(stop: crate::stepper::Stop) -> String {
+    serde_json::to_value(stop)
+        .ok()
+        .and_then(|v| v.as_str().map(String::from))
+        .unwrap_or_default()
 }
 
 /// The table, and the bed point at 68 cells per D against its goal.

@@ -92,12 +92,8 @@ struct Pt {
 
 fn read(dir: &Path) -> Result<(Vec<Pt>, f64)> {
     let path = dir.join("results.csv");
-    let rows = crate::sweep::read_results(&path)?;
-    let meta: serde_json::Value = std::fs::read_to_string(dir.join("sweep.json"))
-        .ok()
-        .and_then(|s| serde_json::from_str(&s).ok())
-        .unwrap_or_default();
-    let length = meta["length"].as_f64().unwrap_or(1.0);
+    let rows = crate::outputs::read_results(&path)?;
+    let length = crate::outputs::read_sweep_meta(dir)?.length;
     let pts: Vec<Pt> = rows
         .iter()
         .filter(|r| !r.failed())
@@ -332,21 +328,30 @@ mod tests {
         // q = dP at G = 1, and a transient at dP = 8 with ten times the flux.
         let dir = std::env::temp_dir().join(format!("softbed-{}-figure2-cut", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        let mut csv = format!("{}\n", crate::sweep::COLUMNS);
+        let mut csv = format!("{}\n", crate::outputs::COLUMNS);
         for (dp, q, status) in [
             (1.0, 1.0, "not steady"),
             (2.0, 2.0, "ok"),
             (4.0, 4.0, "not steady"),
         ]
         .into_iter()
-        .chain([(8.0, 80.0, crate::sweep::CUT)])
+        .chain([(8.0, 80.0, crate::outputs::CUT)])
         {
-            csv += &format!("1,{dp},{dp},{q},{q},{q},0.4,10,false,40,0.001,1,5,1,{status},,\n");
+            csv += &format!("1,1,{dp},{dp},{q},{q},{q},0.4,10,false,40,0.001,1,5,1,{status},,\n");
         }
         // A point taken from its twin at equal beta (G 1, dP 1): left out of the collapse, which
         // then has no group.
-        csv += "2,2,1,2,1,1,0.4,10,false,20,0.001,,,1,not steady,G1_dP1_seed1,0.9\n";
+        csv += "1,2,2,1,2,1,1,0.4,10,false,20,0.001,,,1,not steady,G1_dP1_seed1,0.9\n";
         std::fs::write(dir.join("results.csv"), csv).unwrap();
+        let meta = crate::outputs::SweepMeta {
+            format_version: crate::outputs::RESULTS_VERSION,
+            sweep: "sweep.toml".into(),
+            scene: "bed.toml".into(),
+            length: 1.0,
+            diameter: 0.2,
+            c: 0.2,
+        };
+        crate::outputs::write_sweep_meta(&dir, &meta).unwrap();
         let f = analyze(&dir).unwrap();
         let _ = std::fs::remove_dir_all(&dir);
         assert_eq!(f.cut, vec![(1.0, 8.0)]);

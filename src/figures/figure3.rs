@@ -39,7 +39,7 @@ const MIN_BOXES: usize = 4;
 
 /// Analyses the run in `dir` (its checkpoint.json and summary.json) with boxes of `box_d` D.
 pub fn analyze(dir: &Path, box_d: f64) -> Result<Figure3> {
-    let (text, state, _) = crate::run::read_checkpoint(&dir.join("checkpoint.json"))?;
+    let (text, state, _) = crate::outputs::read_checkpoint(&dir.join("checkpoint.json"))?;
     let loaded = crate::scene::parse(&text, Some(&dir.join("checkpoint.json")), &[])?;
     let s = &loaded.scene;
     let grid = s.grid();
@@ -76,7 +76,7 @@ pub fn analyze(dir: &Path, box_d: f64) -> Result<Figure3> {
         .constitutive()
         .map_or(0.0, |m| s.drive.pressure_drop / m.shear_modulus());
     let c = homogenisation::C_AS_PUBLISHED;
-    let summary = crate::run::read_summary(dir)?;
+    let summary = crate::outputs::read_summary(dir)?;
     let fig = Figure3 {
         box_diameters: box_d,
         k_harmonic_of_boxes: subdomains::harmonic_mean(&boxes),

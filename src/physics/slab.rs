@@ -49,12 +49,19 @@ pub struct Slab {
     pub grid: MacGrid,
     /// The whole grid's rows.
     ny: usize,
+    /// The ranks, for the collective calls.
+    pub comm: petsc::Comm,
 }
 
 impl Slab {
     /// The slab of `rank` when each rank owns the cell rows `owners[rank]` of `grid`; None for one
     /// rank, or where y is periodic (the fields are then updated whole on every rank).
-    pub fn new(grid: &MacGrid, owners: Vec<Range<usize>>, rank: usize) -> Option<Slab> {
+    pub fn new(
+        grid: &MacGrid,
+        owners: Vec<Range<usize>>,
+        rank: usize,
+        comm: petsc::Comm,
+    ) -> Option<Slab> {
         if owners.len() < 2 || grid.y_boundary == YBoundary::Periodic {
             return None;
         }
@@ -73,6 +80,7 @@ impl Slab {
             owners,
             rank,
             ny: grid.ny,
+            comm,
         })
     }
 
@@ -190,9 +198,9 @@ impl Slab {
         let receives = !to_root || self.rank == 0;
         let gather = |send: &[f64], counts: &[usize], recv: &mut [f64]| {
             if to_root {
-                petsc::gather_to_root_into(send, counts, recv)
+                self.comm.gather_to_root_into(send, counts, recv)
             } else {
-                petsc::all_gather_into(send, counts, recv)
+                self.comm.all_gather_into(send, counts, recv)
             }
         };
         let cell_counts: Vec<usize> = self.owners.iter().map(|o| nx * o.len()).collect();
@@ -254,7 +262,9 @@ impl Decomposition {
 
     /// Rows of `width` values, owned by cell rows, from the own rows `own` to the window.
     fn cell_rows(&self, width: usize, own: &[f64]) -> Result<Vec<f64>> {
-        petsc::exchange_rows(width, &self.slab.owners, &self.windows, own)
+        self.slab
+            .comm
+            .exchange_rows(width, &self.slab.owners, &self.windows, own)
     }
 
     /// The window's unknowns (u, v, p of every cell, row by row) from this rank's own rows of a
@@ -272,7 +282,7 @@ impl Decomposition {
         let own = sl.own_in_window();
         let column = |i: usize, rows: Range<usize>| rows.map(|j| flow.u[[i, j]] * dy).sum::<f64>();
         let mine: Vec<f64> = (0..nx).map(|i| column(i, own.clone())).collect();
-        let all = petsc::all_gather(&mine, &vec![nx; sl.owners.len()])?;
+        let all = sl.comm.all_gather(&mine, &vec![nx; sl.owners.len()])?;
         let mut psi = Array2::zeros((nx, sl.window.len() + 1));
         for i in 0..nx {
             let below: f64 = (0..sl.rank).map(|r| all[r * nx + i]).sum();
@@ -322,7 +332,7 @@ impl Decomposition {
             let owners: Vec<Range<usize>> = sl.owners.iter().map(|o| sl.own_nodes(o)).collect();
             let windows: Vec<Range<usize>> =
                 self.windows.iter().map(|w| w.start..w.end + 1).collect();
-            let got = petsc::exchange_rows(nx, &owners, &windows, &send)?;
+            let got = sl.comm.exchange_rows(nx, &owners, &windows, &send)?;
             for (k, v) in got.into_iter().enumerate() {
                 n[[k % nx, k / nx]] = v;
             }

@@ -40,11 +40,11 @@ pub(super) fn b_diagnostics(
             }
         }
     }
-    if slab.is_some() {
+    if let Some(d) = slab {
         let mut small = [min_eig, dmin, -dmax];
-        crate::petsc::reduce_over_ranks(&mut small, Reduce::Min)?;
+        d.slab.comm.reduce_over_ranks(&mut small, Reduce::Min)?;
         let mut sum = [energy];
-        crate::petsc::reduce_over_ranks(&mut sum, Reduce::Sum)?;
+        d.slab.comm.reduce_over_ranks(&mut sum, Reduce::Sum)?;
         (min_eig, dmin, dmax, energy) = (small[0], small[1], -small[2], sum[0]);
     }
     if !min_eig.is_finite() {
@@ -126,7 +126,7 @@ pub(super) fn check_b(
         (((i * d.slab.whole_rows() + j + shift) * 2) + usize::from(nf)) as f64
     };
     let mut smallest = [first.map_or(f64::INFINITY, code)];
-    crate::petsc::reduce_over_ranks(&mut smallest, Reduce::Min)?;
+    d.slab.comm.reduce_over_ranks(&mut smallest, Reduce::Min)?;
     if !smallest[0].is_finite() {
         return Ok(());
     }

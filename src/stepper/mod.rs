@@ -220,7 +220,7 @@ pub fn run(
         form: std::cell::Cell::new(None),
     };
     let a_mu = op.fluid_alone();
-    let slab = slab_of(scene, &grid)?;
+    let slab = slab_of(session, scene, &grid)?;
     let rest = refmap::Bodies {
         cylinders: &scene.cylinders,
         layers: &scene.layers,
@@ -284,7 +284,7 @@ fn cores_of(scene: &Scene) -> Vec<Cylinder> {
 /// With several ranks, each holds the flow, B and phi on its own rows of the Stokes system and a
 /// halo, exchanged after each solve and transport sub-step (src/physics/slab.rs); the reference
 /// map is carried whole (None).
-fn slab_of(scene: &Scene, grid: &MacGrid) -> Result<Option<Decomposition>> {
+fn slab_of(session: &Session, scene: &Scene, grid: &MacGrid) -> Result<Option<Decomposition>> {
     if scene.solid.band == BandTreatment::ReferenceMap {
         return Ok(None);
     }
@@ -292,6 +292,7 @@ fn slab_of(scene: &Scene, grid: &MacGrid) -> Result<Option<Decomposition>> {
         grid,
         stokes::cell_rows_of_ranks(grid)?,
         crate::petsc::rank(),
+        session.comm(),
     )
     .map(Decomposition::new))
 }

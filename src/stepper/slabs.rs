@@ -15,9 +15,9 @@ pub(super) fn surface_over_ranks(
     };
     let own = surface::surface_stretch_in(&d.slab.grid, b, solid, d.slab.own_in_window());
     let mut least = [own.min.unwrap_or(f64::INFINITY)];
-    crate::petsc::reduce_over_ranks(&mut least, Reduce::Min)?;
+    d.slab.comm.reduce_over_ranks(&mut least, Reduce::Min)?;
     let mut counts = [own.cells as f64, own.past_crease as f64];
-    crate::petsc::reduce_over_ranks(&mut counts, Reduce::Sum)?;
+    d.slab.comm.reduce_over_ranks(&mut counts, Reduce::Sum)?;
     Ok(SurfaceStretch {
         cells: counts[0] as usize,
         min: least[0].is_finite().then_some(least[0]),
@@ -43,7 +43,7 @@ pub(super) fn step_measures(
         .map(|i| own.clone().map(|j| flow.u[[i, j]]).sum())
         .collect();
     sums.push(phi.slice(ndarray::s![.., own.clone()]).sum());
-    crate::petsc::reduce_over_ranks(&mut sums, Reduce::Sum)?;
+    sl.comm.reduce_over_ranks(&mut sums, Reduce::Sum)?;
     let own_flow = |a: &Array2<f64>| {
         a.slice(ndarray::s![.., own.clone()])
             .fold(0.0f64, |m, x| m.max(x.abs()))
@@ -52,7 +52,7 @@ pub(super) fn step_measures(
         own_flow(&flow.u).max(own_flow(&flow.v)),
         analysis::max_divergence(&sl.grid, flow, own.clone()),
     ];
-    crate::petsc::reduce_over_ranks(&mut largest, Reduce::Max)?;
+    sl.comm.reduce_over_ranks(&mut largest, Reduce::Max)?;
     let q: Vec<f64> = sums[..nx].iter().map(|s| s * grid.dy).collect();
     let porosity = sums[nx] / (grid.nx * grid.ny) as f64;
     Ok(analysis::measures_from(
@@ -86,18 +86,18 @@ pub(super) fn speeds_over_ranks(
         None => Ok(speeds(grid, flow, solid, 0..grid.ny)),
         Some(d) => {
             let sl = &d.slab;
-            largest_over_ranks(speeds(&sl.grid, flow, solid, sl.own_in_window()))
+            largest_over_ranks(sl.comm, speeds(&sl.grid, flow, solid, sl.own_in_window()))
         }
     }
 }
 
 /// Each speed's largest value over the ranks (collective).
-pub(super) fn largest_over_ranks(own: Speeds) -> Result<Speeds> {
+pub(super) fn largest_over_ranks(comm: crate::petsc::Comm, own: Speeds) -> Result<Speeds> {
     Ok(Speeds {
-        body: crate::petsc::max_over_ranks(own.body)?,
-        shape: crate::petsc::max_over_ranks(own.shape)?,
-        interface: crate::petsc::max_over_ranks(own.interface)?,
-        trace: crate::petsc::max_over_ranks(own.trace)?,
+        body: comm.max_over_ranks(own.body)?,
+        shape: comm.max_over_ranks(own.shape)?,
+        interface: comm.max_over_ranks(own.interface)?,
+        trace: comm.max_over_ranks(own.trace)?,
     })
 }
 
@@ -117,7 +117,7 @@ pub(super) fn interior_changes_over_ranks(
             let top = walls && sl.own.end == sl.whole_rows();
             let own = transport::interior_changes(before, after, sl.own_in_window(), top);
             let mut n = [own as f64];
-            crate::petsc::reduce_over_ranks(&mut n, crate::petsc::Reduce::Sum)?;
+            sl.comm.reduce_over_ranks(&mut n, Reduce::Sum)?;
             n[0].round() as usize
         }
     })
@@ -138,7 +138,7 @@ pub(super) fn window_flow(
     let (sum, count) =
         stokes::free_pressure(grid, &flow, sl.window.start, sl.own_in_window(), assembled);
     let mut totals = [sum, count as f64];
-    crate::petsc::reduce_over_ranks(&mut totals, Reduce::Sum)?;
+    sl.comm.reduce_over_ranks(&mut totals, Reduce::Sum)?;
     let mean = if totals[1] > 0.0 {
         totals[0] / totals[1]
     } else {

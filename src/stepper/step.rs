@@ -162,8 +162,8 @@ fn agree_on_form(ctx: &StepContext, viscosity: &Array2<f64>) -> Result<()> {
     let mu = ctx.scene.fluid.viscosity;
     ctx.op.form.set(match ctx.slab {
         None => None,
-        Some(_) => Some(
-            if crate::petsc::any_rank(viscosity.iter().any(|&m| m != mu))? {
+        Some(d) => Some(
+            if d.slab.comm.any_rank(viscosity.iter().any(|&m| m != mu))? {
                 ViscousForm::Full
             } else {
                 ViscousForm::Laplacian
@@ -373,7 +373,7 @@ fn solve<'a>(
     let not_finite = x.iter().any(|v| !v.is_finite());
     let not_finite = match slab {
         None => not_finite,
-        Some(_) => crate::petsc::any_rank(not_finite)?,
+        Some(d) => d.slab.comm.any_rank(not_finite)?,
     };
     if not_finite {
         return Err(Error::Numerical("the solution has NaN or Inf".into()));

@@ -235,8 +235,10 @@ fn a_slab_updates_its_rows_as_the_whole_grid_does() {
         // The band's extension must have reached a slab's edge for the test to mean anything.
         let changed = phi_w.iter().zip(phi.iter()).filter(|(a, b)| a != b).count();
         assert!(changed > 1000, "{changed} cells of phi changed");
+        // The slabs are cut here as each rank would cut its own; no collective is called.
+        let comm = crate::petsc::Session::get().unwrap().comm();
         for (rank, own) in owners.iter().enumerate() {
-            let sl = Slab::new(&grid, owners.clone(), rank).unwrap();
+            let sl = Slab::new(&grid, owners.clone(), rank, comm).unwrap();
             let stream = sl.stream(&Streamfunction::of(&grid, &flow));
             let (window_solid, window_flow) = (sl.cells(&solid), sl.flow(&flow));
             let carrier = phi_carrier(&scene, &sl.grid, &window_flow, &window_solid, Some(&stream));

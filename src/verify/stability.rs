@@ -196,8 +196,8 @@ pub fn run(session: &Session, level: Level) -> Result<Vec<Check>> {
                 std::env::temp_dir().join(format!("softbed-{}-stability", std::process::id()));
             std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
             let file = dir.join("checkpoint.json");
-            crate::run::write_checkpoint(&file, &state, &grid, SOFT_CYLINDER, &[])?;
-            let (_, back, _) = crate::run::read_checkpoint(&file)?;
+            crate::outputs::write_checkpoint(&file, &state, &grid, SOFT_CYLINDER, &[])?;
+            let (_, back, _) = crate::outputs::read_checkpoint(&file)?;
             let _ = std::fs::remove_dir_all(&dir);
             let same = back.step == state.step
                 && back.phi == state.phi
