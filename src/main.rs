@@ -131,6 +131,10 @@ enum BenchKind {
         /// Folder for the runs and bench_accuracy.md / .json / .png.
         #[arg(long, default_value = "out/bench-accuracy")]
         out: PathBuf,
+        /// Also write this bench's section of a Markdown report (docs/benchmarks.md), in place of
+        /// the one it wrote there before, with the command, commit and machine.
+        #[arg(long)]
+        report: Option<PathBuf>,
     },
     /// One steady solve at N x N cells per recipe, beside PETSc's DMStag ex4 and KSP ex2.
     Stokes {
@@ -143,6 +147,10 @@ enum BenchKind {
         /// Folder for the runs, the reference builds and bench.md / bench.json.
         #[arg(long, default_value = "out/bench")]
         out: PathBuf,
+        /// Also write this bench's section of a Markdown report (docs/benchmarks.md), in place of
+        /// the one it wrote there before, with the command, commit and machine.
+        #[arg(long)]
+        report: Option<PathBuf>,
     },
     /// Rigid and soft beds on 1, 2, ... MPI ranks side by side: speed-up, memory per rank,
     /// message volume, and an estimate for the 32 x 36 bed at 68 cells per D on 64 ranks.
@@ -159,6 +167,10 @@ enum BenchKind {
         /// Folder for the runs and bench_mpi.md / bench_mpi.json.
         #[arg(long, default_value = "out/bench-mpi")]
         out: PathBuf,
+        /// Also write this bench's section of a Markdown report (docs/benchmarks.md), in place of
+        /// the one it wrote there before, with the command, commit and machine.
+        #[arg(long)]
+        report: Option<PathBuf>,
     },
     /// Soft runs to their end beside a rigid solve of the same scene: the anchored cylinder at 34
     /// and 68 cells per D and the 8 x 9 bed at 34 to steady, and one bed point at 68 cells per D
@@ -176,6 +188,10 @@ enum BenchKind {
         /// Folder for the runs and bench_soft.md / bench_soft.json.
         #[arg(long, default_value = "out/bench-soft")]
         out: PathBuf,
+        /// Also write this bench's section of a Markdown report (docs/benchmarks.md), in place of
+        /// the one it wrote there before, with the command, commit and machine.
+        #[arg(long)]
+        report: Option<PathBuf>,
     },
 }
 
@@ -225,16 +241,25 @@ fn main() -> ExitCode {
                     solid_fraction,
                     case,
                     out,
+                    report,
                 },
-        } => cmd_bench_accuracy(cells_per_diameter, recipes, solid_fraction, case, out),
+        } => cmd_bench_accuracy(
+            cells_per_diameter,
+            recipes,
+            solid_fraction,
+            case,
+            out,
+            report,
+        ),
         Command::Bench {
             what:
                 BenchKind::Stokes {
                     sizes,
                     recipes,
                     out,
+                    report,
                 },
-        } => cmd_bench(sizes, recipes, out),
+        } => cmd_bench(sizes, recipes, out, report),
         Command::Bench {
             what:
                 BenchKind::Mpi {
@@ -242,8 +267,9 @@ fn main() -> ExitCode {
                     launcher,
                     steps,
                     out,
+                    report,
                 },
-        } => cmd_bench_mpi(ranks, launcher, steps, out),
+        } => cmd_bench_mpi(ranks, launcher, steps, out, report),
         Command::Bench {
             what:
                 BenchKind::Soft {
@@ -251,8 +277,9 @@ fn main() -> ExitCode {
                     launcher,
                     quick,
                     out,
+                    report,
                 },
-        } => cmd_bench_soft(ranks, launcher, quick, out),
+        } => cmd_bench_soft(ranks, launcher, quick, out, report),
     };
     if let Err(e) = &result {
         // An error on one rank alone leaves the others waiting in a collective call: report it,
@@ -546,19 +573,55 @@ fn warn_if_debug_build(bench: &str) {
     }
 }
 
-/// A benchmark's report: printed, and written as `OUT/STEM.md` with its rows as `OUT/STEM.json`.
-fn publish(
-    out: &std::path::Path,
-    stem: &str,
-    text: &str,
-    rows: &impl serde::Serialize,
-) -> softbed::Result<()> {
-    println!("{text}");
-    softbed::io::write_atomic(&out.join(format!("{stem}.md")), text.as_bytes())?;
-    softbed::io::write_json(&out.join(format!("{stem}.json")), rows)
+/// A benchmark's report: printed, and written as `OUT/STEM.md` with its rows as `OUT/STEM.json`;
+/// with `--report FILE`, also as the section `key` of FILE (src/bench/report.rs).
+struct Published<'a> {
+    stem: &'a str,
+    key: &'a str,
+    title: &'a str,
+    body: String,
 }
 
-fn cmd_bench(sizes: Vec<usize>, recipes: Vec<String>, out: PathBuf) -> softbed::Result<ExitCode> {
+fn publish(
+    out: &std::path::Path,
+    p: &Published,
+    rows: &impl serde::Serialize,
+    report: Option<&std::path::Path>,
+) -> softbed::Result<()> {
+    use softbed::bench::{self, report as section};
+    let softbed = softbed::version();
+    let machine = bench::machine();
+    let text = format!(
+        "# {}\n\nsoftbed {softbed}; {machine}.\n\n{}",
+        p.title, p.body
+    );
+    println!("{text}");
+    softbed::io::write_atomic(&out.join(format!("{}.md", p.stem)), text.as_bytes())?;
+    softbed::io::write_json(&out.join(format!("{}.json", p.stem)), rows)?;
+    if let Some(path) = report {
+        section::update(
+            path,
+            &section::Section {
+                key: p.key,
+                title: p.title,
+                command: &section::command_line(),
+                softbed: &softbed,
+                machine: &machine,
+                date: &section::today(),
+                body: &p.body,
+            },
+        )?;
+        println!("section `{}` of {} written", p.key, path.display());
+    }
+    Ok(())
+}
+
+fn cmd_bench(
+    sizes: Vec<usize>,
+    recipes: Vec<String>,
+    out: PathBuf,
+    report: Option<PathBuf>,
+) -> softbed::Result<ExitCode> {
     use softbed::bench;
     if sizes.iter().any(|&n| !(8..=4096).contains(&n)) {
         return Err(softbed::Error::Usage(format!(
@@ -573,11 +636,19 @@ fn cmd_bench(sizes: Vec<usize>, recipes: Vec<String>, out: PathBuf) -> softbed::
         out: out.clone(),
     })?;
     let v = petsc::versions();
-    let text = format!(
-        "# Stokes benchmark\n\nMachine: {}. softbed {}, {}, hypre {}. Scene: configs/bench.toml at N x N cells.\n\n{}",
-        bench::machine(), softbed::version(), v.petsc.trim(), v.hypre, bench::report(&rows)
+    let body = format!(
+        "{}, hypre {}. Scene: configs/bench.toml at N x N cells.\n\n{}",
+        v.petsc.trim(),
+        v.hypre,
+        bench::report(&rows)
     );
-    publish(&out, "bench", &text, &rows)?;
+    let published = Published {
+        stem: "bench",
+        key: "stokes",
+        title: "Stokes solve against PETSc's examples",
+        body,
+    };
+    publish(&out, &published, &rows, report.as_deref())?;
     Ok(ExitCode::SUCCESS)
 }
 
@@ -586,6 +657,7 @@ fn cmd_bench_mpi(
     launcher: String,
     steps: usize,
     out: PathBuf,
+    report: Option<PathBuf>,
 ) -> softbed::Result<ExitCode> {
     use softbed::bench::mpi;
     check_ranks(&ranks)?;
@@ -601,12 +673,13 @@ fn cmd_bench_mpi(
         out: out.clone(),
     };
     let rows = mpi::mpi(&opts)?;
-    let text = format!(
-        "# MPI benchmark\n\nsoftbed {}.\n\n{}",
-        softbed::version(),
-        mpi::report(&rows, &opts)
-    );
-    publish(&out, "bench_mpi", &text, &rows)?;
+    let published = Published {
+        stem: "bench_mpi",
+        key: "mpi",
+        title: "The same runs on 1 and more MPI ranks",
+        body: mpi::report(&rows, &opts),
+    };
+    publish(&out, &published, &rows, report.as_deref())?;
     Ok(ExitCode::SUCCESS)
 }
 
@@ -615,6 +688,7 @@ fn cmd_bench_soft(
     launcher: String,
     quick: bool,
     out: PathBuf,
+    report: Option<PathBuf>,
 ) -> softbed::Result<ExitCode> {
     use softbed::bench::soft;
     check_ranks(&ranks)?;
@@ -626,12 +700,13 @@ fn cmd_bench_soft(
         out: out.clone(),
     };
     let rows = soft::soft(&opts)?;
-    let text = format!(
-        "# Soft runs to their end\n\nsoftbed {}.\n\n{}",
-        softbed::version(),
-        soft::report(&rows, &opts)
-    );
-    publish(&out, "bench_soft", &text, &rows)?;
+    let published = Published {
+        stem: "bench_soft",
+        key: if quick { "soft --quick" } else { "soft" },
+        title: "Soft runs to their end",
+        body: soft::report(&rows, &opts),
+    };
+    publish(&out, &published, &rows, report.as_deref())?;
     Ok(ExitCode::SUCCESS)
 }
 
@@ -641,6 +716,7 @@ fn cmd_bench_accuracy(
     solid_fraction: f64,
     case: softbed::bench::AccuracyCase,
     out: PathBuf,
+    report: Option<PathBuf>,
 ) -> softbed::Result<ExitCode> {
     use softbed::bench;
     if cpd.is_empty() || cpd.iter().any(|&n| !(4..=1024).contains(&n)) {
@@ -661,13 +737,6 @@ fn cmd_bench_accuracy(
         case,
         out: out.clone(),
     })?;
-    let text = format!(
-        "# Speed against error\n\nMachine: {}. softbed {}.\n\n{}",
-        bench::machine(),
-        softbed::version(),
-        bench::accuracy_report(&rows, solid_fraction, case)
-    );
-    publish(&out, "bench_accuracy", &text, &rows)?;
     use softbed::io::plot::{png, Figure, Series, Style};
     // The finest grid is the reference: its "error" is only the solvers' residual, not plotted.
     let finest = rows.iter().map(|x| x.cells_per_diameter).max().unwrap_or(0);
@@ -688,9 +757,10 @@ fn cmd_bench_accuracy(
         })
         .filter(|s| !s.points.is_empty())
         .collect();
+    let picture = out.join("bench_accuracy.png");
     if !series.is_empty() {
         png(
-            &out.join("bench_accuracy.png"),
+            &picture,
             &Figure {
                 title: match case {
                     bench::AccuracyCase::HexArray => "Speed against error (rigid hexagonal array, error against the finest grid)",
@@ -704,6 +774,34 @@ fn cmd_bench_accuracy(
             &series,
         )?;
     }
+    let (key, title, picture_name) = match case {
+        bench::AccuracyCase::HexArray => (
+            "accuracy hex-array",
+            "Speed against error: a rigid hexagonal array",
+            "bench_accuracy.png",
+        ),
+        bench::AccuracyCase::SoftBed => (
+            "accuracy soft-bed",
+            "Speed against error: one soft-bed point",
+            "bench_accuracy_soft_bed.png",
+        ),
+    };
+    let mut body = bench::accuracy_report(&rows, solid_fraction, case);
+    // Beside the report, the picture under a name of its own for each case.
+    if let Some(dir) = report.as_deref().and_then(|r| r.parent()) {
+        if picture.is_file() {
+            let to = dir.join(picture_name);
+            std::fs::copy(&picture, &to).map_err(|e| softbed::Error::io(&to, e))?;
+            body += &format!("\nError against time: `{}`.\n", to.display());
+        }
+    }
+    let published = Published {
+        stem: "bench_accuracy",
+        key,
+        title,
+        body,
+    };
+    publish(&out, &published, &rows, report.as_deref())?;
     Ok(ExitCode::SUCCESS)
 }
 

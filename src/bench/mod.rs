@@ -4,6 +4,7 @@
 //! both built from the examples that come with PETSc, on the same number of cells in the same run.
 
 pub mod mpi;
+pub mod report;
 pub mod soft;
 
 use crate::error::{Error, Result};
@@ -341,6 +342,16 @@ pub fn report(rows: &[Row]) -> String {
     solvers.dedup();
     solvers.sort();
     solvers.dedup();
+    let sizes = {
+        let mut c: Vec<usize> = rows.iter().map(|r| r.cells).collect();
+        c.sort_unstable();
+        c.dedup();
+        c.len()
+    };
+    if sizes < 2 {
+        s.push_str("\nOne size run: no fit of the cost against cells.\n");
+        return s;
+    }
     s.push_str("\nCost against cells, fitted t ~ cells^a over the sizes run (process time):\n\n");
     for name in solvers {
         let pts: Vec<(f64, f64)> = rows
@@ -392,7 +403,16 @@ pub fn machine() -> String {
             })
         })
         .map_or("?".into(), |kb| format!("{:.1} GiB", kb / 1048576.0));
-    format!("{cores} cores, {mem}")
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|c| {
+            c.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|m| format!(" ({})", m.split_whitespace().collect::<Vec<_>>().join(" ")))
+        })
+        .unwrap_or_default();
+    format!("{cores} cores{cpu}, {mem}")
 }
 
 /// `softbed bench accuracy`: speed against error for a rigid hexagonal array (periodic unit cell
