@@ -9,6 +9,10 @@ use std::process::ExitCode;
 #[derive(Parser)]
 #[command(name = "softbed", version = softbed_version(), about = "Flow through soft porous media: permeability of deformable beds, PETSc-backed Stokes solves")]
 struct Cli {
+    /// Check the command's input (scene, overrides, options files, sweep file, case names, bench
+    /// arguments, folders) and exit without computing.
+    #[arg(long, global = true)]
+    check: bool,
     #[command(subcommand)]
     command: Command,
 }
@@ -197,7 +201,41 @@ enum BenchKind {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    let result = match cli.command {
+    let result = if cli.check {
+        cmd_check(&cli.command)
+    } else {
+        dispatch(cli.command)
+    };
+    if let Err(e) = &result {
+        // An error on one rank alone leaves the others waiting in a collective call: report it,
+        // then end every rank (MPI_Abort) rather than hang.
+        // An error every rank meets together is reported once, by rank 0.
+        match petsc::size() {
+            n if n > 1 && !e.same_on_every_rank() => {
+                eprintln!("error (rank {} of {n}): {e}", petsc::rank());
+                petsc::abort(1);
+            }
+            _ if petsc::rank() == 0 => eprintln!("error: {e}"),
+            _ => {}
+        }
+        let _ = petsc::finalize();
+        return ExitCode::FAILURE;
+    }
+    match petsc::finalize() {
+        Ok(()) => result.unwrap_or(ExitCode::FAILURE),
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// Runs the command.
+fn dispatch(command: Command) -> softbed::Result<ExitCode> {
+    if let Command::Bench { what } = &command {
+        check_bench(what)?;
+    }
+    match command {
         Command::Run {
             scene,
             set,
@@ -280,28 +318,6 @@ fn main() -> ExitCode {
                     report,
                 },
         } => cmd_bench_soft(ranks, launcher, quick, out, report),
-    };
-    if let Err(e) = &result {
-        // An error on one rank alone leaves the others waiting in a collective call: report it,
-        // then end every rank (MPI_Abort) rather than hang.
-        // An error every rank meets together is reported once, by rank 0.
-        match petsc::size() {
-            n if n > 1 && !e.same_on_every_rank() => {
-                eprintln!("error (rank {} of {n}): {e}", petsc::rank());
-                petsc::abort(1);
-            }
-            _ if petsc::rank() == 0 => eprintln!("error: {e}"),
-            _ => {}
-        }
-        let _ = petsc::finalize();
-        return ExitCode::FAILURE;
-    }
-    match petsc::finalize() {
-        Ok(()) => result.unwrap_or(ExitCode::FAILURE),
-        Err(e) => {
-            eprintln!("error: {e}");
-            ExitCode::FAILURE
-        }
     }
 }
 
@@ -555,6 +571,133 @@ fn cmd_verify(
 }
 
 /// `--ranks`: each rank count from 1 to 4096.
+/// `softbed --check COMMAND`: the command's input checked as the command itself checks it before
+/// computing; nothing is computed or written.
+fn cmd_check(command: &Command) -> softbed::Result<ExitCode> {
+    let checked = match command {
+        Command::Run {
+            scene,
+            set,
+            restart,
+            petsc,
+            ..
+        } => {
+            let loaded = match restart {
+                Some(dir) => {
+                    let path = dir.join("checkpoint.json");
+                    let (text, _, _) = softbed::outputs::read_checkpoint(&path)?;
+                    scene::parse(&text, Some(&path), set)?
+                }
+                None => scene::load(scene.as_deref(), set)?,
+            };
+            let options = run::OptionsFile::of(&loaded)?;
+            petsc::check_options_files(petsc)?;
+            for w in loaded.warnings() {
+                eprintln!("warning: {w}");
+            }
+            let d = &loaded.scene.domain;
+            format!(
+                "scene {}: {} x {} cells, solver {}",
+                loaded
+                    .source
+                    .as_ref()
+                    .map_or("(built-in default)".into(), |p| p.display().to_string()),
+                d.cells_x,
+                d.cells_y,
+                options.shown
+            )
+        }
+        Command::Sweep { sweep, jobs, .. } => {
+            check_jobs(*jobs)?;
+            let s = softbed::sweep::load(sweep)?;
+            let n = softbed::sweep::points(&s.spec).len();
+            format!(
+                "sweep {}: {n} points of {}",
+                sweep.display(),
+                s.scene.display()
+            )
+        }
+        Command::Verify { cases, .. } => {
+            verify::check_names(cases)?;
+            format!(
+                "verification cases: {}",
+                if cases.is_empty() {
+                    "all".into()
+                } else {
+                    cases.join(", ")
+                }
+            )
+        }
+        Command::Bench { what } => {
+            check_bench(what)?;
+            "bench arguments".into()
+        }
+        Command::Analyze { dir, .. } => {
+            if !dir.join("results.csv").is_file() && !dir.join("checkpoint.json").is_file() {
+                return Err(softbed::Error::Usage(format!(
+                    "{}: neither a sweep folder (results.csv, for figure 2) nor a run folder \
+                     (checkpoint.json, for figure 3)",
+                    dir.display()
+                )));
+            }
+            format!("folder {}", dir.display())
+        }
+        Command::Plot { dir, .. } => {
+            softbed::outputs::read_checkpoint(&dir.join("checkpoint.json"))?;
+            format!("run folder {}", dir.display())
+        }
+        Command::Theory { .. } | Command::Info => "nothing to check".into(),
+    };
+    println!("checked: {checked}");
+    Ok(ExitCode::SUCCESS)
+}
+
+fn check_jobs(jobs: usize) -> softbed::Result<()> {
+    if !(1..=256).contains(&jobs) {
+        return Err(softbed::Error::Usage(format!(
+            "--jobs {jobs}: must be from 1 to 256"
+        )));
+    }
+    Ok(())
+}
+
+/// A bench's arguments, refused before any run.
+fn check_bench(what: &BenchKind) -> softbed::Result<()> {
+    let usage = |m: String| Err(softbed::Error::Usage(m));
+    match what {
+        BenchKind::Stokes { sizes, recipes, .. } => {
+            if sizes.iter().any(|&n| !(8..=4096).contains(&n)) {
+                return usage(format!("--sizes {sizes:?}: each N must be from 8 to 4096"));
+            }
+            softbed::bench::recipes(recipes.clone())?;
+        }
+        BenchKind::Accuracy {
+            cells_per_diameter: cpd,
+            recipes,
+            solid_fraction,
+            ..
+        } => {
+            if cpd.is_empty() || cpd.iter().any(|&n| !(4..=1024).contains(&n)) {
+                return usage(format!("--cells-per-diameter {cpd:?}: each from 4 to 1024"));
+            }
+            if !(*solid_fraction > 0.0 && *solid_fraction < 0.9) {
+                return usage(format!(
+                    "--solid-fraction {solid_fraction}: must be in (0, 0.9); touching at 0.907"
+                ));
+            }
+            softbed::bench::recipes(recipes.clone())?;
+        }
+        BenchKind::Mpi { ranks, steps, .. } => {
+            check_ranks(ranks)?;
+            if !(1..=1000).contains(steps) {
+                return usage(format!("--steps {steps}: must be from 1 to 1000"));
+            }
+        }
+        BenchKind::Soft { ranks, .. } => check_ranks(ranks)?,
+    }
+    Ok(())
+}
+
 fn check_ranks(ranks: &[usize]) -> softbed::Result<()> {
     if ranks.is_empty() || ranks.iter().any(|&n| !(1..=4096).contains(&n)) {
         return Err(softbed::Error::Usage(format!(
@@ -623,11 +766,6 @@ fn cmd_bench(
     report: Option<PathBuf>,
 ) -> softbed::Result<ExitCode> {
     use softbed::bench;
-    if sizes.iter().any(|&n| !(8..=4096).contains(&n)) {
-        return Err(softbed::Error::Usage(format!(
-            "--sizes {sizes:?}: each N must be from 8 to 4096"
-        )));
-    }
     let recipes = bench::recipes(recipes)?;
     warn_if_debug_build("stokes");
     let rows = bench::stokes(&bench::BenchOptions {
@@ -660,12 +798,6 @@ fn cmd_bench_mpi(
     report: Option<PathBuf>,
 ) -> softbed::Result<ExitCode> {
     use softbed::bench::mpi;
-    check_ranks(&ranks)?;
-    if !(1..=1000).contains(&steps) {
-        return Err(softbed::Error::Usage(format!(
-            "--steps {steps}: must be from 1 to 1000"
-        )));
-    }
     let opts = mpi::MpiOptions {
         ranks,
         launcher: launcher.split_whitespace().map(String::from).collect(),
@@ -691,7 +823,6 @@ fn cmd_bench_soft(
     report: Option<PathBuf>,
 ) -> softbed::Result<ExitCode> {
     use softbed::bench::soft;
-    check_ranks(&ranks)?;
     warn_if_debug_build("soft");
     let opts = soft::SoftOptions {
         ranks,
@@ -719,16 +850,6 @@ fn cmd_bench_accuracy(
     report: Option<PathBuf>,
 ) -> softbed::Result<ExitCode> {
     use softbed::bench;
-    if cpd.is_empty() || cpd.iter().any(|&n| !(4..=1024).contains(&n)) {
-        return Err(softbed::Error::Usage(format!(
-            "--cells-per-diameter {cpd:?}: each from 4 to 1024"
-        )));
-    }
-    if !(solid_fraction > 0.0 && solid_fraction < 0.9) {
-        return Err(softbed::Error::Usage(format!(
-            "--solid-fraction {solid_fraction}: must be in (0, 0.9); touching at 0.907"
-        )));
-    }
     let recipes = bench::recipes(recipes)?;
     let rows = bench::accuracy(&bench::AccuracyOptions {
         cells_per_diameter: cpd,
@@ -922,11 +1043,7 @@ fn cmd_sweep(
     jobs: usize,
     launcher: Option<String>,
 ) -> softbed::Result<ExitCode> {
-    if !(1..=256).contains(&jobs) {
-        return Err(softbed::Error::Usage(format!(
-            "--jobs {jobs}: must be from 1 to 256"
-        )));
-    }
+    check_jobs(jobs)?;
     let sweep = softbed::sweep::load(&file)?;
     let n = softbed::sweep::points(&sweep.spec).len();
     eprintln!(

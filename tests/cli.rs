@@ -366,6 +366,36 @@ fn bad_override() {
 }
 
 #[test]
+fn check_refuses_bad_input_and_computes_nothing() {
+    let d = scratch("check");
+    let bad = softbed(
+        &[
+            "--check",
+            "run",
+            "--set",
+            "drive.pressure_drop=x",
+            "--out",
+            "o",
+        ],
+        &d,
+    );
+    assert!(!bad.status.success());
+    assert!(
+        stderr(&bad).contains("drive.pressure_drop"),
+        "{}",
+        stderr(&bad)
+    );
+    let ok = softbed(&["--check", "run", "--out", "o"], &d);
+    assert!(ok.status.success(), "{}", stderr(&ok));
+    assert!(String::from_utf8_lossy(&ok.stdout).starts_with("checked: scene (built-in default)"));
+    assert!(!d.join("o").exists(), "a check writes nothing");
+    let case = softbed(&["--check", "verify", "poiseulle"], &d);
+    assert!(stderr(&case).contains("unknown verification case `poiseulle`"));
+    let sizes = softbed(&["--check", "bench", "stokes", "--sizes", "4"], &d);
+    assert!(stderr(&sizes).contains("--sizes [4]: each N must be from 8 to 4096"));
+}
+
+#[test]
 fn info_names_the_libraries() {
     let o = softbed(&["info"], &repo());
     assert!(o.status.success());

@@ -65,6 +65,25 @@ fn lock() -> MutexGuard<'static, State> {
     LOCK.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
 }
 
+/// Refuses an `-options_file` among the PETSc options `args` that names no file (PETSc would
+/// report it with its whole error trace).
+pub fn check_options_files(args: &[String]) -> Result<()> {
+    for pair in args.windows(2) {
+        if pair[0] == "-options_file" && !Path::new(&pair[1]).is_file() {
+            return Err(Error::Usage(format!(
+                "-options_file {}: no such file (PETSc options after `--`)",
+                pair[1]
+            )));
+        }
+    }
+    if args.last().is_some_and(|a| a == "-options_file") {
+        return Err(Error::Usage(
+            "-options_file needs a file after it (PETSc options after `--`)".into(),
+        ));
+    }
+    Ok(())
+}
+
 /// Initialises PETSc with the program's PETSc options, before any [`Session`] is taken.
 ///
 /// `options_file` is read first, then `PETSC_OPTIONS`, then `args` (which may hold `-options_file`);
@@ -84,20 +103,7 @@ pub fn initialize(args: &[String], options_file: Option<&Path>) -> Result<()> {
         }
         State::Fresh => {}
     }
-    // PETSc reports a missing options file with its whole error trace: named here first.
-    for pair in args.windows(2) {
-        if pair[0] == "-options_file" && !Path::new(&pair[1]).is_file() {
-            return Err(Error::Usage(format!(
-                "-options_file {}: no such file (PETSc options after `--`)",
-                pair[1]
-            )));
-        }
-    }
-    if args.last().is_some_and(|a| a == "-options_file") {
-        return Err(Error::Usage(
-            "-options_file needs a file after it (PETSc options after `--`)".into(),
-        ));
-    }
+    check_options_files(args)?;
     let mut argv: Vec<*mut c_char> = std::iter::once("softbed".to_string())
         .chain(args.iter().cloned())
         .map(|a| CString::new(a).map(|c| c.into_raw()))

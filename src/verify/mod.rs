@@ -194,7 +194,8 @@ pub const CASES: &[Case] = &[
 ];
 
 /// Runs the named cases (all when `names` is empty).
-pub fn run(session: &Session, names: &[String], level: Level) -> Result<Vec<Check>> {
+/// Refuses a name that is not a verification case, naming the cases.
+pub fn check_names(names: &[String]) -> Result<()> {
     for n in names {
         if !CASES.iter().any(|c| c.name == n) {
             let known: Vec<&str> = CASES.iter().map(|c| c.name).collect();
@@ -204,6 +205,11 @@ pub fn run(session: &Session, names: &[String], level: Level) -> Result<Vec<Chec
             )));
         }
     }
+    Ok(())
+}
+
+pub fn run(session: &Session, names: &[String], level: Level) -> Result<Vec<Check>> {
+    check_names(names)?;
     let mut out = Vec::new();
     for case in CASES
         .iter()
