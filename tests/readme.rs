@@ -116,7 +116,9 @@ fn documented_commands() -> Vec<(String, Vec<String>)> {
             {
                 continue;
             }
-            out.push((f.clone(), w[1..].to_vec()));
+            // A command written with --check already is run as written.
+            let args = w[1..].iter().filter(|x| *x != "--check").cloned().collect();
+            out.push((f.clone(), args));
         }
     }
     out
