@@ -187,7 +187,7 @@ fn an_anchored_soft_cylinder_at_small_beta_comes_to_rest() {
     // changes by less than time.steady_tol = 1e-4 over two windows of 2 mu/G and the solid's own
     // speed (on the faces between two cells of solid interior) falls below 1e-4 of the interstitial
     // speed. Measured: steady at G t / mu = 99.2 in 4 mu/G steps (112 before the band's two switches
-    // were removed, docs/soft_solids.md "Where the jumps come from"; 164 before the interior's B was
+    // were removed, docs/notebook/2026-12-24-soft-solids.md "Where the jumps come from"; 164 before the interior's B was
     // stretched by the interior's own shear alone, `transport::solid_velocity_gradient`). Before the faces that the core's
     // surface nearly touches were held with it, the core of radius 0.5 R, whose surface passes
     // through face centres on this grid, held them by a ghost 1000 times stiffer than the solid:
@@ -249,7 +249,7 @@ fn an_anchored_soft_cylinder_comes_to_rest_beyond_the_linear_response() {
 #[test]
 fn the_reference_map_holds_the_anchored_cylinder_to_a_true_steady_state() {
     // beta = 1 with the map and the linearised stress step, 17 cells per D: after the loading
-    // transient a slow grid-scale mode decays (docs/soft_solids.md "The reference map on the
+    // transient a slow grid-scale mode decays (docs/notebook/2026-12-24-soft-solids.md "The reference map on the
     // anchored cylinder"; its time doubles with the resolution), and the run ends steady by both
     // tests. Measured: at G t / mu = 546.2 in 555 steps, k = 4.9671e-3 (5.1483e-3 at 34 cells
     // per D, 5.2406e-3 at 68). One body throughout.
@@ -321,7 +321,7 @@ fn the_soft_channel_at_128_cells_comes_to_rest_with_the_automatic_step() {
 #[test]
 fn a_run_that_does_not_settle_says_when_its_surface_is_past_the_creasing_stretch() {
     // beta = 3 at 34 cells per D: the downstream surface is compressed along itself to 0.636 by
-    // G t / mu = 5.5 (0.633 at 200, not steady; docs/soft_solids.md "The surface reaches the creasing stretch"), below the 0.65 at
+    // G t / mu = 5.5 (0.633 at 200, not steady; docs/notebook/2026-12-24-soft-solids.md "The surface reaches the creasing stretch"), below the 0.65 at
     // which a neo-Hookean surface creases. A run stopped by time.max_time says so.
     let sol = run_soft(&soft_cylinder(&[
         "drive.pressure_drop=3",

@@ -195,7 +195,7 @@ pub fn velocity_gradient(grid: &MacGrid, flow: &Flow, i: usize, j: usize) -> [[f
 /// `INTERIOR`: the nodes whose B_xy is the solid's own, not the band's extension), or over all four
 /// if none is. A corner on the interface band carries the fluid's slip past the solid; averaged
 /// in, it stretched the outermost interior ring of a solid at rest for ever, and the solid crept
-/// (docs/soft_solids.md "Steady state").
+/// (docs/notebook/2026-12-24-soft-solids.md "Steady state").
 pub fn solid_velocity_gradient(
     grid: &MacGrid,
     flow: &Flow,
@@ -405,7 +405,7 @@ pub const INTERIOR: f64 = 0.99;
 /// fraction falls below `INTERIOR - INTERIOR_HOLD`. Without it a cell sitting at the level
 /// crossed it back and forth from one step to the next: on the soft 8 x 9 bed at beta = 5 two
 /// cells within 1e-5 of 0.99 did so in 8 of 11 steps, the extension switching their B each time,
-/// and the solid next to them never came to rest (docs/soft_solids.md "Where the jumps come from").
+/// and the solid next to them never came to rest (docs/notebook/2026-12-24-soft-solids.md "Where the jumps come from").
 pub const INTERIOR_HOLD: f64 = 1e-4;
 
 /// The solid interior for the solid fractions `solid` (of cells, or the means around nodes): at
@@ -456,7 +456,7 @@ pub fn held_interior<'b>(
 /// How many cells of the rows `rows`, and nodes of the same rows (with the top row of nodes when
 /// `top_nodes`: the wall above them), joined or left the solid interior from `before` to `after`.
 /// Each one switches the band extension's sources: a node that leaves has its B_xy replaced by its
-/// neighbours' mean, and q jumps (docs/soft_solids.md "Where the jumps come from").
+/// neighbours' mean, and q jumps (docs/notebook/2026-12-24-soft-solids.md "Where the jumps come from").
 pub fn interior_changes(
     before: &Interior,
     after: &Interior,
@@ -486,7 +486,7 @@ fn band_floor(reset_below: f64) -> f64 {
 /// taken from I: 0 up to `band_floor` (`reset_below` / 2), 1 from 3 `reset_below` / 2, smooth
 /// (cubic) between.
 /// A hard reset at `reset_below` switched the band's stress there at once whenever a node's solid
-/// fraction crossed it, and the switch set the solid moving again (docs/soft_solids.md "Where the jumps
+/// fraction crossed it, and the switch set the solid moving again (docs/notebook/2026-12-24-soft-solids.md "Where the jumps
 /// come from"); the band holds no memory of its own, so taking it to I gradually loses nothing.
 pub fn band_weight(s: f64, reset_below: f64) -> f64 {
     if reset_below <= 0.0 {

@@ -15,7 +15,7 @@ pub(super) const MIN_DT_FRACTION: f64 = 1e-6;
 /// 0.25 stays within THINC's Courant bound 1/2 (1.5 is also the most the automatic step grows
 /// from one step to the next). The first step from rest at beta = 3 on the soft
 /// channel was 4.7 times its own flow's bound on 64 cells: it scarred the throat's surface, and
-/// on 128 cells at beta = 2 the half-cylinders shed two fragments (docs/soft_solids.md "The time step").
+/// on 128 cells at beta = 2 the half-cylinders shed two fragments (docs/notebook/2026-12-24-soft-solids.md "The time step").
 pub(super) const RETAKE: f64 = 1.5;
 
 /// Retakes of one step at most: a flow that keeps outrunning its step is then taken as it comes.

@@ -80,7 +80,7 @@ use step::*;
 /// configs/soft_cylinder.toml (core 0.5 R on 68 cells: the core's surface passes through face
 /// centres) then crept for 600 mu / G at beta = 0.01; holding the faces closer than 0.1 (the
 /// surface moves out by at most a tenth of a cell there) it is steady at 164 mu / G, and no face
-/// takes longer than about 10 mu / G (docs/soft_solids.md "Steady state").
+/// takes longer than about 10 mu / G (docs/notebook/2026-12-24-soft-solids.md "Steady state").
 const CORE_THETA_FIXED: f64 = 0.1;
 
 /// What ended a soft run (summary.json `stopped_by`).

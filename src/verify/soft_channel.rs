@@ -3,7 +3,7 @@
 //! their rigid cores, leave a throat h0 = 0.3 in a unit periodic cell. The flux is measured at
 //! G t / mu = 20 for beta = Delta P / G from 0.01 to 3 (at fixed G t / mu the run depends on beta
 //! alone). Compared at a fixed time, not at steady states: on 64 cells the channel is steady at
-//! beta = 0.01, 1 and 2 by G t / mu = 66, on 128 at beta = 1 only by 148.8 (docs/soft_solids.md
+//! beta = 0.01, 1 and 2 by G t / mu = 66, on 128 at beta = 1 only by 148.8 (docs/notebook/2026-12-24-soft-solids.md
 //! "Where the jumps come from"), and at beta = 3 on neither (its surface past the creasing
 //! stretch).
 //!
