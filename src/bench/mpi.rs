@@ -222,8 +222,7 @@ const BIG_RANKS: usize = 64;
 /// 64 ranks, built from the measured rows.
 pub fn report(rows: &[MpiRow], opts: &MpiOptions) -> String {
     let mut t = format!(
-        "Machine: {}. Each run is one `{} -n P softbed run` process; speed-up against the 1-rank run of the same case.\n\n",
-        machine(),
+        "Each run is one `{} -n P softbed run` process; speed-up against the 1-rank run of the same case.\n\n",
         opts.launcher.join(" ")
     );
     t.push_str("| case | ranks | unknowns | process s | solve s | steps 2.. s | speed-up (process, solve, steps 2..) | iterations | q | rel. diff. to 1 rank | MiB per rank | PETSc msgs / it | PETSc KB / it | status |\n");

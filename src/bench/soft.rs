@@ -229,9 +229,8 @@ fn stop_name(stop: crate::stepper::Stop) -> String {
 /// The table, and the bed point at 68 cells per D against its goal.
 pub fn report(rows: &[SoftRow], opts: &SoftOptions) -> String {
     let mut t = format!(
-        "Machine: {}. Each run is one `softbed run` process ({} -n P above one rank), its rigid twin \
+        "Each run is one `softbed run` process ({} -n P above one rank), its rigid twin \
          (the same scene with `solid.model = \"rigid\"`: one steady solve) run just before it.\n\n",
-        machine(),
         opts.launcher.join(" ")
     );
     t.push_str("| case | ranks | unknowns | end | steps | G t / mu | process s | s per step | solve s per step | iterations per solve | k | rigid s | soft / rigid | rigid k | status |\n");
