@@ -2,7 +2,7 @@
 //! `mpiexec -n P softbed run` process), the speed-up over one rank, memory per rank, PETSc's message
 //! volume per Krylov iteration, and from them an estimate for the paper's largest bed on many ranks.
 
-use super::{cell, machine, softbed_run, Finished};
+use super::{cell, softbed_run, Finished};
 use crate::error::{Error, Result};
 use crate::io;
 use std::path::{Path, PathBuf};

@@ -4,7 +4,7 @@
 //! solves a soft answer costs; the table gives wall time per step and per solve, and steps to the
 //! end.
 
-use super::{cell, machine, softbed_run, Finished};
+use super::{cell, softbed_run, Finished};
 use crate::error::{Error, Result};
 use crate::io;
 use std::path::{Path, PathBuf};
