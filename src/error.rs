@@ -14,11 +14,27 @@ pub enum Error {
     },
     #[error("{0}")]
     Usage(String),
-    /// The numerics failed, not the input: a NaN, B no longer positive definite, an elastic energy
-    /// that jumped, an inverted reference map, a transport that outran its sub-steps, and the
-    /// stop after a step failed for good.
-    #[error("{0}")]
-    Numerical(String),
+    /// The numerics failed, not the input (`failure` says how), and the stop after a step failed
+    /// for good (`failure` of the last try).
+    #[error("{message}")]
+    Numerical { failure: Failure, message: String },
+}
+
+/// How the numerics of a step failed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Failure {
+    /// A NaN or an infinity in the solution or in B.
+    NotFinite,
+    /// B no longer positive definite where there is solid.
+    NotPositiveDefinite,
+    /// The elastic energy rose in a step by more than the drive's work.
+    EnergyJump,
+    /// The reference map's gradient singular or inverted inside a body.
+    MapInverted,
+    /// The transport needed more sub-steps than `time.transport_substeps` allows.
+    TransportOutran,
+    /// A solve that did not converge, or whose answer failed the residual check.
+    SolveFailed,
 }
 
 pub type Result<T> = std::result::Result<T, Error>;
@@ -34,10 +50,28 @@ impl Error {
             self,
             Error::Scene(_)
                 | Error::Usage(_)
-                | Error::Numerical(_)
+                | Error::Numerical { .. }
                 | Error::Petsc(crate::petsc::Error::NotConverged { .. })
                 | Error::Petsc(crate::petsc::Error::Inaccurate { .. })
         )
+    }
+
+    pub fn numerical(failure: Failure, message: impl Into<String>) -> Self {
+        Error::Numerical {
+            failure,
+            message: message.into(),
+        }
+    }
+
+    /// How the numerics failed: a numerical error's own failure, a solve's for PETSc's
+    /// not-converged and inaccurate answers; None for other errors.
+    pub fn failure(&self) -> Option<Failure> {
+        match self {
+            Error::Numerical { failure, .. } => Some(*failure),
+            Error::Petsc(crate::petsc::Error::NotConverged { .. })
+            | Error::Petsc(crate::petsc::Error::Inaccurate { .. }) => Some(Failure::SolveFailed),
+            _ => None,
+        }
     }
 
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {

@@ -194,12 +194,15 @@ pub(super) fn carry_shared(
         }
         (part_phi, part_b) = (Cow::Owned(p), Cow::Owned(bb));
         if taken >= 2 * cuts.most {
-            return Err(Error::Numerical(format!(
-                "the transport needed more than {} sub-steps (time.transport_substeps = {}): \
-                 the flow has sped up within the step",
-                2 * cuts.most,
-                cuts.most
-            )));
+            return Err(Error::numerical(
+                Failure::TransportOutran,
+                format!(
+                    "the transport needed more than {} sub-steps (time.transport_substeps = {}): \
+                     the flow has sped up within the step",
+                    2 * cuts.most,
+                    cuts.most
+                ),
+            ));
         }
     }
 }

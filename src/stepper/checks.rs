@@ -74,11 +74,14 @@ pub(super) fn within_energy_budget(
     min_eig_b: f64,
 ) -> Result<()> {
     if gain > work + ENERGY_JUMP * before.abs() + 1e-9 * scale {
-        return Err(Error::Numerical(format!(
-            "the elastic energy jumped by {gain:.3e} in the step, more than the drive's work \
+        return Err(Error::numerical(
+            Failure::EnergyJump,
+            format!(
+                "the elastic energy jumped by {gain:.3e} in the step, more than the drive's work \
              {work:.3e} (Delta P L_y q dt) plus {ENERGY_JUMP} of its {before:.3e}: the \
              discretisation created energy (smallest eigenvalue of B {min_eig_b:.2e})"
-        )));
+            ),
+        ));
     }
     Ok(())
 }
@@ -110,6 +113,13 @@ pub(super) fn check_b(
             }
         }
     }
+    let kind = |not_finite: bool| {
+        if not_finite {
+            Failure::NotFinite
+        } else {
+            Failure::NotPositiveDefinite
+        }
+    };
     let describe = |i: usize, j: usize, not_finite: bool, b: Option<Sym2>| match (not_finite, b) {
         (true, _) => format!("B is not finite in cell ({i}, {j})"),
         (false, Some(bij)) => format!("B lost positive definiteness in cell ({i}, {j}): {bij:?}"),
@@ -117,7 +127,10 @@ pub(super) fn check_b(
     };
     let Some(d) = slab else {
         return match first {
-            Some((i, j, nf)) => Err(Error::Numerical(describe(i, j, nf, Some(b.at(i, j))))),
+            Some((i, j, nf)) => Err(Error::numerical(
+                kind(nf),
+                describe(i, j, nf, Some(b.at(i, j))),
+            )),
             None => Ok(()),
         };
     };
@@ -135,5 +148,5 @@ pub(super) fn check_b(
     let (i, j) = (cell / d.slab.whole_rows(), cell % d.slab.whole_rows());
     let mine = first.is_some_and(|f| code(f) == smallest[0]);
     let values = mine.then(|| b.at(i, j - shift));
-    Err(Error::Numerical(describe(i, j, nf, values)))
+    Err(Error::numerical(kind(nf), describe(i, j, nf, values)))
 }

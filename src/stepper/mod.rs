@@ -28,7 +28,7 @@
 
 use crate::analysis::surface::{self, SurfaceStretch};
 use crate::analysis::{self, FlowMeasures};
-use crate::error::{Error, Result};
+use crate::error::{Error, Failure, Result};
 use crate::geometry::{bodies_fraction, Cylinder};
 use crate::grid::MacGrid;
 use crate::petsc::{

@@ -221,8 +221,11 @@ fn stopped(
     let note = surface
         .creasing_note()
         .map_or(String::new(), |n| format!("; {n}"));
-    Ok(Error::Numerical(format!(
-        "the run stopped at step {} (t = {:.4e}), {why}: {e}{note}",
-        state.step, state.t
-    )))
+    Ok(Error::numerical(
+        e.failure().unwrap_or(Failure::SolveFailed),
+        format!(
+            "the run stopped at step {} (t = {:.4e}), {why}: {e}{note}",
+            state.step, state.t
+        ),
+    ))
 }

@@ -376,7 +376,10 @@ fn solve<'a>(
         Some(d) => d.slab.comm.any_rank(not_finite)?,
     };
     if not_finite {
-        return Err(Error::Numerical("the solution has NaN or Inf".into()));
+        return Err(Error::numerical(
+            Failure::NotFinite,
+            "the solution has NaN or Inf",
+        ));
     }
     let flow = match slab {
         None => stokes::unpack(grid, &x, &stokes),
@@ -407,7 +410,7 @@ fn carry_solids(ctx: &StepContext, state: &State, flow: &Flow, dt: f64) -> Resul
         let solid = map.solid_fraction(grid, rest);
         let b = map
             .left_cauchy_green(grid, &solid)
-            .map_err(Error::Numerical)?;
+            .map_err(|m| Error::numerical(Failure::MapInverted, m))?;
         return Ok(Carried {
             phi: solid.mapv(|s| 1.0 - s),
             solid,

@@ -114,13 +114,32 @@ fn a_step_may_store_the_drives_work_but_not_more() {
     assert!(within_energy_budget(-3.0, 0.0, 10.0, 20.0, 0.5).is_ok());
     // Round-off of an energy that stays zero (no drive) is not a gain.
     assert!(within_energy_budget(1e-14, 0.0, 0.0, 10.0, 1.0).is_ok());
-    let e = within_energy_budget(2.1, 1.0, 10.0, 20.0, 7.5e-4)
-        .unwrap_err()
-        .to_string();
+    let err = within_energy_budget(2.1, 1.0, 10.0, 20.0, 7.5e-4).unwrap_err();
+    assert_eq!(err.failure(), Some(Failure::EnergyJump));
+    let e = err.to_string();
     assert!(
         e.contains("more than the drive's work") && e.contains("7.50e-4"),
         "{e}"
     );
+}
+
+#[test]
+fn b_that_is_not_finite_or_not_positive_definite_is_told_apart() {
+    let grid = MacGrid::new(3, 2, 1.0, 1.0, crate::grid::YBoundary::Walls);
+    let solid = grid.filled(1.0);
+    let mut b = BField::identity(&grid);
+    assert!(check_b(&b, &solid, 0.1, None).is_ok());
+    b.xx[[1, 1]] = -0.5;
+    let e = check_b(&b, &solid, 0.1, None).unwrap_err();
+    assert_eq!(e.failure(), Some(Failure::NotPositiveDefinite), "{e}");
+    assert!(e.to_string().contains("cell (1, 1)"), "{e}");
+    // Where there is no solid, B may be anything finite.
+    assert!(check_b(&b, &grid.zeros(), 0.1, None).is_ok());
+    b.xy[[2, 0]] = f64::NAN;
+    let e = check_b(&b, &grid.zeros(), 0.1, None).unwrap_err();
+    assert_eq!(e.failure(), Some(Failure::NotFinite), "{e}");
+    // Not a numerical failure: bad input.
+    assert_eq!(Error::Usage("x".into()).failure(), None);
 }
 
 #[test]
