@@ -607,8 +607,9 @@ vtk = false
 fn the_tether_alone_carries_the_whole_drive_in_a_periodic_cell() {
     // With no walls and no core, nothing but the tether resists the drive: over the periodic
     // cell the viscous, elastic and pressure forces are differences that sum to zero, so the
-    // tether's force at the new time level, -kappa s^n (d^n + dt u^{n+1}) summed over the
-    // x-faces, is the drive's f Lx Ly at every step, to the solver's tolerance. Taken over a
+    // tether's force at the new time level, -kappa s^n (d^n + dt u^{n+1}) in the solid interior
+    // and -kappa s^n (d^n + dt (u^{n+1} - u^n)) outside it (src/physics/tether.rs), summed over
+    // the x-faces, is the drive's f Lx Ly at every step, to the solver's tolerance. Taken over a
     // step restarted from a state 40 steps in (the cylinder displaced, q falling to its rest),
     // with either stress step (each takes the tether's drag's explicit half its own way).
     for step in ["stabilised", "linearised"] {
@@ -635,13 +636,15 @@ fn tether_balance(stress_step: &str) {
     let map = before.state.map.as_ref().unwrap();
     let solid = before.state.phi.mapv(|p| 1.0 - p);
     let tether = softbed::physics::tether::Tether::new(grid, map, &solid, 40.0, dt);
-    let u = &after.state.flow.u;
-    let total: f64 = tether
-        .force_u
-        .iter()
-        .zip(tether.drag_u.iter().zip(u.iter()))
-        .map(|(f, (drag, u))| f - drag * u)
-        .sum::<f64>()
+    let (u, u_old) = (&after.state.flow.u, &before.state.flow.u);
+    let total: f64 = ndarray::Zip::from(&tether.force_u)
+        .and(&tether.drag_u)
+        .and(&tether.band_u)
+        .and(u)
+        .and(u_old)
+        .fold(0.0, |sum, f, drag, band, u, u_old| {
+            sum + f - drag * u + band * u_old
+        })
         * grid.dx
         * grid.dy;
     let drive = scene.drive.pressure_drop / scene.domain.length * grid.lx * grid.ly;

@@ -9,6 +9,12 @@
 //!
 //! an explicit force and a drag of coefficient kappa s dt on the new velocity (backward Euler,
 //! stable at any kappa dt). Both live at the faces, s and d averaged from the two cells beside.
+//!
+//! Outside the solid interior (a face's s below `transport::INTERIOR`) the mixture moves even in a
+//! steady flow, the fluid slipping past the diffuse surface: there the drag's product with the old
+//! velocity is added back (`band_u`, `band_v`), so that the drag acts on u^{n+1} - u^n alone and
+//! the steady state does not depend on dt. (Taken whole, it left the tethered cylinder at beta = 5
+//! with q 8.4e-4 higher after one step of 0.11 mu/G among steps of 0.29.)
 
 use crate::grid::MacGrid;
 use crate::physics::refmap::ReferenceMap;
@@ -20,6 +26,9 @@ pub struct Tether {
     pub drag_v: Array2<f64>,
     pub force_u: Array2<f64>,
     pub force_v: Array2<f64>,
+    /// The drag at the faces outside the solid interior, taken back on the old velocity.
+    pub band_u: Array2<f64>,
+    pub band_v: Array2<f64>,
 }
 
 impl Tether {
@@ -37,7 +46,10 @@ impl Tether {
             drag_v: grid.zeros(),
             force_u: grid.zeros(),
             force_v: grid.zeros(),
+            band_u: grid.zeros(),
+            band_v: grid.zeros(),
         };
+        let band = |s: f64| s < crate::physics::transport::INTERIOR;
         for j in 0..grid.ny {
             for i in 0..grid.nx {
                 // x-face (i, j) between cells (i - 1, j) and (i, j).
@@ -47,6 +59,9 @@ impl Tether {
                     let d = face_mean(map.dx[[w, j]], map.dx[[i, j]]);
                     t.drag_u[[i, j]] = kappa * s * dt;
                     t.force_u[[i, j]] = -kappa * s * d;
+                    if band(s) {
+                        t.band_u[[i, j]] = kappa * s * dt;
+                    }
                 }
                 // y-face (i, j) between cells (i, j - 1) and (i, j); none on the bottom wall.
                 if let Some(js) = grid.south(j) {
@@ -55,6 +70,9 @@ impl Tether {
                         let d = face_mean(map.dy[[i, js]], map.dy[[i, j]]);
                         t.drag_v[[i, j]] = kappa * s * dt;
                         t.force_v[[i, j]] = -kappa * s * d;
+                        if band(s) {
+                            t.band_v[[i, j]] = kappa * s * dt;
+                        }
                     }
                 }
             }

@@ -287,8 +287,9 @@ fn add_explicit_half(
     );
 }
 
-/// The tether's force f = -kappa s d^n into the forces; for the stabilised step also the drag's
-/// product with u^n that its explicit half added, taken off again.
+/// The tether's force f = -kappa s d^n into the forces, and the drag's product with u^n at the
+/// faces outside the solid interior (src/physics/tether.rs); for the stabilised step also the
+/// drag's product with u^n that its explicit half added, taken off again.
 fn add_tether(
     t: &Tether,
     stress_step: StressStep,
@@ -296,15 +297,16 @@ fn add_tether(
     f: (&mut Array2<f64>, &mut Array2<f64>),
 ) {
     let undo = f64::from(u8::from(stress_step == StressStep::Stabilised));
-    for (f, force, drag, u) in [
-        (f.0, &t.force_u, &t.drag_u, &flow.u),
-        (f.1, &t.force_v, &t.drag_v, &flow.v),
+    for (f, force, drag, band, u) in [
+        (f.0, &t.force_u, &t.drag_u, &t.band_u, &flow.u),
+        (f.1, &t.force_v, &t.drag_v, &t.band_v, &flow.v),
     ] {
         ndarray::Zip::from(f)
             .and(force)
             .and(drag)
+            .and(band)
             .and(u)
-            .for_each(|f, &g, &k, &u| *f += g - undo * k * u);
+            .for_each(|f, &g, &k, &b, &u| *f += g - undo * k * u + b * u);
     }
 }
 
