@@ -29,6 +29,10 @@ use ndarray::Array2;
 /// Layers of fluid cells next to the solid in which d is kept, by extrapolation.
 const LAYERS: usize = 4;
 
+/// How far (in cells) a centre must be past the surface for its cell to join or leave the
+/// material cells.
+const MASK_HYSTERESIS: f64 = 0.1;
+
 #[derive(Debug, Clone)]
 pub struct ReferenceMap {
     pub dx: Array2<f64>,
@@ -341,9 +345,18 @@ impl ReferenceMap {
         }
         let psi = self.level_set(grid, bodies);
         let before = self.solid.clone();
+        // A cell whose centre sits on the surface would join and leave the material from step to
+        // step as the surface trembles, switching its neighbours' one-sided differences each
+        // time: it joins only once its centre is MASK_HYSTERESIS of a cell inside, and leaves
+        // only once as far outside.
+        let margin = MASK_HYSTERESIS * grid.dx.min(grid.dy);
         for ((i, j), s) in self.solid.indexed_iter_mut() {
-            *s =
-                psi[[i, j]] <= 0.0 && (before[[i, j]] || neighbours(grid, i, j).any(|a| before[a]));
+            let p = psi[[i, j]];
+            *s = if before[[i, j]] {
+                p <= margin
+            } else {
+                p <= -margin && neighbours(grid, i, j).any(|a| before[a])
+            };
         }
         self.keep_near_solid(grid);
     }
