@@ -3,7 +3,7 @@
 use clap::{Parser, Subcommand};
 use softbed::petsc::{self, Session};
 use softbed::{run, scene, verify};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 #[derive(Parser)]
@@ -256,19 +256,10 @@ fn dispatch(command: Command) -> softbed::Result<ExitCode> {
             jobs,
             launcher,
         } => cmd_sweep(sweep, out, jobs, launcher),
-        Command::Analyze { dir, r#box } => {
-            if dir.join("results.csv").is_file() {
-                cmd_analyze(&dir)
-            } else if dir.join("checkpoint.json").is_file() {
-                cmd_figure3(&dir, r#box)
-            } else {
-                Err(softbed::Error::Usage(format!(
-                    "{}: neither a sweep folder (results.csv, for figure 2) nor a run folder \
-                     (checkpoint.json, for figure 3)",
-                    dir.display()
-                )))
-            }
-        }
+        Command::Analyze { dir, r#box } => match analyzed(&dir)? {
+            Analyzed::Sweep => cmd_analyze(&dir),
+            Analyzed::Run => cmd_figure3(&dir, r#box),
+        },
         Command::Theory { json, csv, png } => cmd_theory(json, csv, png),
         Command::Plot { dir, field, out } => cmd_plot(&dir, field, out.as_deref()),
         Command::Bench {
@@ -398,36 +389,18 @@ fn cmd_run(
     restart: Option<PathBuf>,
     petsc_args: Vec<String>,
 ) -> softbed::Result<ExitCode> {
-    let (loaded, resume, out) = match &restart {
-        Some(dir) => {
-            let path = dir.join("checkpoint.json");
-            if !path.is_file() {
-                return Err(softbed::Error::Usage(format!(
-                    "--restart {}: no checkpoint.json there (a soft run writes it every \
-                     time.checkpoint_every steps, at its end and when stopped)",
-                    dir.display()
-                )));
-            }
-            let (text, state, history) = softbed::outputs::read_checkpoint(&path)?;
-            eprintln!(
-                "restarting from {} at step {} (t = {:.4e})",
-                path.display(),
-                state.step,
-                state.t
-            );
-            let loaded = scene::parse(&text, Some(&path), &set)?;
-            (
-                loaded,
-                Some((state, history)),
-                out.unwrap_or_else(|| dir.clone()),
-            )
-        }
-        None => (
-            scene::load(scene_file.as_deref(), &set)?,
-            None,
-            out.unwrap_or_else(|| PathBuf::from("out")),
-        ),
-    };
+    let (loaded, resume) = run_input(scene_file.as_deref(), &set, restart.as_deref())?;
+    if let (Some(dir), Some((state, _))) = (&restart, &resume) {
+        eprintln!(
+            "restarting from {} at step {} (t = {:.4e})",
+            dir.join("checkpoint.json").display(),
+            state.step,
+            state.t
+        );
+    }
+    let out = out
+        .or_else(|| restart.clone())
+        .unwrap_or_else(|| PathBuf::from("out"));
     let s = run::run(&loaded, &out, &petsc_args, resume)?;
     if petsc::rank() != 0 {
         return Ok(ExitCode::SUCCESS);
@@ -571,6 +544,56 @@ fn cmd_verify(
 }
 
 /// `--ranks`: each rank count from 1 to 4096.
+/// What `softbed analyze DIR` draws: figure 2 of a sweep folder, or figure 3 of a run folder.
+enum Analyzed {
+    Sweep,
+    Run,
+}
+
+/// Which folder `dir` is, by its files; refused if neither.
+fn analyzed(dir: &Path) -> softbed::Result<Analyzed> {
+    if dir.join("results.csv").is_file() {
+        Ok(Analyzed::Sweep)
+    } else if dir.join("checkpoint.json").is_file() {
+        Ok(Analyzed::Run)
+    } else {
+        Err(softbed::Error::Usage(format!(
+            "{}: neither a sweep folder (results.csv, for figure 2) nor a run folder \
+             (checkpoint.json, for figure 3)",
+            dir.display()
+        )))
+    }
+}
+
+/// A restarted run's state and history, from its checkpoint.
+type Resume = (softbed::stepper::State, Vec<softbed::stepper::HistoryRow>);
+
+/// The scene `softbed run` runs with its overrides `set`: the scene file (the built-in default
+/// without one), or with `--restart DIR` the scene of DIR's checkpoint, with the state and
+/// history to go on from.
+fn run_input(
+    scene_file: Option<&Path>,
+    set: &[String],
+    restart: Option<&Path>,
+) -> softbed::Result<(scene::LoadedScene, Option<Resume>)> {
+    let Some(dir) = restart else {
+        return Ok((scene::load(scene_file, set)?, None));
+    };
+    let path = dir.join("checkpoint.json");
+    if !path.is_file() {
+        return Err(softbed::Error::Usage(format!(
+            "--restart {}: no checkpoint.json there (a soft run writes it every \
+             time.checkpoint_every steps, at its end and when stopped)",
+            dir.display()
+        )));
+    }
+    let (text, state, history) = softbed::outputs::read_checkpoint(&path)?;
+    Ok((
+        scene::parse(&text, Some(&path), set)?,
+        Some((state, history)),
+    ))
+}
+
 /// `softbed --check COMMAND`: the command's input checked as the command itself checks it before
 /// computing; nothing is computed or written.
 fn cmd_check(command: &Command) -> softbed::Result<ExitCode> {
@@ -582,14 +605,7 @@ fn cmd_check(command: &Command) -> softbed::Result<ExitCode> {
             petsc,
             ..
         } => {
-            let loaded = match restart {
-                Some(dir) => {
-                    let path = dir.join("checkpoint.json");
-                    let (text, _, _) = softbed::outputs::read_checkpoint(&path)?;
-                    scene::parse(&text, Some(&path), set)?
-                }
-                None => scene::load(scene.as_deref(), set)?,
-            };
+            let (loaded, _) = run_input(scene.as_deref(), set, restart.as_deref())?;
             let options = run::OptionsFile::of(&loaded)?;
             petsc::check_options_files(petsc)?;
             for w in loaded.warnings() {
@@ -633,13 +649,7 @@ fn cmd_check(command: &Command) -> softbed::Result<ExitCode> {
             "bench arguments".into()
         }
         Command::Analyze { dir, .. } => {
-            if !dir.join("results.csv").is_file() && !dir.join("checkpoint.json").is_file() {
-                return Err(softbed::Error::Usage(format!(
-                    "{}: neither a sweep folder (results.csv, for figure 2) nor a run folder \
-                     (checkpoint.json, for figure 3)",
-                    dir.display()
-                )));
-            }
+            analyzed(dir)?;
             format!("folder {}", dir.display())
         }
         Command::Plot { dir, .. } => {

@@ -72,26 +72,7 @@ impl Point {
 impl ResultRow {
     /// The point's own columns, with every measured one empty and no status yet.
     fn unmeasured(p: &Point) -> Self {
-        ResultRow {
-            format_version: outputs::RESULTS_VERSION,
-            shear_modulus: p.shear_modulus,
-            pressure_drop: p.pressure_drop,
-            beta: p.pressure_drop / p.shear_modulus,
-            darcy_flux: None,
-            permeability: None,
-            k_over_kt: None,
-            porosity: None,
-            steps: None,
-            steady: None,
-            sim_time: None,
-            q_change: None,
-            wall_seconds: None,
-            ksp_iterations: None,
-            seed: p.seed,
-            status: String::new(),
-            taken_from: None,
-            min_surface_stretch: None,
-        }
+        ResultRow::of_point(p.shear_modulus, p.pressure_drop, p.seed)
     }
 
     /// The row of point `p` from the row of `from`, its twin at equal beta (module docs): q

@@ -49,6 +49,31 @@ pub struct ResultRow {
 }
 
 impl ResultRow {
+    /// A point's own columns (G, Delta P, beta and the seed), every measured one empty and no
+    /// status yet.
+    pub fn of_point(shear_modulus: f64, pressure_drop: f64, seed: Option<u64>) -> Self {
+        ResultRow {
+            format_version: RESULTS_VERSION,
+            shear_modulus,
+            pressure_drop,
+            beta: pressure_drop / shear_modulus,
+            darcy_flux: None,
+            permeability: None,
+            k_over_kt: None,
+            porosity: None,
+            steps: None,
+            steady: None,
+            sim_time: None,
+            q_change: None,
+            wall_seconds: None,
+            ksp_iterations: None,
+            seed,
+            status: String::new(),
+            taken_from: None,
+            min_surface_stretch: None,
+        }
+    }
+
     pub fn failed(&self) -> bool {
         self.status.starts_with("failed")
     }
@@ -150,24 +175,8 @@ mod tests {
 
     fn row() -> ResultRow {
         ResultRow {
-            format_version: RESULTS_VERSION,
-            shear_modulus: 0.5,
-            pressure_drop: 50.0,
-            beta: 100.0,
-            darcy_flux: None,
-            permeability: None,
-            k_over_kt: None,
-            porosity: None,
-            steps: None,
-            steady: None,
-            sim_time: None,
-            q_change: None,
-            wall_seconds: None,
-            ksp_iterations: None,
-            seed: Some(2),
             status: "failed: the reason".into(),
-            taken_from: None,
-            min_surface_stretch: None,
+            ..ResultRow::of_point(0.5, 50.0, Some(2))
         }
     }
 
