@@ -90,6 +90,21 @@ pub(super) fn speeds(
     out
 }
 
+/// The solid interior's motion as the reference map sees it: the largest component of the
+/// centre velocity over the cells with at least `transport::INTERIOR` of solid (the map is
+/// whole on every rank). The map is carried by the centre velocity: a face velocity that
+/// alternates from cell to cell, zero at every centre, moves no material.
+pub(super) fn interior_centre_speed(grid: &MacGrid, flow: &Flow, solid: &Array2<f64>) -> f64 {
+    let mut most = 0.0f64;
+    for ((i, j), &s) in solid.indexed_iter() {
+        if s >= transport::INTERIOR {
+            let (uc, vc) = flow.centre_velocity(grid, i, j);
+            most = most.max(uc.abs()).max(vc.abs());
+        }
+    }
+    most
+}
+
 /// dt for which a face of speed `speed` carries `courant` cells.
 pub(super) fn courant_limit(speed: f64, h: f64, courant: f64) -> f64 {
     if speed > 0.0 {

@@ -144,17 +144,25 @@ fn evaluate(ctx: &StepContext, stepped: Stepped, dt: f64, before: (f64, f64)) ->
     })
 }
 
-/// The solid interior's fastest face and the next step's bound from the step's flow: the
-/// interface moves with the velocity that carries phi (the map's: the mixture's).
+/// The solid interior's speed and the next step's bound from the step's flow. Without the map:
+/// the interior's fastest face, and the interface moving with the velocity that carries phi.
+/// With the map, which its material cells' centre velocity carries: the interior's fastest
+/// centre, and the material cells' motion (the fluid slipping past the surface does not count).
 fn bounds(ctx: &StepContext, limits: &Limits, e: &Evaluated) -> Result<(f64, f64)> {
     let (scene, grid, slab) = (ctx.scene, ctx.op.grid, ctx.slab);
     let next = &e.stepped.fields;
+    if let Some(map) = &next.map {
+        let bound = courant_limit(
+            map.material_speed(grid, &next.flow),
+            limits.h,
+            ctx.cuts.shape_courant,
+        );
+        return Ok((interior_centre_speed(grid, &next.flow, &e.solid), bound));
+    }
     let mixture = speeds_over_ranks(grid, slab, &next.flow, &e.solid)?;
-    let moving = match (&next.map, scene.solid.interface_velocity) {
-        (None, InterfaceVelocity::Solid) => {
-            interface_speeds(scene, grid, slab, &next.flow, &e.solid)?
-        }
-        _ => mixture,
+    let moving = match scene.solid.interface_velocity {
+        InterfaceVelocity::Solid => interface_speeds(scene, grid, slab, &next.flow, &e.solid)?,
+        InterfaceVelocity::Mixture => mixture,
     };
     Ok((mixture.body, flow_limit(&moving, limits.h, ctx.cuts)))
 }

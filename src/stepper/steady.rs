@@ -73,7 +73,7 @@ impl Steadiness {
         let (recent, older) = self.changes();
         format!(
             "q changed by {recent:.2e} over the last 2 mu/G and {older:.2e} over the 2 before \
-             (steady_tol {tol:e}: {}), the solid interior's fastest face moves at {:.2e} of the \
+             (steady_tol {tol:e}: {}), the solid interior moves at {:.2e} of the \
              interstitial speed (at most {tol:e}: {}); {} cells and nodes joined or left the \
              solid interior over the last 2 mu/G",
             met(self.q_steady(tol)),
@@ -120,8 +120,9 @@ pub(super) fn steady_stop(
         return Some((
             Stop::Steady,
             format!(
-                "steady: q changed by less than {} over two windows of 2 mu/G = {window:.4e}",
-                scene.time.steady_tol
+                "steady: q changed by less than {tol} over two windows of 2 mu/G = {window:.4e}, \
+                 and the solid interior moves at less than {tol} of the interstitial speed",
+                tol = scene.time.steady_tol
             ),
         ));
     }

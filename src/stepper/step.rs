@@ -203,7 +203,7 @@ fn assemble<'a>(
     } else {
         0.0
     };
-    let tether = match (&state.map, scene.solid.tether_stiffness) {
+    let tether = match (&state.map, scene.tether_kappa()) {
         (Some(map), kappa) if kappa > 0.0 => Some(Tether::new(op.grid, map, &solid, kappa, dt)),
         _ => None,
     };
