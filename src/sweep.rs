@@ -131,10 +131,11 @@ pub struct Sweep {
 }
 
 /// The scene as the dimensionless problem it poses (G = 1, Delta P = beta), when it is one: no
-/// inertia, a neo-Hookean solid, an automatic dt and every time given in mu/G. None otherwise (a
-/// time in absolute units, or a fixed dt, is a different problem at each G).
+/// inertia, a neo-Hookean solid, an automatic dt, every time given in mu/G and a tether (if any)
+/// given in G/D^2. None otherwise (a time or a tether in absolute units, or a fixed dt, is a
+/// different problem at each G).
 fn dimensionless(scene: &crate::scene::Scene) -> Option<crate::scene::Scene> {
-    use crate::scene::{MaxTime, SolidModel, TimeStep};
+    use crate::scene::{MaxTime, SolidModel, Stiffness, TimeStep};
     let t = &scene.time;
     let relative = |m: &MaxTime| matches!(m, MaxTime::Relaxations(_));
     let similar = !scene.fluid.inertia
@@ -142,7 +143,11 @@ fn dimensionless(scene: &crate::scene::Scene) -> Option<crate::scene::Scene> {
         && t.dt == TimeStep::Auto
         && relative(&t.max_time)
         && relative(&t.dt_max)
-        && t.dt_max_settled.as_ref().is_none_or(relative);
+        && t.dt_max_settled.as_ref().is_none_or(relative)
+        && match scene.solid.tether_stiffness {
+            Stiffness::Absolute(k) => k == 0.0,
+            Stiffness::PerModulus(_) => true,
+        };
     similar.then(|| {
         let mut s = scene.clone();
         s.drive.pressure_drop /= s.solid.shear_modulus;
@@ -604,13 +609,13 @@ mod tests {
 
     /// The twins of the 2 x 2 sweep of configs/bed_8x9.toml over G and Delta P in {1, 2} with the
     /// extra overrides `set`.
-    fn twins_with(set: &[&str]) -> Vec<(Point, Point)> {
+    fn twins_with<S: AsRef<str>>(set: &[S]) -> Vec<(Point, Point)> {
         let spec = SweepFile {
             scene: "bed_8x9.toml".into(),
             shear_modulus: vec![1.0, 2.0],
             pressure_drop: vec![1.0, 2.0],
             seeds: vec![],
-            set: set.iter().map(|s| s.to_string()).collect(),
+            set: set.iter().map(|s| s.as_ref().to_string()).collect(),
             reuse_similar: true,
         };
         let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/bed_8x9.toml");
@@ -622,6 +627,16 @@ mod tests {
             })
             .collect();
         twins(&problems)
+    }
+
+    /// The map's tether of kappa `kappa` in place of the cores, stopping at 40 mu/G.
+    fn tethered(kappa: impl std::fmt::Display) -> [String; 4] {
+        [
+            "time.max_time=40 mu/G".into(),
+            "solid.band=\"reference-map\"".into(),
+            "solid.core_radius_fraction=0".into(),
+            format!("solid.tether_stiffness={kappa}"),
+        ]
     }
 
     #[test]
@@ -643,6 +658,9 @@ mod tests {
         ] {
             assert!(twins_with(other).is_empty(), "{other:?}");
         }
+        // A tether in G/D^2 holds every G alike; one in absolute units does not.
+        assert!(twins_with(&tethered(1e3)).is_empty());
+        assert_eq!(twins_with(&tethered("\"100 G/D^2\"")), relative);
         // The twin's row: q scales with Delta P, the time reached with mu/G.
         let twin = ResultRow {
             darcy_flux: Some(1e-5),

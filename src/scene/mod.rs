@@ -112,8 +112,9 @@ pub struct Solid {
     pub core_radius_fraction: f64,
     /// kappa of the elastic tether: a restoring body force -kappa s (x - X) on the solid, X the
     /// rest position of the material now at x (the 2-D section of a pillar clamped at its base);
-    /// 0: none. Needs `band = "reference-map"`, which carries X.
-    pub tether_stiffness: f64,
+    /// a number, or a multiple of G / D^2; 0: none. Needs `band = "reference-map"`, which carries
+    /// X. `Scene::tether_kappa` gives kappa itself.
+    pub tether_stiffness: Stiffness,
     /// B goes to I where the solid fraction falls below this (there it carries little stress, and
     /// left alone it would grow without bound in the sheared interface band): smoothly, from the
     /// band's extended B at 1.5 times it to I at half of it (src/physics/transport.rs
@@ -192,6 +193,73 @@ impl<'de> Deserialize<'de> for TimeStep {
             NumberOrText::Text(t) => Err(serde::de::Error::custom(format!(
                 "dt = {t:?}: a number or \"auto\""
             ))),
+        }
+    }
+}
+
+/// The tether's kappa (`solid.tether_stiffness`): a number, or a multiple of G / D^2 (written
+/// `"100 G/D^2"`, D the cylinders' mean diameter), so that a sweep over G holds every point by
+/// the same kappa D^2 / G and its k depends on beta alone.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Stiffness {
+    Absolute(f64),
+    PerModulus(f64),
+}
+
+impl Stiffness {
+    /// kappa for shear modulus `g` and diameter `d`.
+    pub fn at(self, g: f64, d: f64) -> f64 {
+        match self {
+            Stiffness::Absolute(k) => k,
+            Stiffness::PerModulus(n) => n * g / (d * d),
+        }
+    }
+
+    /// The number as written (kappa, or kappa D^2 / G).
+    pub fn value(self) -> f64 {
+        match self {
+            Stiffness::Absolute(v) | Stiffness::PerModulus(v) => v,
+        }
+    }
+}
+
+impl std::fmt::Display for Stiffness {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Stiffness::Absolute(k) => write!(f, "{k}"),
+            Stiffness::PerModulus(n) => write!(f, "{n} G/D^2"),
+        }
+    }
+}
+
+impl Serialize for Stiffness {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self {
+            Stiffness::Absolute(k) => s.serialize_f64(*k),
+            Stiffness::PerModulus(_) => s.serialize_str(&self.to_string()),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for Stiffness {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let bad = |t: &str| {
+            serde::de::Error::custom(format!(
+                "{t:?}: a stiffness, or a multiple of G / D^2 such as \"100 G/D^2\""
+            ))
+        };
+        match NumberOrText::deserialize(d)? {
+            NumberOrText::Number(v) => Ok(Stiffness::Absolute(v)),
+            NumberOrText::Text(t) => {
+                let n = t
+                    .trim()
+                    .strip_suffix("G/D^2")
+                    .ok_or_else(|| bad(&t))?
+                    .trim()
+                    .parse::<f64>()
+                    .map_err(|_| bad(&t))?;
+                Ok(Stiffness::PerModulus(n))
+            }
         }
     }
 }
@@ -350,7 +418,7 @@ impl Default for Solid {
             c1: 0.5,
             c2: 0.0,
             core_radius_fraction: 0.5,
-            tether_stiffness: 0.0,
+            tether_stiffness: Stiffness::Absolute(0.0),
             b_reset_below: 0.1,
             band: BandTreatment::Extrapolate,
             interface_velocity: InterfaceVelocity::Solid,
@@ -897,11 +965,18 @@ fn validate_anchors(s: &Scene) -> Result<(), (String, String)> {
             format!("= {f}: must be in [0, 1) (0: no core, the tether holds the cylinders)"),
         ));
     }
-    let kappa = s.solid.tether_stiffness;
+    let written = s.solid.tether_stiffness;
+    let kappa = written.value();
     if !(kappa.is_finite() && kappa >= 0.0) {
         return Err((
             "solid.tether_stiffness".into(),
-            format!("= {kappa}: must be a finite number >= 0 (0: no tether)"),
+            format!("= {written}: must be a finite number >= 0 (0: no tether)"),
+        ));
+    }
+    if matches!(written, Stiffness::PerModulus(_)) && kappa > 0.0 && s.cylinders.is_empty() {
+        return Err((
+            "solid.tether_stiffness".into(),
+            format!("= \"{written}\": D is the cylinders' mean diameter, and the scene has none; give kappa as a number"),
         ));
     }
     if kappa > 0.0 && s.solid.band != BandTreatment::ReferenceMap {
@@ -1005,6 +1080,15 @@ fn validate_overlaps(s: &Scene) -> Result<(), (String, String)> {
 }
 
 impl Scene {
+    /// The tether's kappa: `solid.tether_stiffness` as a number, or its multiple of G / D^2 with
+    /// the solid's G and D the cylinders' mean diameter (0 without a soft solid).
+    pub fn tether_kappa(&self) -> f64 {
+        let g = self.solid.constitutive().map_or(0.0, |c| c.shear_modulus());
+        let n = self.cylinders.len().max(1) as f64;
+        let d = 2.0 * self.cylinders.iter().map(|c| c.radius).sum::<f64>() / n;
+        self.solid.tether_stiffness.at(g, d)
+    }
+
     /// The scene's own PETSc options (`solver.options`), one argument per word.
     pub fn petsc_options(&self) -> Vec<String> {
         self.solver
@@ -1121,6 +1205,31 @@ mod tests {
             &[],
         )
         .unwrap();
+    }
+
+    #[test]
+    fn a_tether_in_units_of_g_over_d_squared_follows_the_modulus() {
+        let text = "[solid]\nmodel = \"neo-hookean\"\nband = \"reference-map\"\n\
+                    core_radius_fraction = 0\ntether_stiffness = \"100 G/D^2\"\n\
+                    [[cylinders]]\nx = 0.5\ny = 0.5\nradius = 0.2\n";
+        for g in [0.5, 3.0] {
+            let s = load_str(text, &[&format!("solid.shear_modulus={g}")]).unwrap();
+            assert_eq!(s.solid.tether_stiffness, Stiffness::PerModulus(100.0));
+            approx::assert_relative_eq!(
+                s.tether_kappa(),
+                100.0 * g / (0.4 * 0.4),
+                max_relative = 1e-12
+            );
+        }
+        // Written back as it was given, so the scene as run loads to the same kappa.
+        let s = load_str(text, &[]).unwrap();
+        assert!(toml::to_string(&s)
+            .unwrap()
+            .contains("tether_stiffness = \"100 G/D^2\""));
+        let e = load_str(text, &["solid.tether_stiffness=\"100 G/D\""]).unwrap_err();
+        assert!(e.message.contains("G/D^2"), "{e}");
+        let e = load_str(text, &["solid.tether_stiffness=\"-1 G/D^2\""]).unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("solid.tether_stiffness"), "{e}");
     }
 
     #[test]
