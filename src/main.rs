@@ -1092,15 +1092,53 @@ fn cmd_sweep(
 
 fn cmd_analyze(dir: &std::path::Path) -> softbed::Result<ExitCode> {
     let f = softbed::figures::figure2::analyze(dir)?;
-    let c = &f.collapse;
     println!(
         "figure 2: {}/figure2.csv, figure2_q.png, figure2_k.png, figure2.json",
         dir.display()
     );
-    for d in &f.darcy {
+    let fit_line = |d: &softbed::figures::figure2::DarcyFit, what: &str| {
         println!(
-            "Darcy fit at G = {}: q ~ Delta P^{:.4} over {} points, k(largest Delta P) / k(smallest) = {:.4}",
+            "Darcy fit at G = {}{what}: q ~ Delta P^{:.4} over {} points, k(largest Delta P) / k(smallest) = {:.4}",
             d.shear_modulus, d.exponent, d.points, d.k_ratio
+        )
+    };
+    f.darcy.iter().for_each(|d| fit_line(d, ""));
+    print_left_out(&f);
+    f.darcy_at_max_time
+        .iter()
+        .for_each(|d| fit_line(d, " (not steady, at time.max_time)"));
+    let c = &f.collapse;
+    if !c.groups.is_empty() {
+        println!("collapse: spread of k/K_t across G at equal beta: mean {:.2e}, max {:.2e} over {} values of beta", c.mean_spread, c.max_spread, c.groups.len());
+    } else if c.taken > 0 {
+        println!("collapse: exact without inertia: the {} points at a beta another G reaches were taken from that point's run (reuse_similar = false runs them)", c.taken);
+    } else {
+        println!("collapse: no beta is reached by two values of G");
+    }
+    print_channel(f.channel.as_ref());
+    let t = &f.transients;
+    if t.points > 0 {
+        println!(
+            "figure 2 at G t / mu = 1, 10, 40 and at the end: {}/figure2_times.csv, figure2_times.png ({} points' histories)",
+            dir.display(),
+            t.points
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The points `analyze` kept out of the Darcy fits, and why.
+fn print_left_out(f: &softbed::figures::figure2::Figure2) {
+    if !f.not_steady.is_empty() {
+        let worst = f.not_steady.iter().map(|p| p.2).fold(f64::NAN, f64::max);
+        println!(
+            "left out of the fits: {} points not steady at time.max_time (q still changing by up to {worst:.2e} per 2 mu/G): {}",
+            f.not_steady.len(),
+            f.not_steady
+                .iter()
+                .map(|(g, dp, _)| format!("G {g} Delta P {dp}"))
+                .collect::<Vec<_>>()
+                .join(", ")
         );
     }
     if !f.cut.is_empty() {
@@ -1115,14 +1153,37 @@ fn cmd_analyze(dir: &std::path::Path) -> softbed::Result<ExitCode> {
             list.join(", ")
         );
     }
-    if !c.groups.is_empty() {
-        println!("collapse: spread of k/K_t across G at equal beta: mean {:.2e}, max {:.2e} over {} values of beta", c.mean_spread, c.max_spread, c.groups.len());
-    } else if c.taken > 0 {
-        println!("collapse: exact without inertia: the {} points at a beta another G reaches were taken from that point's run (reuse_similar = false runs them)", c.taken);
-    } else {
-        println!("collapse: no beta is reached by two values of G");
-    }
-    Ok(ExitCode::SUCCESS)
+}
+
+/// The channel theory's readings against the steady points.
+fn print_channel(fit: Option<&softbed::figures::channel_fit::ChannelFit>) {
+    let Some(c) = fit else {
+        println!("channel theory: fewer than two steady points to compare with");
+        return;
+    };
+    println!(
+        "channel theory, kappa h0 = G, k/K_t = A f(beta / s) over {} steady points: Delta P of the bed (s = 1): A {:.4}, rms ln error {:.3e}; Delta P across one of the {:.0} lattice cells (s = {:.4}): A {:.4}, rms ln error {:.3e}; the data follow the {} reading",
+        c.points,
+        c.bed.amplitude,
+        c.bed.rms_log_error,
+        c.cells,
+        c.cell.stiffness,
+        c.cell.amplitude,
+        c.cell.rms_log_error,
+        if c.follows == "bed" { "bed's" } else { "lattice cell's" }
+    );
+    println!(
+        "channel theory, best fit: kappa h0 / G = {:.4e} with the bed's Delta P ({:.4e} with one cell's), A {:.4}, rms ln error {:.3e}{}",
+        c.best.stiffness,
+        c.best.stiffness / c.cells,
+        c.best.amplitude,
+        c.best.rms_log_error,
+        if c.at_range_end {
+            " (at the end of the range searched: the data do not bend as f does)"
+        } else {
+            ""
+        }
+    );
 }
 
 fn cmd_figure3(dir: &std::path::Path, box_d: f64) -> softbed::Result<ExitCode> {

@@ -60,12 +60,7 @@ impl Point {
         )
     }
     fn dir_name(&self) -> String {
-        format!(
-            "G{}_dP{}_seed{}",
-            self.shear_modulus,
-            self.pressure_drop,
-            self.seed.map_or("-".into(), |s| s.to_string())
-        )
+        outputs::point_dir_name(self.shear_modulus, self.pressure_drop, self.seed)
     }
 }
 

@@ -3,8 +3,11 @@
 //! the theory says k / K_t = f(beta)); and the collapse measure: the spread of k / K_t across G at
 //! equal beta.
 
+use super::channel_fit::{self, ChannelFit};
+use super::transients::{self, Transients};
 use crate::error::{Error, Result};
 use crate::io::{self, plot};
+use crate::outputs::SweepMeta;
 use crate::theory::channel;
 use std::path::Path;
 
@@ -35,11 +38,21 @@ pub struct DarcyFit {
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct Figure2 {
     pub collapse: Collapse,
-    /// Fitted over the points that ran to time.max_time (or to a steady state).
+    /// Fitted over the steady points (and rigid ones).
     pub darcy: Vec<DarcyFit>,
+    /// Fitted over the points that reached time.max_time without a steady state: Darcy's law at
+    /// that time, a transient's, kept apart from `darcy`.
+    pub darcy_at_max_time: Vec<DarcyFit>,
+    /// (G, Delta P, q_change) of the points not steady at time.max_time: plotted apart and left
+    /// out of `darcy`.
+    pub not_steady: Vec<(f64, f64, f64)>,
     /// (G, Delta P) of the points stopped at time.max_steps before time.max_time: transients,
-    /// plotted apart and left out of the Darcy fits.
+    /// plotted apart and left out of both fits.
     pub cut: Vec<(f64, f64)>,
+    /// The channel theory against the steady points run (`channel_fit`).
+    pub channel: Option<ChannelFit>,
+    /// k / K_t at fixed G t / mu from each point's history (`transients`).
+    pub transients: Transients,
 }
 
 /// The Darcy fit of each G with two or more values of Delta P; `points` are (G, Delta P, q).
@@ -78,22 +91,44 @@ pub fn darcy_fits(points: &[(f64, f64, f64)]) -> Vec<DarcyFit> {
         .collect()
 }
 
+/// How a point ended, as results.csv says.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum End {
+    /// Steady (a soft point), or solved (a rigid one): status "ok".
+    Steady,
+    /// Reached time.max_time without a steady state, q still changing by `q_change`.
+    NotSteady { q_change: f64 },
+    /// Stopped at time.max_steps before time.max_time.
+    Cut,
+}
+
 struct Pt {
     g: f64,
     dp: f64,
     beta: f64,
     q: f64,
     k_over_kt: f64,
-    /// Stopped at time.max_steps before time.max_time.
-    cut: bool,
+    end: End,
     /// Taken from a twin at equal beta, not run.
     taken: bool,
 }
 
-fn read(dir: &Path) -> Result<(Vec<Pt>, f64)> {
+impl Pt {
+    fn steady(&self) -> bool {
+        self.end == End::Steady
+    }
+    fn cut(&self) -> bool {
+        self.end == End::Cut
+    }
+    fn not_steady(&self) -> bool {
+        matches!(self.end, End::NotSteady { .. })
+    }
+}
+
+fn read(dir: &Path) -> Result<(Vec<Pt>, SweepMeta)> {
     let path = dir.join("results.csv");
     let rows = crate::outputs::read_results(&path)?;
-    let length = crate::outputs::read_sweep_meta(dir)?.length;
+    let meta = crate::outputs::read_sweep_meta(dir)?;
     let pts: Vec<Pt> = rows
         .iter()
         .filter(|r| !r.failed())
@@ -103,7 +138,15 @@ fn read(dir: &Path) -> Result<(Vec<Pt>, f64)> {
             beta: r.beta,
             q: r.darcy_flux.unwrap_or(f64::NAN),
             k_over_kt: r.k_over_kt.unwrap_or(f64::NAN),
-            cut: r.cut(),
+            end: if r.cut() {
+                End::Cut
+            } else if r.status == "ok" {
+                End::Steady
+            } else {
+                End::NotSteady {
+                    q_change: r.q_change.unwrap_or(f64::NAN),
+                }
+            },
             taken: r.taken_from.is_some(),
         })
         .collect();
@@ -113,7 +156,7 @@ fn read(dir: &Path) -> Result<(Vec<Pt>, f64)> {
             path.display()
         )));
     }
-    Ok((pts, length))
+    Ok((pts, meta))
 }
 
 pub fn collapse(points: &[(f64, f64, f64)]) -> Collapse {
@@ -159,8 +202,9 @@ pub fn collapse(points: &[(f64, f64, f64)]) -> Collapse {
     }
 }
 
-/// The legend of the points stopped at time.max_steps.
+/// The legends of the points plotted apart from their G's series.
 const CUT_LABEL: &str = "stopped at max_steps (transient)";
+const NOT_STEADY_LABEL: &str = "not steady at max_time";
 
 /// One line of figure2.csv.
 #[derive(serde::Serialize)]
@@ -172,59 +216,141 @@ struct Figure2Row {
     beta: f64,
     k_over_kt: f64,
     theory_f_beta: f64,
+    /// The theory with the pressure drop across one lattice cell (`channel_fit`).
+    theory_f_cell: f64,
+    /// Not steady at time.max_time (left out of the Darcy fits).
+    not_steady: bool,
     /// Stopped at time.max_steps before time.max_time (a transient, not in the fits).
     stopped_at_max_steps: bool,
 }
 
-/// Writes figure2.csv, figure2_q.png, figure2_k.png and figure2.json (the collapse measure and the
-/// Darcy fit of each G) into `dir`.
+/// Writes figure2.csv, figure2_q.png, figure2_k.png and figure2.json (the collapse measure, the
+/// Darcy fit of each G over its steady points and apart over the points not steady at
+/// time.max_time, and the channel theory's fit) into `dir`; with the points' histories,
+/// figure2_times.csv and .png (`transients`).
 pub fn analyze(dir: &Path) -> Result<Figure2> {
-    let (pts, length) = read(dir)?;
+    let (pts, meta) = read(dir)?;
+    let cells = meta.length / meta.diameter;
     let rows = pts.iter().map(|p| Figure2Row {
         shear_modulus: p.g,
         pressure_drop: p.dp,
-        pressure_gradient: p.dp / length,
+        pressure_gradient: p.dp / meta.length,
         darcy_flux: p.q,
         beta: p.beta,
         k_over_kt: p.k_over_kt,
         theory_f_beta: channel::f(p.beta),
-        stopped_at_max_steps: p.cut,
+        theory_f_cell: channel::f(p.beta / cells),
+        not_steady: p.not_steady(),
+        stopped_at_max_steps: p.cut(),
     });
     let csv = io::csv_bytes(rows, None, &dir.join("figure2.csv"))?;
     io::write_atomic(&dir.join("figure2.csv"), &csv)?;
-    let mut gs: Vec<f64> = pts.iter().map(|p| p.g).collect();
-    gs.sort_by(f64::total_cmp);
-    gs.dedup();
-    let names: Vec<String> = gs.iter().map(|g| format!("G = {g}")).collect();
-    let by_g = |f: &dyn Fn(&Pt) -> (f64, f64)| -> Vec<Vec<(f64, f64)>> {
-        gs.iter()
-            .map(|&g| {
-                let mut v: Vec<(f64, f64)> =
-                    pts.iter().filter(|p| p.g == g && !p.cut).map(f).collect();
-                v.sort_by(|a, b| a.0.total_cmp(&b.0));
-                v
+    let by_g = ByModulus::of(&pts);
+    let channel = channel_fit::fit(
+        &pts.iter()
+            .filter(|p| p.steady() && !p.taken)
+            .map(|p| (p.beta, p.k_over_kt))
+            .collect::<Vec<_>>(),
+        cells,
+    );
+    q_figure(dir, &pts, &by_g, meta.length)?;
+    k_figure(dir, &pts, &by_g, cells, channel.as_ref())?;
+    let f = Figure2 {
+        collapse: Collapse {
+            taken: pts.iter().filter(|p| p.taken).count(),
+            ..collapse(&triples(&pts, |p| !p.taken, |p| (p.g, p.beta, p.k_over_kt)))
+        },
+        darcy: darcy_fits(&triples(&pts, Pt::steady, |p| (p.g, p.dp, p.q))),
+        darcy_at_max_time: darcy_fits(&triples(&pts, Pt::not_steady, |p| (p.g, p.dp, p.q))),
+        not_steady: pts
+            .iter()
+            .filter_map(|p| match p.end {
+                End::NotSteady { q_change } => Some((p.g, p.dp, q_change)),
+                _ => None,
             })
-            .collect()
+            .collect(),
+        cut: pts
+            .iter()
+            .filter(|p| p.cut())
+            .map(|p| (p.g, p.dp))
+            .collect(),
+        channel,
+        transients: transients::draw(dir)?,
     };
-    let any_cut = pts.iter().any(|p| p.cut);
-    let cut = |f: &dyn Fn(&Pt) -> (f64, f64)| plot::Series {
-        name: CUT_LABEL,
-        points: pts.iter().filter(|p| p.cut).map(f).collect(),
-        style: plot::Style::Points,
-    };
-    let q_series = by_g(&|p: &Pt| (p.dp / length, p.q));
-    let mut series: Vec<plot::Series> = names
-        .iter()
-        .zip(&q_series)
-        .map(|(n, v)| plot::Series {
-            name: n,
-            points: v.clone(),
-            style: plot::Style::Line,
-        })
-        .collect();
-    if any_cut {
-        series.push(cut(&|p: &Pt| (p.dp / length, p.q)));
+    io::write_json(&dir.join("figure2.json"), &f)?;
+    Ok(f)
+}
+
+/// `f` of the points that `keep`.
+fn triples(
+    pts: &[Pt],
+    keep: impl Fn(&Pt) -> bool,
+    f: impl Fn(&Pt) -> (f64, f64, f64),
+) -> Vec<(f64, f64, f64)> {
+    pts.iter().filter(|p| keep(p)).map(f).collect()
+}
+
+/// The moduli of a sweep, each with its legend.
+struct ByModulus {
+    moduli: Vec<f64>,
+    names: Vec<String>,
+}
+
+impl ByModulus {
+    fn of(pts: &[Pt]) -> Self {
+        let mut moduli: Vec<f64> = pts.iter().map(|p| p.g).collect();
+        moduli.sort_by(f64::total_cmp);
+        moduli.dedup();
+        let names = moduli.iter().map(|g| format!("G = {g}")).collect();
+        ByModulus { moduli, names }
     }
+
+    /// One series per G of its steady points, in the order of x; then the points not steady and
+    /// the ones cut, each as one series of points.
+    fn series<'a>(
+        &'a self,
+        pts: &[Pt],
+        xy: impl Fn(&Pt) -> (f64, f64),
+        style: plot::Style,
+    ) -> Vec<plot::Series<'a>> {
+        let mut out: Vec<plot::Series> = self
+            .moduli
+            .iter()
+            .zip(&self.names)
+            .map(|(&g, name)| {
+                let mut v: Vec<(f64, f64)> = pts
+                    .iter()
+                    .filter(|p| p.g == g && p.steady())
+                    .map(&xy)
+                    .collect();
+                v.sort_by(|a, b| a.0.total_cmp(&b.0));
+                plot::Series {
+                    name,
+                    points: v,
+                    style,
+                }
+            })
+            .collect();
+        for (name, keep) in [
+            (NOT_STEADY_LABEL, Pt::not_steady as fn(&Pt) -> bool),
+            (CUT_LABEL, Pt::cut),
+        ] {
+            let points: Vec<(f64, f64)> = pts.iter().filter(|p| keep(p)).map(&xy).collect();
+            if !points.is_empty() {
+                out.push(plot::Series {
+                    name,
+                    points,
+                    style: plot::Style::Points,
+                });
+            }
+        }
+        out
+    }
+}
+
+/// figure2_q.png: q against Delta P / L.
+fn q_figure(dir: &Path, pts: &[Pt], by_g: &ByModulus, length: f64) -> Result<()> {
+    let series = by_g.series(pts, |p| (p.dp / length, p.q), plot::Style::Line);
     plot::png(
         &dir.join("figure2_q.png"),
         &plot::Figure {
@@ -235,32 +361,45 @@ pub fn analyze(dir: &Path) -> Result<Figure2> {
             log_y: true,
         },
         &series,
-    )?;
-    let k_series = by_g(&|p: &Pt| (p.beta, p.k_over_kt));
-    let mut series: Vec<plot::Series> = names
-        .iter()
-        .zip(&k_series)
-        .map(|(n, v)| plot::Series {
-            name: n,
-            points: v.clone(),
-            style: plot::Style::Points,
-        })
-        .collect();
+    )
+}
+
+/// figure2_k.png: k / K_t against beta with the theory's f for the bed's Delta P and for the
+/// pressure drop across one of the `cells` lattice cells along the flow, and the best fit.
+fn k_figure(
+    dir: &Path,
+    pts: &[Pt],
+    by_g: &ByModulus,
+    cells: f64,
+    fit: Option<&ChannelFit>,
+) -> Result<()> {
+    let mut series = by_g.series(pts, |p| (p.beta, p.k_over_kt), plot::Style::Points);
     let (bmin, bmax) = pts.iter().fold((f64::INFINITY, 0.0f64), |(a, b), p| {
         (a.min(p.beta), b.max(p.beta))
     });
-    if any_cut {
-        series.push(cut(&|p: &Pt| (p.beta, p.k_over_kt)));
-    }
-    let theory: Vec<(f64, f64)> = (0..=60)
-        .map(|i| bmin * (bmax / bmin).powf(i as f64 / 60.0))
-        .map(|b| (b, channel::f(b)))
-        .collect();
+    let curve = |scale: f64, amplitude: f64| -> Vec<(f64, f64)> {
+        (0..=60)
+            .map(|i| bmin * (bmax / bmin).powf(i as f64 / 60.0))
+            .map(|b| (b, amplitude * channel::f(b / scale)))
+            .collect()
+    };
     series.push(plot::Series {
-        name: "theory f(beta)",
-        points: theory,
+        name: "theory f(beta), the bed's Delta P",
+        points: curve(1.0, 1.0),
         style: plot::Style::Line,
     });
+    series.push(plot::Series {
+        name: "theory f(beta), Delta P across one lattice cell",
+        points: curve(cells, 1.0),
+        style: plot::Style::Line,
+    });
+    if let Some(best) = fit.map(|c| c.best) {
+        series.push(plot::Series {
+            name: "A f(beta / s), fitted (figure2.json channel.best)",
+            points: curve(best.stiffness, best.amplitude),
+            style: plot::Style::Line,
+        });
+    }
     plot::png(
         &dir.join("figure2_k.png"),
         &plot::Figure {
@@ -271,29 +410,7 @@ pub fn analyze(dir: &Path) -> Result<Figure2> {
             log_y: true,
         },
         &series,
-    )?;
-    let c = Collapse {
-        taken: pts.iter().filter(|p| p.taken).count(),
-        ..collapse(
-            &pts.iter()
-                .filter(|p| !p.taken)
-                .map(|p| (p.g, p.beta, p.k_over_kt))
-                .collect::<Vec<_>>(),
-        )
-    };
-    let darcy = darcy_fits(
-        &pts.iter()
-            .filter(|p| !p.cut)
-            .map(|p| (p.g, p.dp, p.q))
-            .collect::<Vec<_>>(),
-    );
-    let f = Figure2 {
-        collapse: c,
-        darcy,
-        cut: cut(&|p: &Pt| (p.g, p.dp)).points,
-    };
-    io::write_json(&dir.join("figure2.json"), &f)?;
-    Ok(f)
+    )
 }
 
 #[cfg(test)]
@@ -324,24 +441,20 @@ mod tests {
     }
 
     #[test]
-    fn points_stopped_at_max_steps_are_left_out_of_the_fits() {
+    fn points_not_steady_or_stopped_at_max_steps_are_left_out_of_the_fits() {
         // q = dP at G = 1, and a transient at dP = 8 with ten times the flux.
         let dir = std::env::temp_dir().join(format!("softbed-{}-figure2-cut", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let mut csv = format!("{}\n", crate::outputs::COLUMNS);
-        for (dp, q, status) in [
-            (1.0, 1.0, "not steady"),
-            (2.0, 2.0, "ok"),
-            (4.0, 4.0, "not steady"),
-        ]
-        .into_iter()
-        .chain([(8.0, 80.0, crate::outputs::CUT)])
+        for (dp, q, status) in [(1.0, 1.0, "ok"), (2.0, 2.0, "ok"), (4.0, 4.4, "not steady")]
+            .into_iter()
+            .chain([(8.0, 80.0, crate::outputs::CUT)])
         {
             csv += &format!("1,1,{dp},{dp},{q},{q},{q},0.4,10,false,40,0.001,1,5,1,{status},,\n");
         }
         // A point taken from its twin at equal beta (G 1, dP 1): left out of the collapse, which
         // then has no group.
-        csv += "1,2,2,1,2,1,1,0.4,10,false,20,0.001,,,1,not steady,G1_dP1_seed1,0.9\n";
+        csv += "1,2,2,1,2,1,1,0.4,10,true,20,0.001,,,1,ok,G1_dP1_seed1,0.9\n";
         std::fs::write(dir.join("results.csv"), csv).unwrap();
         let meta = crate::outputs::SweepMeta {
             format_version: crate::outputs::RESULTS_VERSION,
@@ -355,9 +468,13 @@ mod tests {
         let f = analyze(&dir).unwrap();
         let _ = std::fs::remove_dir_all(&dir);
         assert_eq!(f.cut, vec![(1.0, 8.0)]);
+        // The point not steady at time.max_time is out of the steady fit (and alone in the one
+        // at max_time, which then has none).
+        assert_eq!(f.not_steady, vec![(1.0, 4.0, 0.001)]);
         assert_eq!(f.darcy.len(), 1);
+        assert!(f.darcy_at_max_time.is_empty());
         assert!(f.collapse.groups.is_empty() && f.collapse.taken == 1);
-        assert_eq!(f.darcy[0].points, 3);
+        assert_eq!(f.darcy[0].points, 2);
         assert!(
             (f.darcy[0].exponent - 1.0).abs() < 1e-12,
             "{}",

@@ -2,5 +2,7 @@
 //! folder. Post-processing above `run` and `sweep`, whose outputs it reads; nothing below them
 //! imports it.
 
+pub mod channel_fit;
 pub mod figure2;
 pub mod figure3;
+pub mod transients;

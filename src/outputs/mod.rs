@@ -11,8 +11,8 @@ pub mod summary;
 pub use checkpoint::{read_checkpoint, write_checkpoint, CHECKPOINT_VERSION};
 pub use history::{read_history, write_history, HISTORY_COLUMNS};
 pub use results::{
-    read_results, read_sweep_meta, write_results, write_sweep_meta, ResultRow, SweepMeta, COLUMNS,
-    CUT, RESULTS_VERSION,
+    point_dir_name, read_results, read_sweep_meta, write_results, write_sweep_meta, ResultRow,
+    SweepMeta, COLUMNS, CUT, RESULTS_VERSION,
 };
 pub use summary::{read_summary, write_summary, SoftSummary, Summary, SUMMARY_VERSION};
 

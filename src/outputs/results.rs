@@ -82,6 +82,21 @@ impl ResultRow {
     pub fn cut(&self) -> bool {
         self.status == CUT
     }
+
+    /// The folder under the sweep's points/ of the run behind this row: its own, or its twin's.
+    pub fn run_dir_name(&self) -> String {
+        self.taken_from
+            .clone()
+            .unwrap_or_else(|| point_dir_name(self.shear_modulus, self.pressure_drop, self.seed))
+    }
+}
+
+/// The folder under a sweep's points/ of the point (G, Delta P, seed).
+pub fn point_dir_name(shear_modulus: f64, pressure_drop: f64, seed: Option<u64>) -> String {
+    format!(
+        "G{shear_modulus}_dP{pressure_drop}_seed{}",
+        seed.map_or("-".into(), |s| s.to_string())
+    )
 }
 
 /// Writes results.csv (atomically), `COLUMNS` as its header.

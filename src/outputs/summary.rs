@@ -98,7 +98,8 @@ pub struct SoftSummary {
     pub sim_time: f64,
     /// |q(t) - q(t - 2 mu/G)| / |q(t)| at the end (null before one window): how far from steady.
     pub q_change: Option<f64>,
-    /// The solid interior's largest face speed over the mean interstitial speed at the end (null
+    /// The solid interior's speed (its fastest face; with the map its fastest cell centre) over
+    /// the mean interstitial speed at the end (null
     /// before two windows of 2 mu/G): the steady test asks for at most time.steady_tol.
     pub solid_speed_ratio: Option<f64>,
     #[serde(deserialize_with = "null_is_nan")]

@@ -4,7 +4,7 @@
 use super::*;
 
 /// One row of history.csv.
-#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
 pub struct HistoryRow {
     pub step: usize,
     pub t: f64,

@@ -101,7 +101,7 @@ fn the_steady_test_reads_two_windows_and_the_solid_speed_and_says_which_fails() 
     assert_eq!(
         st.describe(1e-4),
         "q changed by 1.00e-4 over the last 2 mu/G and 3.00e-4 over the 2 before \
-         (steady_tol 1e-4: not met), the solid interior's fastest face moves at 5.00e-5 of \
+         (steady_tol 1e-4: not met), the solid interior moves at 5.00e-5 of \
          the interstitial speed (at most 1e-4: met); 3 cells and nodes joined or left the \
          solid interior over the last 2 mu/G"
     );
