@@ -111,6 +111,7 @@ struct Pt {
     end: End,
     /// Taken from a twin at equal beta, not run.
     taken: bool,
+    seed: Option<u64>,
 }
 
 impl Pt {
@@ -148,6 +149,7 @@ fn read(dir: &Path) -> Result<(Vec<Pt>, SweepMeta)> {
                 }
             },
             taken: r.taken_from.is_some(),
+            seed: r.seed,
         })
         .collect();
     if pts.is_empty() {
@@ -348,6 +350,28 @@ impl ByModulus {
     }
 }
 
+/// The range of k / K_t over the seeds of each steady (G, Delta P) run with two or more seeds, as
+/// `plot::Style::Range` pairs (beta, lowest), (beta, highest).
+fn seed_ranges(pts: &[Pt]) -> Vec<(f64, f64)> {
+    let mut groups: Vec<((f64, f64), Vec<&Pt>)> = Vec::new();
+    for p in pts.iter().filter(|p| p.steady() && p.seed.is_some()) {
+        match groups.iter_mut().find(|(k, _)| *k == (p.g, p.dp)) {
+            Some((_, v)) => v.push(p),
+            None => groups.push(((p.g, p.dp), vec![p])),
+        }
+    }
+    let mut out = Vec::new();
+    for (_, v) in groups.iter().filter(|(_, v)| v.len() > 1) {
+        let (lo, hi) = v
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
+                (a.min(p.k_over_kt), b.max(p.k_over_kt))
+            });
+        out.extend([(v[0].beta, lo), (v[0].beta, hi)]);
+    }
+    out
+}
+
 /// figure2_q.png: q against Delta P / L.
 fn q_figure(dir: &Path, pts: &[Pt], by_g: &ByModulus, length: f64) -> Result<()> {
     let series = by_g.series(pts, |p| (p.dp / length, p.q), plot::Style::Line);
@@ -393,6 +417,14 @@ fn k_figure(
         points: curve(cells, 1.0),
         style: plot::Style::Line,
     });
+    let ranges = seed_ranges(pts);
+    if !ranges.is_empty() {
+        series.push(plot::Series {
+            name: "range over the defect realisations (seeds)",
+            points: ranges,
+            style: plot::Style::Range,
+        });
+    }
     if let Some(best) = fit.map(|c| c.best) {
         series.push(plot::Series {
             name: "A f(beta / s), fitted (figure2.json channel.best)",
@@ -423,6 +455,28 @@ mod tests {
         let c = collapse(&[(0.5, 2.0, 1.0), (1.0, 2.0, 1.2), (1.0, 1.0, 0.9)]);
         assert_eq!(c.groups.len(), 1);
         assert!((c.groups[0].2 - 0.2 / 1.1).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_seeds_of_a_point_give_its_range() {
+        let pt = |dp: f64, k: f64, seed: u64, end: End| Pt {
+            g: 1.0,
+            dp,
+            beta: dp,
+            q: k,
+            k_over_kt: k,
+            end,
+            taken: false,
+            seed: Some(seed),
+        };
+        let pts = [
+            pt(2.0, 0.06, 1, End::Steady),
+            pt(2.0, 0.05, 2, End::Steady),
+            pt(2.0, 0.07, 3, End::NotSteady { q_change: 1e-3 }),
+            pt(4.0, 0.06, 1, End::Steady),
+        ];
+        // Of the steady seeds only; one seed alone has no range.
+        assert_eq!(seed_ranges(&pts), vec![(2.0, 0.05), (2.0, 0.06)]);
     }
 
     #[test]

@@ -41,6 +41,9 @@ pub(crate) fn draw_error(path: &Path, e: impl std::fmt::Display) -> Error {
 pub enum Style {
     Line,
     Points,
+    /// Consecutive pairs of points, (x, low) and (x, high), each drawn as a vertical bar with
+    /// caps (an error bar).
+    Range,
 }
 
 pub struct Series<'a> {
@@ -157,6 +160,16 @@ pub fn png(path: &Path, fig: &Figure, series: &[Series]) -> Result<()> {
                         Style::Points => chart.draw_series(
                             data.into_iter().map(|p| Circle::new(p, 4, colour.filled())),
                         ),
+                        Style::Range => chart.draw_series(data.chunks_exact(2).map(|c| {
+                            ErrorBar::new_vertical(
+                                c[0].0,
+                                c[0].1,
+                                0.5 * (c[0].1 + c[1].1),
+                                c[1].1,
+                                colour.stroke_width(2),
+                                8,
+                            )
+                        })),
                     }
                     .map_err(|e| draw_err(e.to_string()))?;
                     anno.label(s.name).legend(move |(x, y)| {
