@@ -311,6 +311,25 @@ fn resumable(sweep: &Sweep, p: &Point, dir: &Path) -> Option<(usize, crate::scen
     (then == now.scene).then_some((state.step, now.scene.time))
 }
 
+/// Renames a point folder that holds a checkpoint or a summary to the first free
+/// `NAME.earlier-N` beside it, and returns the new name (None when there was nothing to keep).
+fn set_aside(dir: &Path) -> Result<Option<PathBuf>> {
+    let holds = |f: &str| dir.join(f).is_file();
+    if !(holds("checkpoint.json") || holds("summary.json")) {
+        return Ok(None);
+    }
+    let name = dir
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let kept = (1..)
+        .map(|n| dir.with_file_name(format!("{name}.earlier-{n}")))
+        .find(|d| !d.exists())
+        .expect("an unbounded range has a free name");
+    std::fs::rename(dir, &kept).map_err(|e| Error::io(dir, e))?;
+    Ok(Some(kept))
+}
+
 /// A line on stderr, above the progress bar when there is one.
 fn say(bar: &indicatif::ProgressBar, line: String) {
     if bar.is_hidden() {
@@ -352,6 +371,25 @@ fn run_point(
         cmd.arg("--set")
             .arg(format!("time.max_steps={}", time.max_steps));
     } else {
+        // What an earlier run left there is not this point's (another scene, or a run by
+        // hand): kept beside it, never overwritten.
+        match set_aside(&dir) {
+            Ok(Some(kept)) => say(
+                bar,
+                format!(
+                    "G {} dP {}: {} holds a run of another scene; kept as {}, the point runs from rest",
+                    p.shear_modulus,
+                    p.pressure_drop,
+                    dir.display(),
+                    kept.display()
+                ),
+            ),
+            Ok(None) => {}
+            Err(e) => return ResultRow {
+                status: format!("failed: {}", e.to_string().replace([',', '\n'], ";")),
+                ..ResultRow::unmeasured(p)
+            },
+        }
         cmd.arg("run").arg(&sweep.scene);
         for s in point_overrides(&sweep.spec, p) {
             cmd.arg("--set").arg(s);
@@ -690,6 +728,30 @@ mod tests {
         let row = ResultRow::from_twin(&failed, &at(1.0, 1.0), &at(2.0, 2.0));
         assert!(row.failed(), "{}", row.status);
         assert_eq!(row.status, "failed: as its twin G1_dP1_seed-: B degenerate");
+    }
+
+    #[test]
+    fn a_folder_of_another_run_is_kept_beside_the_point() {
+        let root = std::env::temp_dir().join(format!("softbed-{}-aside", std::process::id()));
+        let dir = root.join("G1_dP5_seed1");
+        std::fs::create_dir_all(&dir).unwrap();
+        assert_eq!(
+            set_aside(&dir).unwrap(),
+            None,
+            "an empty folder has nothing to keep"
+        );
+        for n in 1..=2 {
+            std::fs::create_dir_all(&dir).unwrap();
+            std::fs::write(dir.join("summary.json"), format!("{n}")).unwrap();
+            let kept = set_aside(&dir).unwrap().unwrap();
+            assert_eq!(kept, root.join(format!("G1_dP5_seed1.earlier-{n}")));
+            assert_eq!(
+                std::fs::read_to_string(kept.join("summary.json")).unwrap(),
+                format!("{n}")
+            );
+            assert!(!dir.exists());
+        }
+        let _ = std::fs::remove_dir_all(&root);
     }
 
     #[test]
