@@ -1127,13 +1127,18 @@ fn cmd_analyze(dir: &std::path::Path) -> softbed::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// "1 point", "2 points".
+fn points(n: usize) -> String {
+    format!("{n} point{}", if n == 1 { "" } else { "s" })
+}
+
 /// The points `analyze` kept out of the Darcy fits, and why.
 fn print_left_out(f: &softbed::figures::figure2::Figure2) {
     if !f.not_steady.is_empty() {
         let worst = f.not_steady.iter().map(|p| p.2).fold(f64::NAN, f64::max);
         println!(
-            "left out of the fits: {} points not steady at time.max_time (q still changing by up to {worst:.2e} per 2 mu/G): {}",
-            f.not_steady.len(),
+            "left out of the fits: {} not steady at time.max_time (q still changing by up to {worst:.2e} per 2 mu/G): {}",
+            points(f.not_steady.len()),
             f.not_steady
                 .iter()
                 .map(|(g, dp, _)| format!("G {g} Delta P {dp}"))
@@ -1148,8 +1153,8 @@ fn print_left_out(f: &softbed::figures::figure2::Figure2) {
             .map(|(g, dp)| format!("G {g} Delta P {dp}"))
             .collect();
         println!(
-            "left out of the fits: {} points stopped at time.max_steps before time.max_time (transients): {}",
-            f.cut.len(),
+            "left out of the fits: {} stopped at time.max_steps before time.max_time (transients): {}",
+            points(f.cut.len()),
             list.join(", ")
         );
     }
