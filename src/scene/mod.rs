@@ -243,24 +243,16 @@ impl Serialize for Stiffness {
 
 impl<'de> Deserialize<'de> for Stiffness {
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        let bad = |t: &str| {
-            serde::de::Error::custom(format!(
-                "{t:?}: a stiffness, or a multiple of G / D^2 such as \"100 G/D^2\""
-            ))
-        };
-        match NumberOrText::deserialize(d)? {
-            NumberOrText::Number(v) => Ok(Stiffness::Absolute(v)),
-            NumberOrText::Text(t) => {
-                let n = t
-                    .trim()
-                    .strip_suffix("G/D^2")
-                    .ok_or_else(|| bad(&t))?
-                    .trim()
-                    .parse::<f64>()
-                    .map_err(|_| bad(&t))?;
-                Ok(Stiffness::PerModulus(n))
-            }
-        }
+        Ok(
+            match number_or_multiple(
+                d,
+                "G/D^2",
+                "a stiffness, or a multiple of G / D^2 such as \"100 G/D^2\"",
+            )? {
+                (v, false) => Stiffness::Absolute(v),
+                (n, true) => Stiffness::PerModulus(n),
+            },
+        )
     }
 }
 
@@ -308,24 +300,35 @@ impl Serialize for MaxTime {
 
 impl<'de> Deserialize<'de> for MaxTime {
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        let bad = |t: &str| {
-            serde::de::Error::custom(format!(
-                "{t:?}: a time, or a number of relaxation times such as \"40 mu/G\""
-            ))
-        };
-        match NumberOrText::deserialize(d)? {
-            NumberOrText::Number(v) => Ok(MaxTime::Absolute(v)),
-            NumberOrText::Text(t) => {
-                let n = t
-                    .trim()
-                    .strip_suffix("mu/G")
-                    .ok_or_else(|| bad(&t))?
-                    .trim()
-                    .parse::<f64>()
-                    .map_err(|_| bad(&t))?;
-                Ok(MaxTime::Relaxations(n))
-            }
-        }
+        Ok(
+            match number_or_multiple(
+                d,
+                "mu/G",
+                "a time, or a number of relaxation times such as \"40 mu/G\"",
+            )? {
+                (v, false) => MaxTime::Absolute(v),
+                (n, true) => MaxTime::Relaxations(n),
+            },
+        )
+    }
+}
+
+/// A scene value written as a number, or as a multiple of `unit` (`"40 mu/G"`): the number, and
+/// whether it came with the unit. Refused text is told what the key takes (`what`).
+fn number_or_multiple<'de, D: serde::Deserializer<'de>>(
+    d: D,
+    unit: &str,
+    what: &str,
+) -> Result<(f64, bool), D::Error> {
+    let bad = |t: &str| serde::de::Error::custom(format!("{t:?}: {what}"));
+    match NumberOrText::deserialize(d)? {
+        NumberOrText::Number(v) => Ok((v, false)),
+        NumberOrText::Text(t) => t
+            .trim()
+            .strip_suffix(unit)
+            .and_then(|n| n.trim().parse::<f64>().ok())
+            .map(|n| (n, true))
+            .ok_or_else(|| bad(&t)),
     }
 }
 
