@@ -7,7 +7,7 @@ use super::channel_fit::{self, ChannelFit};
 use super::transients::{self, Transients};
 use crate::error::{Error, Result};
 use crate::io::{self, plot};
-use crate::outputs::SweepMeta;
+use crate::outputs::{ResultRow, SweepMeta};
 use crate::theory::channel;
 use std::path::Path;
 
@@ -126,7 +126,8 @@ impl Pt {
     }
 }
 
-fn read(dir: &Path) -> Result<(Vec<Pt>, SweepMeta)> {
+/// The sweep's results.csv rows, its finished points and its sweep.json.
+fn read(dir: &Path) -> Result<(Vec<ResultRow>, Vec<Pt>, SweepMeta)> {
     let path = dir.join("results.csv");
     let rows = crate::outputs::read_results(&path)?;
     let meta = crate::outputs::read_sweep_meta(dir)?;
@@ -158,7 +159,7 @@ fn read(dir: &Path) -> Result<(Vec<Pt>, SweepMeta)> {
             path.display()
         )));
     }
-    Ok((pts, meta))
+    Ok((rows, pts, meta))
 }
 
 pub fn collapse(points: &[(f64, f64, f64)]) -> Collapse {
@@ -231,7 +232,7 @@ struct Figure2Row {
 /// time.max_time, and the channel theory's fit) into `dir`; with the points' histories,
 /// figure2_times.csv and .png (`transients`).
 pub fn analyze(dir: &Path) -> Result<Figure2> {
-    let (pts, meta) = read(dir)?;
+    let (results, pts, meta) = read(dir)?;
     let cells = meta.length / meta.diameter;
     let rows = pts.iter().map(|p| Figure2Row {
         shear_modulus: p.g,
@@ -277,7 +278,7 @@ pub fn analyze(dir: &Path) -> Result<Figure2> {
             .map(|p| (p.g, p.dp))
             .collect(),
         channel,
-        transients: transients::draw(dir)?,
+        transients: transients::draw(dir, &results)?,
     };
     io::write_json(&dir.join("figure2.json"), &f)?;
     Ok(f)

@@ -78,9 +78,8 @@ fn rows_of(dir: &Path, r: &outputs::ResultRow) -> Result<Option<Vec<TimeRow>>> {
 }
 
 /// Writes figure2_times.csv and figure2_times.png into the sweep folder `dir` from its
-/// results.csv and the points' histories.
-pub fn draw(dir: &Path) -> Result<Transients> {
-    let results = outputs::read_results(&dir.join("results.csv"))?;
+/// results.csv rows `results` and the points' histories.
+pub fn draw(dir: &Path, results: &[outputs::ResultRow]) -> Result<Transients> {
     let (mut rows, mut t) = (Vec::new(), Transients::default());
     for r in results.iter().filter(|r| !r.failed()) {
         match rows_of(dir, r)? {
