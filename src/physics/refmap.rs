@@ -110,14 +110,8 @@ impl ReferenceMap {
     /// whose d `advance` carries (the rest is extrapolated from them), so the speed that bounds
     /// the map's step. The fluid slipping past the surface in the band does not count.
     pub fn material_speed(&self, grid: &MacGrid, flow: &Flow) -> f64 {
-        let mut most = 0.0f64;
-        for ((i, j), &m) in self.solid.indexed_iter() {
-            if m {
-                let (uc, vc) = flow.centre_velocity(grid, i, j);
-                most = most.max(uc.abs()).max(vc.abs());
-            }
-        }
-        most
+        let material = self.solid.indexed_iter().filter(|(_, &m)| m);
+        flow.fastest_centre(grid, material.map(|(c, _)| c))
     }
 
     fn defined(&self, i: usize, j: usize) -> bool {

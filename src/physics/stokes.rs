@@ -155,6 +155,18 @@ impl Flow {
         flow
     }
 
+    /// The largest component of the centre velocity over `cells` (0 over none).
+    pub fn fastest_centre(
+        &self,
+        grid: &MacGrid,
+        cells: impl IntoIterator<Item = (usize, usize)>,
+    ) -> f64 {
+        cells.into_iter().fold(0.0f64, |most, (i, j)| {
+            let (uc, vc) = self.centre_velocity(grid, i, j);
+            most.max(uc.abs()).max(vc.abs())
+        })
+    }
+
     /// Velocity at the centre of cell (i, j): the mean of its two faces in each direction (the
     /// top wall face, not stored, is zero).
     pub fn centre_velocity(&self, grid: &MacGrid, i: usize, j: usize) -> (f64, f64) {

@@ -95,14 +95,10 @@ pub(super) fn speeds(
 /// whole on every rank). The map is carried by the centre velocity: a face velocity that
 /// alternates from cell to cell, zero at every centre, moves no material.
 pub(super) fn interior_centre_speed(grid: &MacGrid, flow: &Flow, solid: &Array2<f64>) -> f64 {
-    let mut most = 0.0f64;
-    for ((i, j), &s) in solid.indexed_iter() {
-        if s >= transport::INTERIOR {
-            let (uc, vc) = flow.centre_velocity(grid, i, j);
-            most = most.max(uc.abs()).max(vc.abs());
-        }
-    }
-    most
+    let interior = solid
+        .indexed_iter()
+        .filter(|(_, &s)| s >= transport::INTERIOR);
+    flow.fastest_centre(grid, interior.map(|(c, _)| c))
 }
 
 /// dt for which a face of speed `speed` carries `courant` cells.
