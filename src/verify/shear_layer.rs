@@ -38,6 +38,10 @@ const HEIGHT: f64 = 1.0;
 /// Columns of cells: the flow is uniform along x.
 const COLUMNS: usize = 4;
 const WALL_STRAINS: [f64; 3] = [1.0, 5.0, 20.0];
+/// The end of a comparison run, in mu / G: the default map settles in about 27, and at a wall
+/// strain of 20 the stabilised step at dt = mu / G inverts the map at the interface step after
+/// step, so a comparison that does not settle by then is reported as not steady.
+const COMPARISON_TIME: f64 = 5000.0;
 
 /// The body force that gives the wall strain `gamma_w` (G = 1).
 fn force(gamma_w: f64) -> f64 {
@@ -45,7 +49,8 @@ fn force(gamma_w: f64) -> f64 {
 }
 
 /// The shipped scene at `cells` across H and wall strain `gamma_w`, with `band` and, when given,
-/// `stress_step` (else the scene's, "linearised").
+/// `stress_step` (else the scene's, "linearised"); a comparison run (another band or step) ends
+/// at `COMPARISON_TIME`.
 fn scene(cells: usize, gamma_w: f64, band: &str, stress_step: Option<&str>) -> Result<Scene> {
     let length = COLUMNS as f64 * HEIGHT / cells as f64;
     let sets = vec![
@@ -58,6 +63,11 @@ fn scene(cells: usize, gamma_w: f64, band: &str, stress_step: Option<&str>) -> R
     let sets = match stress_step {
         Some(step) => [sets, vec![format!("solid.stress_step=\"{step}\"")]].concat(),
         None => sets,
+    };
+    let sets = if band != "reference-map" || stress_step.is_some() {
+        [sets, vec![format!("time.max_time=\"{COMPARISON_TIME} mu/G\"")]].concat()
+    } else {
+        sets
     };
     super::parse_scene(SCENE, &sets)
 }
