@@ -1,7 +1,7 @@
 //! One steady Stokes solve of a scene with rigid bodies: no time stepping.
 
 use crate::analysis::{self, FlowMeasures};
-use crate::geometry::{solid_fraction, Stagger};
+use crate::geometry::{self, solid_fraction, Stagger};
 use crate::grid::MacGrid;
 use crate::petsc::{SaddlePointSolver, Session, SolveReport, SolverSetup};
 use crate::physics::{rigid, stokes};
@@ -32,6 +32,16 @@ pub struct SteadySolution {
     pub true_relative_residual: f64,
 }
 
+/// The Darcy operator's permeability for the Schur preconditioner of a rigid scene: the
+/// Kozeny-Carman estimate of its cylinders, raised for the area they close to the operator
+/// (`stokes::darcy_operator_permeability`). None without cylinders.
+fn bed_darcy_permeability(scene: &Scene) -> Option<f64> {
+    let area = scene.domain.length * scene.domain.height;
+    let open = geometry::open_fraction(&scene.cylinders, area);
+    geometry::kozeny_carman(&scene.cylinders, area)
+        .map(|k| stokes::darcy_operator_permeability(k, open))
+}
+
 /// Assembles and solves the scene's steady Stokes problem with the solver of `setup`.
 pub fn solve(
     scene: &Scene,
@@ -45,15 +55,30 @@ pub fn solve(
     let viscosity = grid.filled(mu);
     let bodies = rigid::RigidBodies::new(&grid, &scene.cylinders);
     let body_force = [scene.drive.pressure_drop / scene.domain.length, 0.0];
-    let mut assembled = stokes::assemble_part(
-        &bodies.stokes_problem(&viscosity, 0.0, body_force, None, None, mu),
-        true,
-        &stokes::partition(session, &grid)?,
-    );
+    let problem = bodies.stokes_problem(&viscosity, 0.0, body_force, None, None, mu);
+    let part = stokes::partition(session, &grid)?;
+    let mut assembled = stokes::assemble_part(&problem, true, &part);
+    let darcy_wanted = session.options().flag(&format!(
+        "-{}{}",
+        setup.prefix,
+        crate::stepper::DARCY_OPTION
+    ))?;
+    assembled.system.darcy = darcy_wanted
+        .then(|| bed_darcy_permeability(scene))
+        .flatten()
+        .map(|k| stokes::darcy_part(&problem, &part, k));
     let assembly = t0.elapsed().as_secs_f64();
 
     let t1 = Instant::now();
     let mut solver = SaddlePointSolver::new(session, &assembled.system, setup)?;
+    if darcy_wanted && !solver.takes_darcy && crate::petsc::rank() == 0 {
+        eprintln!(
+            "warning: -{p}{} is set, but the Schur preconditioner is not composite with two parts \
+             (-{p}fieldsplit_p_pc_type composite): the Darcy part is not used",
+            crate::stepper::DARCY_OPTION,
+            p = setup.prefix
+        );
+    }
     // PETSc holds the rows now: of the system only the right-hand side is read below.
     let rhs = std::mem::take(&mut assembled.system).rhs;
     let setup_time = t1.elapsed().as_secs_f64();

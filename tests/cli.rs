@@ -94,6 +94,37 @@ fn default_scene_runs_and_writes_its_outputs() {
         .contains("-pc_fieldsplit_type schur"));
 }
 
+/// The default scene's rigid bed takes the Darcy part of its recipe's Schur preconditioner: the
+/// same flux without it (`-softbed_schur_darcy 0`), to the solver's relative tolerance 1e-9 with a
+/// factor 100 for the flux sum, in more iterations.
+#[test]
+fn a_rigid_bed_takes_the_darcy_part_of_its_schur_preconditioner() {
+    let d = scratch("rigid-darcy");
+    let with = softbed(&["run", "--out", "with"], &d);
+    assert!(with.status.success(), "{}", stderr(&with));
+    assert!(
+        !stderr(&with).contains("softbed_schur_darcy"),
+        "{}",
+        stderr(&with)
+    );
+    let without = softbed(
+        &["run", "--out", "without", "--", "-softbed_schur_darcy", "0"],
+        &d,
+    );
+    assert!(without.status.success(), "{}", stderr(&without));
+    let (a, b) = (summary(&d.join("with")), summary(&d.join("without")));
+    let (qa, qb) = (
+        a["darcy_flux"].as_f64().unwrap(),
+        b["darcy_flux"].as_f64().unwrap(),
+    );
+    assert!((qa - qb).abs() <= 1e-7 * qa.abs(), "q {qa} against {qb}");
+    let (ia, ib) = (
+        a["ksp_iterations"].as_u64().unwrap(),
+        b["ksp_iterations"].as_u64().unwrap(),
+    );
+    assert!(ia < ib, "{ia} iterations with the Darcy part, {ib} without");
+}
+
 #[test]
 fn options_after_the_double_dash_win_and_unused_ones_are_reported() {
     let d = scratch("override");

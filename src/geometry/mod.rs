@@ -17,6 +17,27 @@ pub struct Cylinder {
     pub radius: f64,
 }
 
+/// The share of a domain of `area` that `cylinders` leave open (overlaps and walls ignored).
+pub fn open_fraction(cylinders: &[Cylinder], area: f64) -> f64 {
+    let covered: f64 = cylinders
+        .iter()
+        .map(|c| std::f64::consts::PI * c.radius * c.radius)
+        .sum();
+    1.0 - covered / area
+}
+
+/// The Kozeny-Carman permeability of `cylinders` in a domain of `area`: k = d^2 e^3 /
+/// (180 (1 - e)^2), d their mean diameter, e the area they leave (`open_fraction`). An estimate
+/// good to a factor of about 1.5 in the beds softbed builds (rigid 8 x 9 bed: 5.7e-5 against
+/// 4.07e-5 measured at 34 cells per D), which is all the Darcy part of a Schur preconditioner
+/// needs. None without cylinders.
+pub fn kozeny_carman(cylinders: &[Cylinder], area: f64) -> Option<f64> {
+    let n = cylinders.len() as f64;
+    let d = 2.0 * cylinders.iter().map(|c| c.radius).sum::<f64>() / n;
+    let e = open_fraction(cylinders, area);
+    Some(d * d * e.powi(3) / (180.0 * (1.0 - e).powi(2))).filter(|k| k.is_finite() && *k > 0.0)
+}
+
 /// The wall a layer is bonded to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]

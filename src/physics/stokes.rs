@@ -555,11 +555,23 @@ pub fn darcy_part(pb: &StokesProblem, part: &Partition, permeability: f64) -> Sp
     asm.darcy_rows(cell_rows(g, part.rows.clone()), permeability, DARCY_SHIFT)
 }
 
-/// The share of the viscous mass matrix in `darcy_part`: it bounds the Darcy part's inverse on the
-/// smoothest modes (constant pressure is in the null space of the Laplacian). On the soft 8 x 9 bed
-/// at 34 cells per D (exact velocity solve, k = 100 h^2) 1e-4 and 1e-2 give the same iterations to
-/// 2 in 20.
-pub const DARCY_SHIFT: f64 = 1e-2;
+/// The permeability to give `darcy_part` so that on the scale of the bed it conducts like a
+/// medium of permeability `k`. The Darcy operator passes flux only between open cells, so on that
+/// scale it is a medium of permeability k_op with impermeable inclusions of the bodies' shape,
+/// whose effective permeability for cylinders at open fraction e is Maxwell's k_op e / (2 - e):
+/// k_op = k (2 - e) / e. On the rigid 8 x 9 bed (e = 0.42, a factor 3.8) this takes the
+/// iterations at 34, 68 and 136 cells per D from 33, 35 and 46 to 28, 32 and 34.
+pub fn darcy_operator_permeability(k: f64, open: f64) -> f64 {
+    k * (2.0 - open) / open
+}
+
+/// The share of the viscous mass matrix in `darcy_part`: it makes the operator definite (constant
+/// pressure is in the null space of the Laplacian) while staying below the Darcy part on every
+/// other mode. The smoothest mode of a bed of n cells across, at k ~ h^2, is ~ (2 pi / n)^2 of the
+/// mass matrix: 3e-5 on the 32 x 36 bed at 34 cells per D. There 1e-2 hid the Darcy part of the
+/// largest modes (rigid beds at 34 cells per D: 54, 123 and 221 iterations on the 8 x 9, 16 x 18
+/// and 32 x 36 beds); 1e-5 and 1e-8 both give 33, 37 and 51.
+pub const DARCY_SHIFT: f64 = 1e-8;
 
 /// How the Stokes unknowns of `grid` are shared among the ranks: slabs of whole cell rows.
 pub fn partition(session: &Session, grid: &MacGrid) -> crate::petsc::Result<Partition> {

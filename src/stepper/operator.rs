@@ -148,10 +148,10 @@ pub const DARCY_OPTION: &str = "softbed_schur_darcy";
 /// The permeability of the step operator, for the Darcy part of the Schur preconditioner: the
 /// first step starts from rest with B = I, so its solve is the operator's response to the drive
 /// alone, and k = mu q L / Delta P. Before that step (or without a drive), the Kozeny-Carman
-/// estimate of the rigid cores `cores`, which the soft solid, at a viscosity near the fluid's on
-/// that step, does not obstruct: k = d^2 e^3 / (180 (1 - e)^2), d the cores' mean diameter, e the
-/// area they leave (on the soft 8 x 9 bed 31 h^2 at 34 cells per D, against 27 h^2 measured).
-/// None without cores.
+/// estimate of the rigid cores `cores` (`geometry::kozeny_carman`), which the soft solid, at a
+/// viscosity near the fluid's on that step, does not obstruct (on the soft 8 x 9 bed 31 h^2 at
+/// 34 cells per D, against 27 h^2 measured); either raised for the area the cores close to the
+/// Darcy operator (`stokes::darcy_operator_permeability`). None without cores.
 pub(super) fn operator_permeability(
     history: &[HistoryRow],
     scene: &Scene,
@@ -161,16 +161,12 @@ pub(super) fn operator_permeability(
     let measured = history.first().filter(|r| r.step == 1).map(|first| {
         scene.fluid.viscosity * first.darcy_flux * scene.domain.length / scene.drive.pressure_drop
     });
-    measured.filter(valid).or_else(|| {
-        let n = cores.len() as f64;
-        let area: f64 = cores
-            .iter()
-            .map(|c| std::f64::consts::PI * c.radius * c.radius)
-            .sum();
-        let d = 2.0 * cores.iter().map(|c| c.radius).sum::<f64>() / n;
-        let e = 1.0 - area / (scene.domain.length * scene.domain.height);
-        Some(d * d * e.powi(3) / (180.0 * (1.0 - e).powi(2))).filter(valid)
-    })
+    let area = scene.domain.length * scene.domain.height;
+    let k = measured
+        .filter(valid)
+        .or_else(|| crate::geometry::kozeny_carman(cores, area))?;
+    let open = crate::geometry::open_fraction(cores, area);
+    Some(stokes::darcy_operator_permeability(k, open))
 }
 
 /// The step operator's viscosity: the fluid's plus, where there is solid, the elastic viscosity

@@ -65,7 +65,11 @@ fn scene(cells: usize, gamma_w: f64, band: &str, stress_step: Option<&str>) -> R
         None => sets,
     };
     let sets = if band != "reference-map" || stress_step.is_some() {
-        [sets, vec![format!("time.max_time=\"{COMPARISON_TIME} mu/G\"")]].concat()
+        [
+            sets,
+            vec![format!("time.max_time=\"{COMPARISON_TIME} mu/G\"")],
+        ]
+        .concat()
     } else {
         sets
     };
