@@ -148,6 +148,10 @@ enum BenchKind {
         /// Recipes (shipped options files); all by default.
         #[arg(long, value_delimiter = ',')]
         recipes: Vec<String>,
+        /// Cells per D of the rigid 8 x 9 bed (configs/bed_8x9.toml), solved with the bed's recipe
+        /// and bed_schur.opts (those among --recipes) beside ex2 on the same cells; 0: no bed rows.
+        #[arg(long, value_delimiter = ',', default_value = "17,34,68")]
+        beds: Vec<usize>,
         /// Folder for the runs, the reference builds and bench.md / bench.json.
         #[arg(long, default_value = "out/bench")]
         out: PathBuf,
@@ -285,10 +289,11 @@ fn dispatch(command: Command) -> softbed::Result<ExitCode> {
                 BenchKind::Stokes {
                     sizes,
                     recipes,
+                    beds,
                     out,
                     report,
                 },
-        } => cmd_bench(sizes, recipes, out, report),
+        } => cmd_bench(sizes, recipes, beds, out, report),
         Command::Bench {
             what:
                 BenchKind::Mpi {
@@ -675,9 +680,19 @@ fn check_jobs(jobs: usize) -> softbed::Result<()> {
 fn check_bench(what: &BenchKind) -> softbed::Result<()> {
     let usage = |m: String| Err(softbed::Error::Usage(m));
     match what {
-        BenchKind::Stokes { sizes, recipes, .. } => {
+        BenchKind::Stokes {
+            sizes,
+            recipes,
+            beds,
+            ..
+        } => {
             if sizes.iter().any(|&n| !(8..=4096).contains(&n)) {
                 return usage(format!("--sizes {sizes:?}: each N must be from 8 to 4096"));
+            }
+            if beds.iter().any(|&n| n != 0 && !(4..=272).contains(&n)) {
+                return usage(format!(
+                    "--beds {beds:?}: each cells per D must be from 4 to 272, or 0 for none"
+                ));
             }
             softbed::bench::recipes(recipes.clone())?;
         }
@@ -772,6 +787,7 @@ fn publish(
 fn cmd_bench(
     sizes: Vec<usize>,
     recipes: Vec<String>,
+    beds: Vec<usize>,
     out: PathBuf,
     report: Option<PathBuf>,
 ) -> softbed::Result<ExitCode> {
@@ -781,11 +797,15 @@ fn cmd_bench(
     let rows = bench::stokes(&bench::BenchOptions {
         sizes,
         recipes,
+        beds: beds.into_iter().filter(|&n| n > 0).collect(),
         out: out.clone(),
     })?;
     let v = petsc::versions();
     let body = format!(
-        "{}, hypre {}. Scene: configs/bench.toml at N x N cells.\n\n{}",
+        "{}, hypre {}. Scenes: configs/bench.toml at N x N cells; the rigid 8 x 9 bed \
+         (configs/bed_8x9.toml, `solid.model = \"rigid\"`) at the cells per D of `--beds`, each \
+         recipe at its own tolerance (the bed config's `-ksp_rtol 1e-6` dropped). Peak memory is \
+         the whole process's, per million unknowns.\n\n{}",
         v.petsc.trim(),
         v.hypre,
         bench::report(&rows)

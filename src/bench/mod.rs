@@ -18,6 +18,10 @@ pub const BENCH_SCENE: &str = include_str!("../../configs/bench.toml");
 
 /// ex4 option sets from its TEST block (isoviscous, nondimensional, multigrid on the faces), run
 /// with the tolerance of softbed's iterative recipes; the faster one is the reference.
+const BED_SCENE: &str = include_str!("../../configs/bed_8x9.toml");
+/// The recipes of the bed rows: the bed config's, and the Schur preconditioner it replaced.
+const BED_RECIPES: [&str; 2] = ["schur_darcy_bcgs.opts", "bed_schur.opts"];
+
 const EX4_OPTION_SETS: &[(&str, &str)] = &[
     (
         "isovisc_nondim_abf_mg",
@@ -39,6 +43,8 @@ const EX4_OPTION_SETS: &[(&str, &str)] = &[
 pub struct BenchOptions {
     pub sizes: Vec<usize>,
     pub recipes: Vec<String>,
+    /// Cells per D of the rigid 8 x 9 bed rows.
+    pub beds: Vec<usize>,
     pub out: PathBuf,
 }
 
@@ -51,6 +57,8 @@ pub struct Row {
     /// KSPSolve (softbed) or the whole process (references).
     pub solve_seconds: Option<f64>,
     pub process_seconds: f64,
+    /// The process's peak memory (softbed runs).
+    pub peak_memory_mib: Option<f64>,
     pub status: String,
 }
 
@@ -236,6 +244,7 @@ pub fn stokes(opts: &BenchOptions) -> Result<Vec<Row>> {
                 iterations: summary.as_ref().map(|s| s.ksp_iterations),
                 solve_seconds: summary.as_ref().map(|s| s.timings.solve),
                 process_seconds: done.seconds,
+                peak_memory_mib: summary.as_ref().map(|s| s.peak_memory_mib),
                 status: done.status("converged"),
             });
         }
@@ -260,6 +269,7 @@ pub fn stokes(opts: &BenchOptions) -> Result<Vec<Row>> {
                     iterations: iterations_in(&text),
                     solve_seconds: None,
                     process_seconds: secs,
+                    peak_memory_mib: None,
                     status: if ok && text.contains("CONVERGED") {
                         "converged".into()
                     } else {
@@ -277,44 +287,92 @@ pub fn stokes(opts: &BenchOptions) -> Result<Vec<Row>> {
             rows.extend(best);
         }
         if let Some(ex2) = &ex2 {
-            eprintln!("ex2 {n}x{n} ...");
-            let (secs, text, ok) = timed(Command::new(ex2).args([
-                "-m",
-                &n.to_string(),
-                "-n",
-                &n.to_string(),
-                "-ksp_type",
-                "cg",
-                "-pc_type",
-                "hypre",
-                "-pc_hypre_type",
-                "boomeramg",
-                "-ksp_rtol",
-                "1e-8",
-                "-ksp_converged_reason",
-            ]))?;
-            rows.push(Row {
-                cells: n * n,
-                unknowns: n * n,
-                solver: "PETSc KSP ex2 (Poisson, CG + BoomerAMG)".into(),
-                iterations: iterations_in(&text),
-                solve_seconds: None,
-                process_seconds: secs,
-                status: if ok {
-                    "converged".into()
-                } else {
-                    "failed".into()
-                },
-            });
+            rows.push(ex2_row(ex2, n, n)?);
+        }
+    }
+    for &cpd in &opts.beds {
+        rows.extend(bed_rows(opts, cpd)?);
+        if let Some(ex2) = &ex2 {
+            rows.push(ex2_row(ex2, 8 * cpd, 9 * cpd)?);
         }
     }
     Ok(rows)
 }
 
+/// The rigid 8 x 9 bed at `cpd` cells per D (8 cpd x 9 cpd cells), one steady solve per bed
+/// recipe among the bench's, each at its own tolerance.
+fn bed_rows(opts: &BenchOptions, cpd: usize) -> Result<Vec<Row>> {
+    let scene = opts.out.join("bed_8x9.toml");
+    io::write_atomic(&scene, BED_SCENE.as_bytes())?;
+    let mut rows = Vec::new();
+    for recipe in BED_RECIPES
+        .iter()
+        .filter(|r| opts.recipes.iter().any(|o| o == *r))
+    {
+        let run_dir = opts.out.join(format!("run-bed-{cpd}-{recipe}"));
+        eprintln!("softbed rigid 8 x 9 bed, {cpd} cells per D, {recipe} ...");
+        let sets = [
+            "solid.model=\"rigid\"".to_string(),
+            format!("lattice.cells_per_diameter={cpd}"),
+            format!("solver.options_file=configs/{recipe}"),
+            "solver.options=\"\"".into(),
+            "output.vtk=false".into(),
+        ];
+        let done = Finished::run(&mut softbed_run(None, &scene, &sets, &run_dir)?, &run_dir)?;
+        let summary = &done.summary;
+        let cells = 72 * cpd * cpd;
+        rows.push(Row {
+            cells,
+            unknowns: 3 * cells,
+            solver: format!("softbed rigid 8 x 9 bed {recipe}"),
+            iterations: summary.as_ref().map(|s| s.ksp_iterations),
+            solve_seconds: summary.as_ref().map(|s| s.timings.solve),
+            process_seconds: done.seconds,
+            peak_memory_mib: summary.as_ref().map(|s| s.peak_memory_mib),
+            status: done.status("converged"),
+        });
+    }
+    Ok(rows)
+}
+
+/// PETSc's KSP ex2 (5-point Poisson, CG + BoomerAMG to 1e-8) on `m` x `n` cells.
+fn ex2_row(ex2: &Path, m: usize, n: usize) -> Result<Row> {
+    eprintln!("ex2 {m}x{n} ...");
+    let (secs, text, ok) = timed(Command::new(ex2).args([
+        "-m",
+        &m.to_string(),
+        "-n",
+        &n.to_string(),
+        "-ksp_type",
+        "cg",
+        "-pc_type",
+        "hypre",
+        "-pc_hypre_type",
+        "boomeramg",
+        "-ksp_rtol",
+        "1e-8",
+        "-ksp_converged_reason",
+    ]))?;
+    Ok(Row {
+        cells: m * n,
+        unknowns: m * n,
+        solver: "PETSc KSP ex2 (Poisson, CG + BoomerAMG)".into(),
+        iterations: iterations_in(&text),
+        solve_seconds: None,
+        process_seconds: secs,
+        peak_memory_mib: None,
+        status: if ok {
+            "converged".into()
+        } else {
+            "failed".into()
+        },
+    })
+}
+
 /// The table as Markdown, with the ratios to the references at the same size and the fitted
 /// exponent of cost against cells for each recipe.
 pub fn report(rows: &[Row]) -> String {
-    let mut s = String::from("| cells | unknowns | solver | iterations | KSPSolve s | process s | / ex4 | / ex2 | status |\n|---|---|---|---|---|---|---|---|---|\n");
+    let mut s = String::from("| cells | unknowns | solver | iterations | KSPSolve s | process s | / ex4 | / ex2 | GiB per M unknowns | status |\n|---|---|---|---|---|---|---|---|---|---|\n");
     let reference = |cells: usize, key: &str| {
         rows.iter()
             .find(|r| r.cells == cells && r.solver.contains(key) && r.status == "converged")
@@ -325,8 +383,11 @@ pub fn report(rows: &[Row]) -> String {
             (true, Some(t)) => format!("{:.2}", r.process_seconds / t),
             _ => "".into(),
         };
+        let memory = r.peak_memory_mib.map_or("".into(), |m| {
+            format!("{:.2}", m / 1024.0 / (r.unknowns as f64 / 1e6))
+        });
         s.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {:.2} | {} | {} | {} |\n",
+            "| {} | {} | {} | {} | {} | {:.2} | {} | {} | {} | {} |\n",
             r.cells,
             r.unknowns,
             r.solver,
@@ -335,6 +396,7 @@ pub fn report(rows: &[Row]) -> String {
             r.process_seconds,
             ratio("ex4"),
             ratio("ex2"),
+            memory,
             r.status
         ));
     }
