@@ -40,6 +40,10 @@ enum Command {
         /// SIGINT/SIGTERM); --set may change keys such as time.max_time.
         #[arg(long, value_name = "DIR", conflicts_with = "scene")]
         restart: Option<PathBuf>,
+        /// Run a scene even when its estimated memory exceeds what this machine has available
+        /// (it is refused before any compute otherwise).
+        #[arg(long)]
+        force: bool,
         /// PETSc options (after `--`).
         #[arg(last = true, value_name = "PETSC_OPTIONS")]
         petsc: Vec<String>,
@@ -245,8 +249,9 @@ fn dispatch(command: Command) -> softbed::Result<ExitCode> {
             set,
             out,
             restart,
+            force,
             petsc,
-        } => cmd_run(scene, set, out, restart, petsc),
+        } => cmd_run(scene, set, out, restart, force, petsc),
         Command::Verify {
             cases,
             json,
@@ -392,6 +397,7 @@ fn cmd_run(
     set: Vec<String>,
     out: Option<PathBuf>,
     restart: Option<PathBuf>,
+    force: bool,
     petsc_args: Vec<String>,
 ) -> softbed::Result<ExitCode> {
     let (loaded, resume) = run_input(scene_file.as_deref(), &set, restart.as_deref())?;
@@ -406,7 +412,7 @@ fn cmd_run(
     let out = out
         .or_else(|| restart.clone())
         .unwrap_or_else(|| PathBuf::from("out"));
-    let s = run::run(&loaded, &out, &petsc_args, resume)?;
+    let s = run::run(&loaded, &out, &petsc_args, resume, force)?;
     if petsc::rank() != 0 {
         return Ok(ExitCode::SUCCESS);
     }
@@ -607,6 +613,7 @@ fn cmd_check(command: &Command) -> softbed::Result<ExitCode> {
             scene,
             set,
             restart,
+            force,
             petsc,
             ..
         } => {
@@ -616,16 +623,29 @@ fn cmd_check(command: &Command) -> softbed::Result<ExitCode> {
             for w in loaded.warnings() {
                 eprintln!("warning: {w}");
             }
+            // As one process: an MPI launch shares the unknowns out.
+            let estimate = run::memory::Estimate::of(&loaded.scene, 1, 1);
+            let available = run::memory::available_bytes();
+            if let Some(why) = available.and_then(|a| estimate.refusal(a, 1, 1)) {
+                if !force {
+                    return Err(softbed::Error::Usage(why));
+                }
+            }
             let d = &loaded.scene.domain;
             format!(
-                "scene {}: {} x {} cells, solver {}",
+                "scene {}: {} x {} cells, solver {}, about {:.2} GiB on one process{}",
                 loaded
                     .source
                     .as_ref()
                     .map_or("(built-in default)".into(), |p| p.display().to_string()),
                 d.cells_x,
                 d.cells_y,
-                options.shown
+                options.shown,
+                estimate.bytes / (1u64 << 30) as f64,
+                available.map_or(String::new(), |a| format!(
+                    " of {:.1} GiB available",
+                    a as f64 / (1u64 << 30) as f64
+                ))
             )
         }
         Command::Sweep { sweep, jobs, .. } => {

@@ -125,6 +125,42 @@ fn a_rigid_bed_takes_the_darcy_part_of_its_schur_preconditioner() {
     assert!(ia < ib, "{ia} iterations with the Darcy part, {ib} without");
 }
 
+/// A scene beyond this machine's memory is refused before any compute, by `--check` and by
+/// `run`, with the estimate, the memory and `--force`: 7000 x 7000 cells, 147 million unknowns,
+/// about 66 GiB for one rigid solve (0.45 GiB per million unknowns).
+#[test]
+fn a_scene_beyond_the_memory_is_refused_before_any_compute() {
+    let d = scratch("memory");
+    let available = softbed::run::memory::available_bytes().unwrap_or(u64::MAX);
+    if available as f64 > 70.0 * (1u64 << 30) as f64 {
+        eprintln!("this machine has the memory of the scene: nothing to refuse");
+        return;
+    }
+    let scene = default_scene_file();
+    let args = [
+        "run",
+        &scene,
+        "--set",
+        "domain.cells_x=7000",
+        "--set",
+        "domain.cells_y=7000",
+        "--out",
+        "big",
+    ];
+    let check = softbed(&[&["--check"], &args[..]].concat(), &d);
+    let run = softbed(&args, &d);
+    for o in [&check, &run] {
+        assert!(!o.status.success());
+        let e = stderr(o);
+        assert!(e.contains("the scene needs about 66.2 GiB"), "{e}");
+        assert!(
+            e.contains("147000000 unknowns") && e.contains("--force"),
+            "{e}"
+        );
+    }
+    assert!(!d.join("big").exists(), "a refused run writes nothing");
+}
+
 #[test]
 fn options_after_the_double_dash_win_and_unused_ones_are_reported() {
     let d = scratch("override");

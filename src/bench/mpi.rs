@@ -27,10 +27,10 @@ struct Case {
     sets: Vec<String>,
 }
 
+/// A rigid bed with the bed config's own recipe (configs/schur_darcy_bcgs.opts, as soft beds).
 fn rigid(cpd: usize) -> Vec<String> {
     vec![
         "solid.model=\"rigid\"".into(),
-        "solver.options_file=\"bed_schur.opts\"".into(),
         format!("lattice.cells_per_diameter={cpd}"),
         "output.vtk=false".into(),
     ]
@@ -202,14 +202,16 @@ const LATENCY: f64 = 2e-6;
 const BANDWIDTH: f64 = 5e9;
 
 /// hypre's messages are not in PETSc's log; they are modelled (assumptions, stated in the report):
-/// BoomerAMG V-cycles per outer iteration (velocity block, pressure block), levels, halo exchanges
-/// per level (two smoothing sweeps, residual, restriction, interpolation), neighbours per exchange
-/// (2 for slabs on the fine levels, more on coarse ones), and all-reductions per iteration.
-const V_CYCLES: f64 = 2.0;
+/// BoomerAMG V-cycles per outer iteration (the bed recipe's BiCGStab applies its preconditioner
+/// twice, each a velocity and a pressure V-cycle), levels, halo exchanges per level (two
+/// smoothing sweeps, residual, restriction, interpolation), neighbours per exchange (2 for slabs
+/// on the fine levels, more on coarse ones), and all-reductions per iteration (BiCGStab's four
+/// inner products and its residual norm).
+const V_CYCLES: f64 = 4.0;
 const LEVELS: f64 = 12.0;
 const EXCHANGES_PER_LEVEL: f64 = 5.0;
 const NEIGHBOURS: f64 = 4.0;
-const ALLREDUCES: f64 = 3.0;
+const ALLREDUCES: f64 = 5.0;
 
 /// The case that measures a process's fixed memory.
 const BASELINE: &str = "rigid 8 x 9, 8 cells/D (fixed memory)";

@@ -1,5 +1,7 @@
 //! `softbed run`: one scene, from its file to the outputs in DIR.
 
+pub mod memory;
+
 use crate::error::{Error, Result};
 use crate::grid::MacGrid;
 use crate::io::{self, vtk};
@@ -49,12 +51,15 @@ impl OptionsFile {
 
 /// Runs a scene: initialises PETSc with the scene's options file, then `PETSC_OPTIONS`, then
 /// `petsc_args` (later wins), solves, and writes summary.json, petsc_options.txt, scene.toml and
-/// fields.vtr into `out`. Nothing in `out` is replaced unless the solve succeeded.
+/// fields.vtr into `out`. Nothing in `out` is replaced unless the solve succeeded. Unless `force`,
+/// a scene whose estimated memory exceeds what this machine has available is refused before any
+/// compute (`memory`).
 pub fn run(
     loaded: &LoadedScene,
     out: &Path,
     petsc_args: &[String],
     resume: Option<(State, Vec<HistoryRow>)>,
+    force: bool,
 ) -> Result<Summary> {
     let start = Instant::now();
     let OptionsFile { path, shown, temp } = OptionsFile::of(loaded)?;
@@ -108,6 +113,9 @@ pub fn run(
             bed.wall_clearance
         );
     }
+    if !force {
+        refuse_beyond_memory(s, &session)?;
+    }
     let result = if s.solid.model == SolidModel::Rigid {
         let sol = steady::solve(s, &session, &SolverSetup::default())?;
         Outcome::Rigid(Box::new(sol))
@@ -152,6 +160,22 @@ pub fn run(
         write_outputs(loaded, out, &result, &summary, &effective)?;
     }
     Ok(summary)
+}
+
+/// Refuses a scene whose estimated memory on this machine exceeds what it has available, on
+/// every rank alike (collective).
+fn refuse_beyond_memory(scene: &scene::Scene, session: &Session) -> Result<()> {
+    let ranks = petsc::size();
+    let here = memory::ranks_here(ranks);
+    let estimate = memory::Estimate::of(scene, ranks, here);
+    let refusal = memory::available_bytes().and_then(|a| estimate.refusal(a, ranks, here));
+    if session.comm().any_rank(refusal.is_some())? {
+        return Err(Error::Usage(refusal.unwrap_or_else(|| {
+            "another rank's machine has not the memory this scene needs; --force to try anyway"
+                .into()
+        })));
+    }
+    Ok(())
 }
 
 /// The result of a run: one steady solve, or a time-stepped soft scene.
