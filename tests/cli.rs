@@ -127,12 +127,12 @@ fn a_rigid_bed_takes_the_darcy_part_of_its_schur_preconditioner() {
 
 /// A scene beyond this machine's memory is refused before any compute, by `--check` and by
 /// `run`, with the estimate, the memory and `--force`: 7000 x 7000 cells, 147 million unknowns,
-/// about 66 GiB for one rigid solve (0.45 GiB per million unknowns).
+/// about 76 GiB for one rigid solve (0.52 GiB per million unknowns).
 #[test]
 fn a_scene_beyond_the_memory_is_refused_before_any_compute() {
     let d = scratch("memory");
     let available = softbed::run::memory::available_bytes().unwrap_or(u64::MAX);
-    if available as f64 > 70.0 * (1u64 << 30) as f64 {
+    if available as f64 > 80.0 * (1u64 << 30) as f64 {
         eprintln!("this machine has the memory of the scene: nothing to refuse");
         return;
     }
@@ -152,7 +152,7 @@ fn a_scene_beyond_the_memory_is_refused_before_any_compute() {
     for o in [&check, &run] {
         assert!(!o.status.success());
         let e = stderr(o);
-        assert!(e.contains("the scene needs about 66.2 GiB"), "{e}");
+        assert!(e.contains("the scene needs about 76.5 GiB"), "{e}");
         assert!(
             e.contains("147000000 unknowns") && e.contains("--force"),
             "{e}"

@@ -1,12 +1,13 @@
 //! Whether a scene fits in this machine's memory, estimated before any compute from its unknowns.
 //!
 //! A process takes `FIXED_MIB` whatever its size (MPI, PETSc, hypre and their libraries: the
-//! rigid 8 x 9 bed at 8 cells per D peaks at 58 MiB), and each million unknowns (3 per cell)
-//! `RIGID_GIB_PER_MILLION` or `SOFT_GIB_PER_MILLION` more, shared out over the ranks. Both were
-//! measured with the bed configs' recipe (configs/schur_darcy_bcgs.opts, peak resident memory of
-//! one process): the rigid 8 x 9 bed at 68 and 136 cells per D, 483 MiB and 1.75 GiB for 1.0 and
-//! 4.0 million unknowns; the soft 8 x 9 bed at 68 cells per D (G = 1, Delta P = 5, 5 steps), 919
-//! MiB for 1.0 million.
+//! rigid 8 x 9 bed at 8 cells per D peaks at 51-58 MiB), and each million unknowns (3 per cell)
+//! `RIGID_GIB_PER_MILLION` or `SOFT_GIB_PER_MILLION` more, shared out over the ranks. Both are
+//! the largest measured with the bed configs' recipe (configs/schur_darcy_bcgs.opts, peak resident
+//! memory summed over the processes): the 32 x 36 bed at 68 cells per D (16.0 million unknowns)
+//! on 2 ranks, 4.08 GiB per rank rigid and 8.34 soft (G = 1, Delta P = 5, 44 steps); on one
+//! process less (rigid 8 x 9 bed at 68 and 136 cells per D, 0.47 and 0.45 GiB per million; soft
+//! at 68, 5 steps, 0.90), since two ranks do not quite halve hypre's set-up and PETSc's matrices.
 
 use crate::grid::MacGrid;
 use crate::scene::{Scene, SolidModel};
@@ -14,9 +15,9 @@ use crate::scene::{Scene, SolidModel};
 /// What a process takes whatever its size, in MiB.
 pub const FIXED_MIB: f64 = 60.0;
 /// GiB per million unknowns of one steady rigid solve.
-pub const RIGID_GIB_PER_MILLION: f64 = 0.45;
+pub const RIGID_GIB_PER_MILLION: f64 = 0.52;
 /// GiB per million unknowns of a soft run.
-pub const SOFT_GIB_PER_MILLION: f64 = 0.85;
+pub const SOFT_GIB_PER_MILLION: f64 = 1.05;
 
 const GIB: f64 = 1024.0 * 1024.0 * 1024.0;
 
@@ -137,7 +138,7 @@ mod tests {
         let e = Estimate::of(&bed(68, "rigid"), 1, 1);
         assert!(e.refusal(e.bytes as u64 + 1, 1, 1).is_none());
         let why = e.refusal(e.bytes as u64 / 2, 1, 1).unwrap();
-        assert!(why.contains("needs about 0.5 GiB"), "{why}");
+        assert!(why.contains("needs about 0.6 GiB"), "{why}");
         assert!(why.contains("998784 unknowns"), "{why}");
         assert!(why.contains("--force"), "{why}");
     }
