@@ -40,6 +40,9 @@ pub enum Error {
 
 pub type Result<T> = std::result::Result<T, Error>;
 
+/// PETSc's code for memory it could not allocate (petscerror.h).
+const PETSC_ERR_MEM: i32 = 55;
+
 /// How messages name the solve with options prefix `prefix`.
 fn solve_name(prefix: &str) -> String {
     if prefix.is_empty() {
@@ -56,7 +59,17 @@ impl fmt::Display for Error {
                 code,
                 call,
                 message,
-            } => write!(f, "PETSc error {code} in {call}: {message}"),
+            } => {
+                write!(f, "PETSc error {code} in {call}: {message}")?;
+                if *code == PETSC_ERR_MEM || message.contains("PetscMalloc") {
+                    write!(
+                        f,
+                        "; PETSc could not allocate the memory it needed: the scene is too large \
+                         for this machine (`softbed --check run SCENE` prints its estimate)"
+                    )?;
+                }
+                Ok(())
+            }
             Error::NotConverged {
                 reason,
                 code,
