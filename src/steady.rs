@@ -71,13 +71,8 @@ pub fn solve(
 
     let t1 = Instant::now();
     let mut solver = SaddlePointSolver::new(session, &assembled.system, setup)?;
-    if darcy_wanted && !solver.takes_darcy && crate::petsc::rank() == 0 {
-        eprintln!(
-            "warning: -{p}{} is set, but the Schur preconditioner is not composite with two parts \
-             (-{p}fieldsplit_p_pc_type composite): the Darcy part is not used",
-            crate::stepper::DARCY_OPTION,
-            p = setup.prefix
-        );
+    if darcy_wanted && !solver.takes_darcy {
+        crate::stepper::warn_darcy_not_taken(&setup.prefix);
     }
     // PETSc holds the rows now: of the system only the right-hand side is read below.
     let rhs = std::mem::take(&mut assembled.system).rhs;

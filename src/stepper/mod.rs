@@ -64,8 +64,8 @@ mod step;
 use carry::*;
 use checks::*;
 use dt::*;
-pub use operator::DARCY_OPTION;
 use operator::*;
+pub use operator::{warn_darcy_not_taken, DARCY_OPTION};
 use retry::*;
 use slabs::*;
 use state::*;
@@ -404,13 +404,7 @@ fn darcy_permeability(
 ) -> Option<f64> {
     if progress.darcy_wanted && progress.solver.as_ref().is_some_and(|s| !s.takes_darcy) {
         progress.darcy_wanted = false;
-        if crate::petsc::rank() == 0 {
-            let prefix = &ctx.setup.prefix;
-            eprintln!(
-                "warning: -{prefix}{DARCY_OPTION} is set, but the Schur preconditioner is not composite \
-                 with two parts (-{prefix}fieldsplit_p_pc_type composite): the Darcy part is not used"
-            );
-        }
+        warn_darcy_not_taken(&ctx.setup.prefix);
     }
     progress
         .darcy_wanted

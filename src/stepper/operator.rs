@@ -145,6 +145,17 @@ pub(super) struct Coefficients<'a> {
 /// The options-database flag that gives the Schur preconditioner's second part a Darcy operator.
 pub const DARCY_OPTION: &str = "softbed_schur_darcy";
 
+/// Says, on rank 0, that the options ask for the Darcy part while the Schur preconditioner of
+/// the solve with options prefix `prefix` cannot take it.
+pub fn warn_darcy_not_taken(prefix: &str) {
+    if crate::petsc::rank() == 0 {
+        eprintln!(
+            "warning: -{prefix}{DARCY_OPTION} is set, but the Schur preconditioner is not composite \
+             with two parts (-{prefix}fieldsplit_p_pc_type composite): the Darcy part is not used"
+        );
+    }
+}
+
 /// The permeability of the step operator, for the Darcy part of the Schur preconditioner: the
 /// first step starts from rest with B = I, so its solve is the operator's response to the drive
 /// alone, and k = mu q L / Delta P. Before that step (or without a drive), the Kozeny-Carman
