@@ -626,7 +626,7 @@ fn cmd_check(command: &Command) -> softbed::Result<ExitCode> {
             // As one process: an MPI launch shares the unknowns out.
             let estimate = run::memory::Estimate::of(&loaded.scene, 1, 1);
             let available = run::memory::available_bytes();
-            if let Some(why) = available.and_then(|a| estimate.refusal(a, 1, 1)) {
+            if let Some(why) = available.and_then(|a| estimate.refusal(a)) {
                 if !force {
                     return Err(softbed::Error::Usage(why));
                 }

@@ -1,7 +1,7 @@
 //! One steady Stokes solve of a scene with rigid bodies: no time stepping.
 
 use crate::analysis::{self, FlowMeasures};
-use crate::geometry::{self, solid_fraction, Stagger};
+use crate::geometry::{solid_fraction, Stagger};
 use crate::grid::MacGrid;
 use crate::petsc::{SaddlePointSolver, Session, SolveReport, SolverSetup};
 use crate::physics::{rigid, stokes};
@@ -32,16 +32,6 @@ pub struct SteadySolution {
     pub true_relative_residual: f64,
 }
 
-/// The Darcy operator's permeability for the Schur preconditioner of a rigid scene: the
-/// Kozeny-Carman estimate of its cylinders, raised for the area they close to the operator
-/// (`stokes::darcy_operator_permeability`). None without cylinders.
-fn bed_darcy_permeability(scene: &Scene) -> Option<f64> {
-    let area = scene.domain.length * scene.domain.height;
-    let open = geometry::open_fraction(&scene.cylinders, area);
-    geometry::kozeny_carman(&scene.cylinders, area)
-        .map(|k| stokes::darcy_operator_permeability(k, open))
-}
-
 /// Assembles and solves the scene's steady Stokes problem with the solver of `setup`.
 pub fn solve(
     scene: &Scene,
@@ -63,8 +53,10 @@ pub fn solve(
         setup.prefix,
         crate::stepper::DARCY_OPTION
     ))?;
+    // The Kozeny-Carman estimate of the cylinders: one solve, nothing measured before it.
+    let area = scene.domain.length * scene.domain.height;
     assembled.system.darcy = darcy_wanted
-        .then(|| bed_darcy_permeability(scene))
+        .then(|| stokes::darcy_operator_permeability(None, &scene.cylinders, area))
         .flatten()
         .map(|k| stokes::darcy_part(&problem, &part, k));
     let assembly = t0.elapsed().as_secs_f64();

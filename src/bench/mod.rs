@@ -16,12 +16,12 @@ use std::time::Instant;
 
 pub const BENCH_SCENE: &str = include_str!("../../configs/bench.toml");
 
-/// ex4 option sets from its TEST block (isoviscous, nondimensional, multigrid on the faces), run
-/// with the tolerance of softbed's iterative recipes; the faster one is the reference.
 const BED_SCENE: &str = include_str!("../../configs/bed_8x9.toml");
 /// The recipes of the bed rows: the bed config's, and the Schur preconditioner it replaced.
 const BED_RECIPES: [&str; 2] = ["schur_darcy_bcgs.opts", "bed_schur.opts"];
 
+/// ex4 option sets from its TEST block (isoviscous, nondimensional, multigrid on the faces), run
+/// with the tolerance of softbed's iterative recipes; the faster one is the reference.
 const EX4_OPTION_SETS: &[(&str, &str)] = &[
     (
         "isovisc_nondim_abf_mg",
@@ -60,6 +60,23 @@ pub struct Row {
     /// The process's peak memory (softbed runs).
     pub peak_memory_mib: Option<f64>,
     pub status: String,
+}
+
+impl Row {
+    /// A finished `softbed run` of `cells` cells (three unknowns each) as a row named `solver`.
+    fn softbed(cells: usize, solver: String, done: &Finished) -> Self {
+        let summary = done.summary.as_ref();
+        Row {
+            cells,
+            unknowns: 3 * cells,
+            solver,
+            iterations: summary.map(|s| s.ksp_iterations),
+            solve_seconds: summary.map(|s| s.timings.solve),
+            process_seconds: done.seconds,
+            peak_memory_mib: summary.map(|s| s.peak_memory_mib),
+            status: done.status("converged"),
+        }
+    }
 }
 
 fn petsc_examples() -> Option<PathBuf> {
@@ -236,17 +253,7 @@ pub fn stokes(opts: &BenchOptions) -> Result<Vec<Row>> {
                 format!("solver.options_file=configs/{recipe}"),
             ];
             let done = Finished::run(&mut softbed_run(None, &scene, &sets, &run_dir)?, &run_dir)?;
-            let summary = &done.summary;
-            rows.push(Row {
-                cells: n * n,
-                unknowns: 3 * n * n,
-                solver: format!("softbed {recipe}"),
-                iterations: summary.as_ref().map(|s| s.ksp_iterations),
-                solve_seconds: summary.as_ref().map(|s| s.timings.solve),
-                process_seconds: done.seconds,
-                peak_memory_mib: summary.as_ref().map(|s| s.peak_memory_mib),
-                status: done.status("converged"),
-            });
+            rows.push(Row::softbed(n * n, format!("softbed {recipe}"), &done));
         }
         if let Some(ex4) = &ex4 {
             let mut best: Option<Row> = None;
@@ -290,8 +297,12 @@ pub fn stokes(opts: &BenchOptions) -> Result<Vec<Row>> {
             rows.push(ex2_row(ex2, n, n)?);
         }
     }
+    let bed_scene = opts.out.join("bed_8x9.toml");
+    if !opts.beds.is_empty() {
+        io::write_atomic(&bed_scene, BED_SCENE.as_bytes())?;
+    }
     for &cpd in &opts.beds {
-        rows.extend(bed_rows(opts, cpd)?);
+        rows.extend(bed_rows(opts, &bed_scene, cpd)?);
         if let Some(ex2) = &ex2 {
             rows.push(ex2_row(ex2, 8 * cpd, 9 * cpd)?);
         }
@@ -300,10 +311,8 @@ pub fn stokes(opts: &BenchOptions) -> Result<Vec<Row>> {
 }
 
 /// The rigid 8 x 9 bed at `cpd` cells per D (8 cpd x 9 cpd cells), one steady solve per bed
-/// recipe among the bench's, each at its own tolerance.
-fn bed_rows(opts: &BenchOptions, cpd: usize) -> Result<Vec<Row>> {
-    let scene = opts.out.join("bed_8x9.toml");
-    io::write_atomic(&scene, BED_SCENE.as_bytes())?;
+/// recipe among the bench's, each at its own tolerance; `scene` is the bed's file.
+fn bed_rows(opts: &BenchOptions, scene: &Path, cpd: usize) -> Result<Vec<Row>> {
     let mut rows = Vec::new();
     for recipe in BED_RECIPES
         .iter()
@@ -318,19 +327,9 @@ fn bed_rows(opts: &BenchOptions, cpd: usize) -> Result<Vec<Row>> {
             "solver.options=\"\"".into(),
             "output.vtk=false".into(),
         ];
-        let done = Finished::run(&mut softbed_run(None, &scene, &sets, &run_dir)?, &run_dir)?;
-        let summary = &done.summary;
-        let cells = 72 * cpd * cpd;
-        rows.push(Row {
-            cells,
-            unknowns: 3 * cells,
-            solver: format!("softbed rigid 8 x 9 bed {recipe}"),
-            iterations: summary.as_ref().map(|s| s.ksp_iterations),
-            solve_seconds: summary.as_ref().map(|s| s.timings.solve),
-            process_seconds: done.seconds,
-            peak_memory_mib: summary.as_ref().map(|s| s.peak_memory_mib),
-            status: done.status("converged"),
-        });
+        let done = Finished::run(&mut softbed_run(None, scene, &sets, &run_dir)?, &run_dir)?;
+        let name = format!("softbed rigid 8 x 9 bed {recipe}");
+        rows.push(Row::softbed(72 * cpd * cpd, name, &done));
     }
     Ok(rows)
 }

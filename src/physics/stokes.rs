@@ -21,6 +21,7 @@
 //!
 //! Unknowns are numbered per cell, (u, v, p) of cell (i, j) at 3 (j nx + i) + {0, 1, 2}.
 
+use crate::geometry::{self, Cylinder};
 use crate::grid::MacGrid;
 use crate::petsc::{Partition, SaddlePointSystem, Session, SparseRows};
 use ndarray::{Array2, ShapeBuilder};
@@ -556,13 +557,23 @@ pub fn darcy_part(pb: &StokesProblem, part: &Partition, permeability: f64) -> Sp
 }
 
 /// The permeability to give `darcy_part` so that on the scale of the bed it conducts like a
-/// medium of permeability `k`. The Darcy operator passes flux only between open cells, so on that
-/// scale it is a medium of permeability k_op with impermeable inclusions of the bodies' shape,
-/// whose effective permeability for cylinders at open fraction e is Maxwell's k_op e / (2 - e):
-/// k_op = k (2 - e) / e. On the rigid 8 x 9 bed (e = 0.42, a factor 3.8) this takes the
-/// iterations at 34, 68 and 136 cells per D from 33, 35 and 46 to 28, 32 and 34.
-pub fn darcy_operator_permeability(k: f64, open: f64) -> f64 {
-    k * (2.0 - open) / open
+/// medium of permeability k: k the permeability `measured` when it is a positive number, else the
+/// Kozeny-Carman estimate of `bodies` in a domain of `area` (`geometry::kozeny_carman`). The
+/// Darcy operator passes flux only between open cells, so on that scale it is a medium of
+/// permeability k_op with impermeable inclusions of the bodies' shape, whose effective
+/// permeability for cylinders at open fraction e is Maxwell's k_op e / (2 - e): k_op = k (2 - e) /
+/// e. On the rigid 8 x 9 bed (e = 0.42, a factor 3.8) this takes the iterations at 34, 68 and 136
+/// cells per D from 33, 35 and 46 to 28, 32 and 34. None without either.
+pub fn darcy_operator_permeability(
+    measured: Option<f64>,
+    bodies: &[Cylinder],
+    area: f64,
+) -> Option<f64> {
+    let k = measured
+        .filter(|k| k.is_finite() && *k > 0.0)
+        .or_else(|| geometry::kozeny_carman(bodies, area))?;
+    let open = geometry::open_fraction(bodies, area);
+    Some(k * (2.0 - open) / open)
 }
 
 /// The share of the viscous mass matrix in `darcy_part`: it makes the operator definite (constant

@@ -27,6 +27,8 @@ pub struct Estimate {
     /// Bytes on this machine: `here` ranks' fixed memory and their share of the rest.
     pub bytes: f64,
     pub gib_per_million: f64,
+    pub ranks: usize,
+    pub here: usize,
 }
 
 impl Estimate {
@@ -43,12 +45,14 @@ impl Estimate {
             unknowns,
             bytes,
             gib_per_million,
+            ranks,
+            here,
         }
     }
 
     /// The refusal, when the estimate exceeds `available` bytes: None when it fits.
-    pub fn refusal(&self, available: u64, ranks: usize, here: usize) -> Option<String> {
-        let processes = match (ranks, here) {
+    pub fn refusal(&self, available: u64) -> Option<String> {
+        let processes = match (self.ranks, self.here) {
             (1, _) => "one process".to_string(),
             (r, h) if r == h => format!("{r} ranks"),
             (r, h) => format!("{h} of its {r} ranks"),
@@ -136,8 +140,8 @@ mod tests {
     #[test]
     fn a_scene_beyond_the_memory_is_refused_with_the_estimate_and_the_memory() {
         let e = Estimate::of(&bed(68, "rigid"), 1, 1);
-        assert!(e.refusal(e.bytes as u64 + 1, 1, 1).is_none());
-        let why = e.refusal(e.bytes as u64 / 2, 1, 1).unwrap();
+        assert!(e.refusal(e.bytes as u64 + 1).is_none());
+        let why = e.refusal(e.bytes as u64 / 2).unwrap();
         assert!(why.contains("needs about 0.6 GiB"), "{why}");
         assert!(why.contains("998784 unknowns"), "{why}");
         assert!(why.contains("--force"), "{why}");

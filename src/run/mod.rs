@@ -168,7 +168,7 @@ fn refuse_beyond_memory(scene: &scene::Scene, session: &Session) -> Result<()> {
     let ranks = petsc::size();
     let here = memory::ranks_here(ranks);
     let estimate = memory::Estimate::of(scene, ranks, here);
-    let refusal = memory::available_bytes().and_then(|a| estimate.refusal(a, ranks, here));
+    let refusal = memory::available_bytes().and_then(|a| estimate.refusal(a));
     if session.comm().any_rank(refusal.is_some())? {
         return Err(Error::Usage(refusal.unwrap_or_else(|| {
             "another rank's machine has not the memory this scene needs; --force to try anyway"

@@ -168,16 +168,11 @@ pub(super) fn operator_permeability(
     scene: &Scene,
     cores: &[Cylinder],
 ) -> Option<f64> {
-    let valid = |k: &f64| k.is_finite() && *k > 0.0;
     let measured = history.first().filter(|r| r.step == 1).map(|first| {
         scene.fluid.viscosity * first.darcy_flux * scene.domain.length / scene.drive.pressure_drop
     });
     let area = scene.domain.length * scene.domain.height;
-    let k = measured
-        .filter(valid)
-        .or_else(|| crate::geometry::kozeny_carman(cores, area))?;
-    let open = crate::geometry::open_fraction(cores, area);
-    Some(stokes::darcy_operator_permeability(k, open))
+    stokes::darcy_operator_permeability(measured, cores, area)
 }
 
 /// The step operator's viscosity: the fluid's plus, where there is solid, the elastic viscosity
