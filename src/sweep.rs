@@ -290,25 +290,47 @@ fn existing(path: &Path) -> Result<BTreeMap<String, ResultRow>> {
         .collect())
 }
 
-/// Whether the point's folder holds the checkpoint of an unfinished run of this same point: the
-/// scene it was started with equals the point's scene now except for the time limits (which a rerun
-/// may extend) and the solver recipe (which changes the cost, not the answer; the run keeps its own).
-/// Returns the checkpoint's step and the time limits of the point's scene now.
+/// Whether the point's folder holds the checkpoint of an unfinished run of this same point
+/// (`same_point`). Returns the checkpoint's step and the time limits of the point's scene now.
 fn resumable(sweep: &Sweep, p: &Point, dir: &Path) -> Option<(usize, crate::scene::Time)> {
     let checkpoint = dir.join("checkpoint.json");
     if !checkpoint.is_file() || dir.join("summary.json").is_file() {
         return None;
     }
     let (text, state, _) = outputs::read_checkpoint(&checkpoint).ok()?;
-    let then = crate::scene::parse(&text, Some(&checkpoint), &[]).ok()?;
+    let time = same_point(sweep, p, &text, &checkpoint)?;
+    Some((state.step, time))
+}
+
+/// The summary of a run of this same point that ended (steady, or at its time limits) in the
+/// point's folder though the sweep has it as failed or not run: a point continued by hand,
+/// `softbed run --restart DIR`, is taken into results.csv by the next sweep. The folder's
+/// scene.toml, written with summary.json, is the scene that run ended with.
+fn finished_by_hand(sweep: &Sweep, p: &Point, dir: &Path) -> Option<outputs::Summary> {
+    let scene = dir.join("scene.toml");
+    let text = std::fs::read_to_string(&scene).ok()?;
+    same_point(sweep, p, &text, &scene)?;
+    outputs::read_summary(dir).ok()
+}
+
+/// Whether the scene a run was made with (`text`, read from `origin`) is the point's scene now
+/// but for what a rerun may change: the time limits (which a rerun may extend), the bounds on
+/// the automatic dt (which change the path to the steady state, not the state) and the solver
+/// recipe (which changes the cost, not the answer; a run keeps its own). Returns the time keys
+/// of the point's scene now.
+fn same_point(sweep: &Sweep, p: &Point, text: &str, origin: &Path) -> Option<crate::scene::Time> {
+    let then = crate::scene::parse(text, Some(origin), &[]).ok()?;
     let now = crate::scene::load(Some(&sweep.scene), &point_overrides(&sweep.spec, p)).ok()?;
     let mut then = then.scene;
     // The scene as run lists the lattice's cylinders, which are compared instead.
     then.lattice = now.scene.lattice.clone();
-    then.time.max_time = now.scene.time.max_time;
-    then.time.max_steps = now.scene.time.max_steps;
+    let time = &now.scene.time;
+    then.time.max_time = time.max_time;
+    then.time.max_steps = time.max_steps;
+    then.time.dt_max = time.dt_max;
+    then.time.dt_max_settled = time.dt_max_settled;
     then.solver = now.scene.solver.clone();
-    (then == now.scene).then_some((state.step, now.scene.time))
+    (then == now.scene).then(|| now.scene.time.clone())
 }
 
 /// Renames a point folder that holds a checkpoint or a summary to the first free
@@ -520,6 +542,21 @@ pub fn run(sweep: &Sweep, out: &Path, jobs: usize, launcher: &[String]) -> Resul
             if !row.failed() {
                 *row = measured(row.clone(), &summary, sweep.diameter);
             }
+        }
+    }
+    for p in &order {
+        if rows.get(&p.key()).is_some_and(|r| !r.failed()) {
+            continue;
+        }
+        if let Some(summary) = finished_by_hand(sweep, p, &out.join("points").join(p.dir_name())) {
+            eprintln!(
+                "G {} dP {}: taken from the run that ended in its folder (summary.json)",
+                p.shear_modulus, p.pressure_drop
+            );
+            rows.insert(
+                p.key(),
+                measured(ResultRow::unmeasured(p), &summary, sweep.diameter),
+            );
         }
     }
     fill_twins(sweep, &mut rows);
@@ -803,6 +840,38 @@ mod tests {
             run_wall_seconds: wall,
             ..outputs::SoftSummary::default()
         }
+    }
+
+    #[test]
+    fn a_point_finished_by_hand_with_other_dt_bounds_is_taken_and_another_scenes_run_is_not() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+        let sweep = load(&root.join("configs/sweep_8x9_34_tether100.toml")).unwrap();
+        let p = Point {
+            shear_modulus: 0.5,
+            pressure_drop: 50.0,
+            seed: Some(1),
+        };
+        let dir = std::env::temp_dir().join(format!("softbed-{}-by-hand", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let write = |extra: &str| {
+            let mut sets = point_overrides(&sweep.spec, &p);
+            sets.push(extra.to_string());
+            let loaded = crate::scene::load(Some(&sweep.scene), &sets).unwrap();
+            std::fs::write(dir.join("scene.toml"), loaded.as_run_toml()).unwrap();
+        };
+        let ended = outputs::Summary {
+            format_version: outputs::SUMMARY_VERSION,
+            ..summary(1e-3, 4e-5, 0.42, Some(soft(Stop::Steady, 900, 9000, 600.0)))
+        };
+        outputs::write_summary(&dir, &ended).unwrap();
+        // Continued by hand with a smaller dt once settled: the same point.
+        write("time.dt_max_settled=1 mu/G");
+        let taken = finished_by_hand(&sweep, &p, &dir).expect("the same point");
+        assert_eq!(taken.permeability, 4e-5);
+        // A run of another drive in the folder is not this point's.
+        write("drive.pressure_drop=10");
+        assert!(finished_by_hand(&sweep, &p, &dir).is_none());
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]
