@@ -40,6 +40,12 @@ enum Command {
         /// SIGINT/SIGTERM); --set may change keys such as time.max_time.
         #[arg(long, value_name = "DIR", conflicts_with = "scene")]
         restart: Option<PathBuf>,
+        /// Start the scene (its file and --set as given) from the state in DIR/checkpoint.json
+        /// instead of from rest: at t = 0, with no history, its first step the automatic first
+        /// step. The grid and solid.band must be the checkpoint's. For continuation in a drive:
+        /// a point started from the steady state of a neighbour.
+        #[arg(long, value_name = "DIR", conflicts_with = "restart")]
+        start_from: Option<PathBuf>,
         /// Run a scene even when its estimated memory exceeds what this machine has available
         /// (it is refused before any compute otherwise).
         #[arg(long)]
@@ -249,9 +255,17 @@ fn dispatch(command: Command) -> softbed::Result<ExitCode> {
             set,
             out,
             restart,
+            start_from,
             force,
             petsc,
-        } => cmd_run(scene, set, out, restart, force, petsc),
+        } => cmd_run(
+            scene,
+            set,
+            out,
+            Start::of(restart, start_from),
+            force,
+            petsc,
+        ),
         Command::Verify {
             cases,
             json,
@@ -396,22 +410,29 @@ fn cmd_run(
     scene_file: Option<PathBuf>,
     set: Vec<String>,
     out: Option<PathBuf>,
-    restart: Option<PathBuf>,
+    start: Start,
     force: bool,
     petsc_args: Vec<String>,
 ) -> softbed::Result<ExitCode> {
-    let (loaded, resume) = run_input(scene_file.as_deref(), &set, restart.as_deref())?;
-    if let (Some(dir), Some((state, _))) = (&restart, &resume) {
-        eprintln!(
+    let (loaded, resume) = run_input(scene_file.as_deref(), &set, &start)?;
+    match (&start, &resume) {
+        (Start::Restart(dir), Some((state, _))) => eprintln!(
             "restarting from {} at step {} (t = {:.4e})",
             dir.join("checkpoint.json").display(),
             state.step,
             state.t
-        );
+        ),
+        (Start::From(dir), Some(_)) => eprintln!(
+            "starting from the state in {}, at t = 0 and without its history",
+            dir.join("checkpoint.json").display(),
+        ),
+        _ => {}
     }
-    let out = out
-        .or_else(|| restart.clone())
-        .unwrap_or_else(|| PathBuf::from("out"));
+    let restart = match &start {
+        Start::Restart(dir) => Some(dir.clone()),
+        _ => None,
+    };
+    let out = out.or(restart).unwrap_or_else(|| PathBuf::from("out"));
     let s = run::run(&loaded, &out, &petsc_args, resume, force)?;
     if petsc::rank() != 0 {
         return Ok(ExitCode::SUCCESS);
@@ -579,26 +600,54 @@ fn analyzed(dir: &Path) -> softbed::Result<Analyzed> {
 /// A restarted run's state and history, from its checkpoint.
 type Resume = (softbed::stepper::State, Vec<softbed::stepper::HistoryRow>);
 
+/// Where `softbed run` starts.
+enum Start {
+    /// From rest.
+    Rest,
+    /// `--restart DIR`: DIR's checkpoint, scene, state and history, continued.
+    Restart(PathBuf),
+    /// `--start-from DIR`: the scene given, from DIR's checkpointed state at t = 0.
+    From(PathBuf),
+}
+
+impl Start {
+    fn of(restart: Option<PathBuf>, start_from: Option<PathBuf>) -> Self {
+        match (restart, start_from) {
+            (Some(dir), _) => Start::Restart(dir),
+            (None, Some(dir)) => Start::From(dir),
+            (None, None) => Start::Rest,
+        }
+    }
+}
+
 /// The scene `softbed run` runs with its overrides `set`: the scene file (the built-in default
-/// without one), or with `--restart DIR` the scene of DIR's checkpoint, with the state and
-/// history to go on from.
+/// without one), or with `--restart DIR` the scene of DIR's checkpoint; with the state and
+/// history to go on from (`--start-from DIR`: DIR's state at t = 0, no history).
 fn run_input(
     scene_file: Option<&Path>,
     set: &[String],
-    restart: Option<&Path>,
+    start: &Start,
 ) -> softbed::Result<(scene::LoadedScene, Option<Resume>)> {
-    let Some(dir) = restart else {
-        return Ok((scene::load(scene_file, set)?, None));
+    let (dir, flag) = match start {
+        Start::Rest => return Ok((scene::load(scene_file, set)?, None)),
+        Start::Restart(dir) => (dir, "--restart"),
+        Start::From(dir) => (dir, "--start-from"),
     };
     let path = dir.join("checkpoint.json");
     if !path.is_file() {
         return Err(softbed::Error::Usage(format!(
-            "--restart {}: no checkpoint.json there (a soft run writes it every \
+            "{flag} {}: no checkpoint.json there (a soft run writes it every \
              time.checkpoint_every steps, at its end and when stopped)",
             dir.display()
         )));
     }
-    let (text, state, history) = softbed::outputs::read_checkpoint(&path)?;
+    let (text, mut state, history) = softbed::outputs::read_checkpoint(&path)?;
+    if let Start::From(_) = start {
+        let loaded = scene::load(scene_file, set)?;
+        state.t = 0.0;
+        state.step = 0;
+        return Ok((loaded, Some((state, Vec::new()))));
+    }
     Ok((
         scene::parse(&text, Some(&path), set)?,
         Some((state, history)),
@@ -613,11 +662,13 @@ fn cmd_check(command: &Command) -> softbed::Result<ExitCode> {
             scene,
             set,
             restart,
+            start_from,
             force,
             petsc,
             ..
         } => {
-            let (loaded, _) = run_input(scene.as_deref(), set, restart.as_deref())?;
+            let start = Start::of(restart.clone(), start_from.clone());
+            let (loaded, _) = run_input(scene.as_deref(), set, &start)?;
             let options = run::OptionsFile::of(&loaded)?;
             petsc::check_options_files(petsc)?;
             for w in loaded.warnings() {

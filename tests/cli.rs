@@ -731,6 +731,71 @@ fn a_restarted_run_reaches_the_uninterrupted_answer() {
 }
 
 #[test]
+fn a_run_started_from_another_runs_state_begins_there_at_t_zero() {
+    let d = scratch("start-from");
+    let sets = ["time.max_time=4", "solid.band=\"reference-map\""];
+    assert!(softbed(&small_soft(&sets, &["--out", "a"]), &d)
+        .status
+        .success());
+    let column = |dir: &str, name: &str| -> Vec<f64> {
+        let history = fs::read_to_string(d.join(dir).join("history.csv")).unwrap();
+        let head: Vec<&str> = history.lines().next().unwrap().split(',').collect();
+        let at = head.iter().position(|h| *h == name).unwrap();
+        history
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').nth(at).unwrap().parse::<f64>().unwrap())
+            .collect()
+    };
+    // One step from a's end, and one from rest, at a's drive.
+    let one = ["--set", "time.max_steps=1"];
+    let from = small_soft(
+        &sets,
+        &[&one[..], &["--start-from", "a", "--out", "b"]].concat(),
+    );
+    let o = softbed(&from, &d);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("starting from the state in a/checkpoint.json"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(softbed(
+        &small_soft(&sets, &[&one[..], &["--out", "rest"]].concat()),
+        &d
+    )
+    .status
+    .success());
+    // b begins at t = 0 with the automatic first step (0.1 mu/G), no history of a's.
+    assert_eq!(column("b", "step"), vec![1.0]);
+    assert_eq!(column("b", "t"), column("rest", "t"));
+    // Its flow is a's, not the flow from rest: q within a few per cent of a's last, and far
+    // from the first step from rest.
+    let q_end = *column("a", "darcy_flux").last().unwrap();
+    let (q_b, q_rest) = (
+        column("b", "darcy_flux")[0],
+        column("rest", "darcy_flux")[0],
+    );
+    assert!((q_b - q_end).abs() < 0.05 * q_end, "{q_b} vs {q_end}");
+    assert!((q_rest - q_end).abs() > 0.5 * q_end, "{q_rest} vs {q_end}");
+    // Another grid is refused.
+    let other = small_soft(
+        &sets,
+        &[
+            "--set",
+            "domain.cells_x=32",
+            "--start-from",
+            "a",
+            "--out",
+            "c",
+        ],
+    );
+    let o = softbed(&other, &d);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("grid"), "{}", stderr(&o));
+}
+
+#[test]
 fn sigint_leaves_a_checkpoint_to_restart_from() {
     let d = scratch("sigint");
     let child = std::process::Command::new(env!("CARGO_BIN_EXE_softbed"))

@@ -140,7 +140,15 @@ pub(super) fn initial_state(
     resume: Option<(State, Vec<HistoryRow>)>,
 ) -> Result<(State, Vec<HistoryRow>)> {
     let (mut state, history) = match resume {
-        Some((s, h)) => (resumed(scene, grid, s)?, h),
+        // A state without a history (`softbed run --start-from`) starts as a run from rest
+        // does, with the automatic first step.
+        Some((s, h)) => {
+            let mut s = resumed(scene, grid, s)?;
+            if h.is_empty() {
+                s.dt = first_dt;
+            }
+            (s, h)
+        }
         None => (at_rest(scene, grid, rest, first_dt), Vec::new()),
     };
     if state.map.is_none() {
