@@ -196,16 +196,41 @@ pub(super) fn substeps_of(scene: &Scene) -> Substeps {
     }
 }
 
+/// How fast the ceiling a failed step leaves on the automatic dt rises, per step taken: a step
+/// that failed at dt and was retried shorter caps the steps after it at half that dt, a cap that
+/// grows back to the failed dt over about 35 steps. Without it dt grows by 1.5 per step back to
+/// the length that failed, and fails again within a few steps (docs/numerics.md, "Soft solids").
+pub(super) const CEILING_GROWTH: f64 = 1.02;
+
+/// The ceiling on the automatic dt after the step of `row`: half its failed length after a
+/// retried step (`row.dt` is the length taken, a quarter of the last that failed), raised by
+/// `CEILING_GROWTH` after a step taken at once, gone once it passes `largest`, the largest step
+/// the run may take (`dt_max`, or `dt_max_settled` when larger).
+pub(super) fn ceiling_after(
+    ceiling: Option<f64>,
+    row: &HistoryRow,
+    retried: bool,
+    largest: f64,
+) -> Option<f64> {
+    let next = if retried {
+        Some(2.0 * row.dt)
+    } else {
+        ceiling.map(|c| c * CEILING_GROWTH)
+    };
+    next.filter(|&c| c < largest)
+}
+
 /// The next step after the step of `row` (the rows `history` before it), bound by its flow's
-/// motion `by_motion`: automatic, at most the cap (`step_cap`) and 1.5 times the last; fixed, the
-/// scene's dt, or twice the last after a retry (growing back to it).
+/// motion `by_motion`: automatic, at most the cap (`step_cap`), the ceiling a failed step left
+/// (`ceiling_after`) and 1.5 times the last; fixed, the scene's dt, or twice the last after a
+/// retry (growing back to it).
 pub(super) fn next_dt(
     scene: &Scene,
     limits: &Limits,
     history: &[HistoryRow],
     row: &HistoryRow,
     by_motion: f64,
-    retried: bool,
+    (retried, ceiling): (bool, Option<f64>),
 ) -> f64 {
     let last = row.dt;
     if scene.time.dt == TimeStep::Auto {
@@ -216,7 +241,9 @@ pub(super) fn next_dt(
             limits.dt_max,
             limits.dt_settled,
         );
-        cap.min(by_motion).min(1.5 * last)
+        cap.min(by_motion)
+            .min(1.5 * last)
+            .min(ceiling.unwrap_or(f64::INFINITY))
     } else {
         limits
             .dt_max

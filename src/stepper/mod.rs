@@ -308,6 +308,8 @@ struct Progress<'a> {
     steadiness: Option<Steadiness>,
     /// Whether the options ask for the Darcy part of the Schur preconditioner.
     darcy_wanted: bool,
+    /// The cap a failed step left on the automatic dt (`dt::ceiling_after`).
+    ceiling: Option<f64>,
     counts: Counts,
 }
 
@@ -338,6 +340,7 @@ impl<'a> Progress<'a> {
             darcy_wanted: session
                 .options()
                 .flag(&format!("-{}{DARCY_OPTION}", setup.prefix))?,
+            ceiling: None,
             counts,
         })
     }
@@ -467,13 +470,15 @@ fn record(
         interior_changes: taken.interior_changes,
         min_surface_stretch: taken.surface.min,
     };
+    let largest = limits.dt_max.max(limits.dt_settled);
+    progress.ceiling = dt::ceiling_after(progress.ceiling, &row, taken.retried, largest);
     state.dt = next_dt(
         ctx.scene,
         limits,
         &progress.history,
         &row,
         taken.by_motion,
-        taken.retried,
+        (taken.retried, progress.ceiling),
     );
     let wanted = match (observer.wants_state(row.step), slab) {
         (false, _) => None,

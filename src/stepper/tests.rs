@@ -300,3 +300,36 @@ fn a_slab_updates_its_rows_as_the_whole_grid_does() {
     assert_eq!(largest_interface, whole_speeds.interface);
     assert_eq!(largest_shape, whole_speeds.shape);
 }
+
+#[test]
+fn a_failed_step_caps_the_automatic_dt_at_half_its_length_and_the_cap_rises_slowly() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/soft_cylinder.toml");
+    let scene = crate::scene::load(Some(std::path::Path::new(path)), &[])
+        .unwrap()
+        .scene;
+    let limits = Limits::of(&scene, &scene.grid(), 1.0);
+    // A step that failed at dt = 0.4 and was taken at 0.1: the steps after it at most 0.2.
+    let row = HistoryRow {
+        dt: 0.1,
+        ..history_row(1.0, 1.0, 0.0)
+    };
+    let ceiling = dt::ceiling_after(None, &row, true, limits.dt_max);
+    assert_eq!(ceiling, Some(0.2));
+    let after = |c| next_dt(&scene, &limits, &[], &row, f64::INFINITY, (false, c));
+    assert!(
+        (after(ceiling) - 0.15).abs() < 1e-15,
+        "below the cap the 1.5 growth holds"
+    );
+    let long = HistoryRow { dt: 0.2, ..row };
+    let next = next_dt(&scene, &limits, &[], &long, f64::INFINITY, (false, ceiling));
+    assert_eq!(next, 0.2, "held at half the failed step, not 1.5 x 0.2");
+    // Steps taken at once raise it by CEILING_GROWTH each, until it passes dt_max and goes.
+    let raised = dt::ceiling_after(ceiling, &long, false, limits.dt_max);
+    assert_eq!(raised, Some(0.2 * dt::CEILING_GROWTH));
+    assert_eq!(
+        dt::ceiling_after(Some(limits.dt_max), &long, false, limits.dt_max),
+        None
+    );
+    // Without a failure there is none.
+    assert_eq!(dt::ceiling_after(None, &long, false, limits.dt_max), None);
+}
