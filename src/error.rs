@@ -18,6 +18,14 @@ pub enum Error {
     /// for good (`failure` of the last try).
     #[error("{message}")]
     Numerical { failure: Failure, message: String },
+    /// Memory that could not be allocated: `bytes` for `what`.
+    #[error(
+        "could not allocate {:.0} MiB for {what}: the scene is too large for this machine \
+         (`softbed --check run SCENE` prints its estimate); the outputs already written are left \
+         as they were",
+        *bytes as f64 / 1048576.0
+    )]
+    OutOfMemory { what: String, bytes: usize },
 }
 
 /// How the numerics of a step failed.

@@ -47,7 +47,7 @@ pub fn solve(
     let body_force = [scene.drive.pressure_drop / scene.domain.length, 0.0];
     let problem = bodies.stokes_problem(&viscosity, 0.0, body_force, None, None, mu);
     let part = stokes::partition(session, &grid)?;
-    let mut assembled = stokes::assemble_part(&problem, true, &part);
+    let mut assembled = stokes::assemble_part(&problem, true, &part)?;
     let darcy_wanted = session.options().flag(&format!(
         "-{}{}",
         setup.prefix,
@@ -58,7 +58,8 @@ pub fn solve(
     assembled.system.darcy = darcy_wanted
         .then(|| stokes::darcy_operator_permeability(None, &scene.cylinders, area))
         .flatten()
-        .map(|k| stokes::darcy_part(&problem, &part, k));
+        .map(|k| stokes::darcy_part(&problem, &part, k))
+        .transpose()?;
     let assembly = t0.elapsed().as_secs_f64();
 
     let t1 = Instant::now();

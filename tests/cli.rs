@@ -162,6 +162,35 @@ fn a_scene_beyond_the_memory_is_refused_before_any_compute() {
 }
 
 #[test]
+fn a_run_that_cannot_allocate_its_matrix_says_so_and_leaves_the_earlier_outputs() {
+    // A forced scene of 12 M unknowns under a 1 GB address-space limit: its 1.3 GB of matrix
+    // rows cannot be had. The run ends with an error that says so (no abort), and the outputs of
+    // the run before it in the same folder are as they were.
+    let d = scratch("alloc");
+    assert!(small_default_run(&["--out", "big"], &d).status.success());
+    let before = fs::read(d.join("big/summary.json")).unwrap();
+    let o = std::process::Command::new("sh")
+        .arg("-c")
+        .arg(format!(
+            "ulimit -v 1000000 && exec {} run {} --set domain.cells_x=2000 --set \
+             domain.cells_y=2000 --force --out big",
+            env!("CARGO_BIN_EXE_softbed"),
+            default_scene_file()
+        ))
+        .current_dir(&d)
+        .output()
+        .unwrap();
+    let e = stderr(&o);
+    assert!(
+        o.status.code().is_some_and(|c| c != 0),
+        "not an error exit: {:?} {e}",
+        o.status
+    );
+    assert!(e.contains("could not allocate"), "{e}");
+    assert_eq!(fs::read(d.join("big/summary.json")).unwrap(), before);
+}
+
+#[test]
 fn options_after_the_double_dash_win_and_unused_ones_are_reported() {
     let d = scratch("override");
     let o = softbed(

@@ -24,6 +24,18 @@ impl SparseRows {
         }
     }
 
+    /// `with_capacity`, or the number of bytes it could not allocate.
+    pub fn try_with_capacity(rows: usize, entries: usize) -> std::result::Result<Self, usize> {
+        let bytes = (rows + 1) * std::mem::size_of::<usize>()
+            + entries * (std::mem::size_of::<i32>() + std::mem::size_of::<f64>());
+        let mut s = SparseRows::default();
+        s.row_start.try_reserve_exact(rows + 1).map_err(|_| bytes)?;
+        s.cols.try_reserve_exact(entries).map_err(|_| bytes)?;
+        s.vals.try_reserve_exact(entries).map_err(|_| bytes)?;
+        s.row_start.push(0);
+        Ok(s)
+    }
+
     pub fn rows(&self) -> usize {
         self.row_start.len() - 1
     }

@@ -21,6 +21,7 @@
 //!
 //! Unknowns are numbered per cell, (u, v, p) of cell (i, j) at 3 (j nx + i) + {0, 1, 2}.
 
+use crate::error::{Error, Result};
 use crate::geometry::{self, Cylinder};
 use crate::grid::MacGrid;
 use crate::petsc::{Partition, SaddlePointSystem, Session, SparseRows};
@@ -396,11 +397,15 @@ impl<'a> Assembler<'a> {
     /// The rows of the cell rows `cells` (all their unknowns), with velocity rows of the given
     /// form, and the diagonal of those rows and of the next cell row (which the Schur estimate of
     /// the last row needs); other diagonal entries are zero.
-    fn matrix(&self, form: ViscousForm, cells: Range<usize>) -> (SparseRows, Diagonal) {
+    fn matrix(&self, form: ViscousForm, cells: Range<usize>) -> Result<(SparseRows, Diagonal)> {
         let g = self.pb.grid;
         let lay = self.lay;
         let local = 3 * g.nx * cells.len();
-        let mut rows = SparseRows::with_capacity(local, Self::ENTRIES_PER_CELL * local / 3);
+        let mut rows = SparseRows::try_with_capacity(local, Self::ENTRIES_PER_CELL * local / 3)
+            .map_err(|bytes| Error::OutOfMemory {
+                what: format!("the Stokes matrix's {local} rows"),
+                bytes,
+            })?;
         // The rows' cells and the next cell row, whose faces the Schur estimate reads.
         let window = cells.start..(cells.end + 1).min(g.ny);
         let mut diagonal = Diagonal {
@@ -431,7 +436,7 @@ impl<'a> Assembler<'a> {
                 }
             }
         }
-        (rows, diagonal)
+        Ok((rows, diagonal))
     }
 
     /// Schur complement S = -B A^-1 B^T. In the fluid it is spectrally close to the viscous pressure
@@ -478,9 +483,14 @@ impl<'a> Assembler<'a> {
     /// A Darcy operator on the pressure cells, -K_c^2 (k / mu) Lap_h with no flux through fixed
     /// faces and walls, plus `shift` times the viscous mass matrix so that it is definite.
     /// Rows for the cells `cells`, numbered like the Schur diagonal (one per cell).
-    fn darcy_rows(&self, cells: Range<usize>, permeability: f64, shift: f64) -> SparseRows {
+    fn darcy_rows(&self, cells: Range<usize>, permeability: f64, shift: f64) -> Result<SparseRows> {
         let (g, lay, mu, kc) = (self.pb.grid, self.lay, self.pb.viscosity, self.kc);
-        let mut rows = SparseRows::with_capacity(cells.len() * g.nx, 5 * cells.len() * g.nx);
+        let n = cells.len() * g.nx;
+        let mut rows =
+            SparseRows::try_with_capacity(n, 5 * n).map_err(|bytes| Error::OutOfMemory {
+                what: format!("the Darcy operator's {n} rows"),
+                bytes,
+            })?;
         let cell = |i: usize, j: usize| j * g.nx + i;
         for j in cells {
             for i in 0..g.nx {
@@ -508,13 +518,13 @@ impl<'a> Assembler<'a> {
                 rows.push_row(&mut e);
             }
         }
-        rows
+        Ok(rows)
     }
 }
 
 /// Assembles the system; with `preconditioner`, also the Laplacian-form matrix from which the
 /// velocity-block preconditioner is built (used by fieldsplit recipes only).
-pub fn assemble(pb: &StokesProblem, preconditioner: bool) -> AssembledStokes {
+pub fn assemble(pb: &StokesProblem, preconditioner: bool) -> Result<AssembledStokes> {
     assemble_form(pb, pb.form(), preconditioner, 0..pb.grid.ny)
 }
 
@@ -524,7 +534,7 @@ pub fn assemble_part(
     pb: &StokesProblem,
     preconditioner: bool,
     part: &Partition,
-) -> AssembledStokes {
+) -> Result<AssembledStokes> {
     let cells = cell_rows(pb.grid, part.rows.clone());
     assemble_form(pb, pb.form(), preconditioner, cells)
 }
@@ -538,10 +548,15 @@ fn cell_rows(grid: &MacGrid, rows: Range<usize>) -> Range<usize> {
 /// This rank's rows of the preconditioner's matrix that `assemble_part` builds with
 /// `preconditioner` (the Laplacian form of the viscous operator), on their own: None where the
 /// operator is that form already.
-pub fn preconditioner_part(pb: &StokesProblem, part: &Partition) -> Option<SparseRows> {
+pub fn preconditioner_part(pb: &StokesProblem, part: &Partition) -> Result<Option<SparseRows>> {
     let cells = cell_rows(pb.grid, part.rows.clone());
     (pb.form() == ViscousForm::Full)
-        .then(|| Assembler::new(pb).matrix(ViscousForm::Laplacian, cells).0)
+        .then(|| {
+            Assembler::new(pb)
+                .matrix(ViscousForm::Laplacian, cells)
+                .map(|m| m.0)
+        })
+        .transpose()
 }
 
 /// This rank's rows (the cells of its slab) of a Darcy operator on the pressure unknowns,
@@ -550,7 +565,7 @@ pub fn preconditioner_part(pb: &StokesProblem, part: &Partition) -> Option<Spars
 /// complement behaves like it, with k the permeability of the operator itself; the viscous mass
 /// matrix, which the diagonal Schur estimate is, holds only on the modes of the scale of a pore.
 /// `DARCY_SHIFT` times that mass matrix is added, so that the operator is definite.
-pub fn darcy_part(pb: &StokesProblem, part: &Partition, permeability: f64) -> SparseRows {
+pub fn darcy_part(pb: &StokesProblem, part: &Partition, permeability: f64) -> Result<SparseRows> {
     let g = pb.grid;
     let asm = Assembler::new(pb);
     asm.darcy_rows(cell_rows(g, part.rows.clone()), permeability, DARCY_SHIFT)
@@ -607,11 +622,11 @@ fn assemble_form(
     form: ViscousForm,
     preconditioner: bool,
     cells: Range<usize>,
-) -> AssembledStokes {
+) -> Result<AssembledStokes> {
     let g = pb.grid;
     let asm = Assembler::new(pb);
     let (lay, kc) = (asm.lay, asm.kc);
-    let (matrix, diagonal) = asm.matrix(form, cells.clone());
+    let (matrix, diagonal) = asm.matrix(form, cells.clone())?;
     let schur_diagonal = asm.schur_diagonal(&diagonal, cells.clone());
     let first_row = 3 * g.nx * cells.start;
     let n = 3 * g.cells();
@@ -633,8 +648,9 @@ fn assemble_form(
     }
     // With the Laplacian form as the operator, the preconditioner's matrix is the operator itself.
     let preconditioner = (preconditioner && form == ViscousForm::Full)
-        .then(|| asm.matrix(ViscousForm::Laplacian, cells).0);
-    AssembledStokes {
+        .then(|| asm.matrix(ViscousForm::Laplacian, cells).map(|m| m.0))
+        .transpose()?;
+    Ok(AssembledStokes {
         system: SaddlePointSystem {
             matrix,
             preconditioner,
@@ -651,7 +667,7 @@ fn assemble_form(
         },
         pressure_scale: kc,
         pinned_pressure: (0..g.cells()).map(|c| asm.fixed[3 * c + 2]).collect(),
-    }
+    })
 }
 
 /// The right-hand side on the rows of the cell rows `cells` (from the first of them): the body
@@ -877,6 +893,7 @@ mod tests {
             },
             true,
         )
+        .unwrap()
     }
 
     #[test]
@@ -903,7 +920,8 @@ mod tests {
             &pb,
             &Partition::for_rank(3 * g.cells(), 3 * g.nx, 0, 1).unwrap(),
             k,
-        );
+        )
+        .unwrap();
         let halves: Vec<SparseRows> = (0..2)
             .map(|r| {
                 darcy_part(
@@ -911,6 +929,7 @@ mod tests {
                     &Partition::for_rank(3 * g.cells(), 3 * g.nx, r, 2).unwrap(),
                     k,
                 )
+                .unwrap()
             })
             .collect();
         assert_eq!(halves[0].rows() + halves[1].rows(), whole.rows());
@@ -994,7 +1013,7 @@ mod tests {
         // uniform velocity (the full-form viscous term has no effect on rigid translations).
         let g = MacGrid::new(6, 4, 1.0, 1.0, YBoundary::Periodic);
         let mu = g.filled(2.0);
-        let a = assemble(&unforced(&g, &mu), false);
+        let a = assemble(&unforced(&g, &mu), false).unwrap();
         let lay = Layout::new(&g);
         let mut x = vec![0.0; 3 * g.cells()];
         for j in 0..g.ny {
@@ -1038,7 +1057,8 @@ mod tests {
             ViscousForm::Full,
             true,
             0..g.ny,
-        );
+        )
+        .unwrap();
         assert!(a.pinned_pressure.iter().any(|&p| p));
         assert!(
             a.system.matrix.asymmetry() < 1e-14,
@@ -1054,7 +1074,7 @@ mod tests {
         // divergence-free; for constant mu the two forms then give the same velocity rows.
         let g = MacGrid::new(12, 10, 1.0, 0.8, YBoundary::Periodic);
         let mu = g.filled(0.7);
-        let a = assemble_form(&unforced(&g, &mu), ViscousForm::Full, true, 0..g.ny);
+        let a = assemble_form(&unforced(&g, &mu), ViscousForm::Full, true, 0..g.ny).unwrap();
         let psi = |i: usize, j: usize| {
             let (x, y) = (i as f64 * g.dx, j as f64 * g.dy);
             (2.0 * std::f64::consts::PI * x).sin() * (2.0 * std::f64::consts::PI * y / 0.8).cos()
@@ -1113,6 +1133,7 @@ mod tests {
                     },
                     true,
                 )
+                .unwrap()
             };
             let a = with(&mu, &ax, &ay);
             assert!(a.system.matrix.asymmetry() < 1e-14, "{yb:?}");
@@ -1130,6 +1151,7 @@ mod tests {
                 },
                 false,
             )
+            .unwrap()
             .system
             .matrix;
             let x: Vec<f64> = (0..3 * g.cells())
@@ -1179,12 +1201,12 @@ mod tests {
             *m += 0.3 * (i as f64 * 0.7 + j as f64 * 0.4).sin().abs();
         }
         let pb = unforced(&g, &mu);
-        let whole = assemble(&pb, true);
+        let whole = assemble(&pb, true).unwrap();
         for ranks in [2, 3, 4] {
             let (mut rows, mut pc, mut schur) = (0, 0, vec![0.0; g.cells()]);
             for r in 0..ranks {
                 let part = Partition::for_rank(3 * g.cells(), 3 * g.nx, r, ranks).unwrap();
-                let a = assemble_part(&pb, true, &part);
+                let a = assemble_part(&pb, true, &part).unwrap();
                 assert_eq!(a.system.first_row, part.rows.start);
                 assert_eq!(a.system.matrix.rows(), part.len());
                 for k in 0..part.len() {

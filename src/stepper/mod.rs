@@ -219,7 +219,7 @@ pub fn run(
         mu,
         form: std::cell::Cell::new(None),
     };
-    let a_mu = op.fluid_alone();
+    let a_mu = op.fluid_alone()?;
     let slab = slab_of(session, scene, &grid)?;
     let rest = refmap::Bodies {
         cylinders: &scene.cylinders,

@@ -68,7 +68,7 @@ pub(super) struct Operator<'a> {
 impl Operator<'_> {
     /// This rank's rows of A_mu, the viscous operator of the fluid alone (the stabilised step's
     /// explicit half is the rest of the step's operator); the rest of its system is not kept.
-    pub(super) fn fluid_alone(&self) -> SparseRows {
+    pub(super) fn fluid_alone(&self) -> Result<SparseRows> {
         let fluid = self.grid.filled(self.mu);
         let coef = Coefficients {
             viscosity: &fluid,
@@ -76,7 +76,7 @@ impl Operator<'_> {
             drag: None,
             anisotropic: None,
         };
-        self.assemble(coef, None, None, false).system.matrix
+        Ok(self.assemble(coef, None, None, false)?.system.matrix)
     }
 
     /// The step's problem: this scene's cores and drive with the given coefficients and forces.
@@ -104,7 +104,7 @@ impl Operator<'_> {
         fu: Option<&Array2<f64>>,
         fv: Option<&Array2<f64>>,
         with_pc: bool,
-    ) -> stokes::AssembledStokes {
+    ) -> Result<stokes::AssembledStokes> {
         stokes::assemble_part(&self.problem(coef, fu, fv), with_pc, &self.part)
     }
 
@@ -121,12 +121,12 @@ impl Operator<'_> {
     }
 
     /// This rank's rows of the preconditioner's matrix (`stokes::preconditioner_part`).
-    pub(super) fn preconditioner(&self, coef: Coefficients) -> Option<SparseRows> {
+    pub(super) fn preconditioner(&self, coef: Coefficients) -> Result<Option<SparseRows>> {
         stokes::preconditioner_part(&self.problem(coef, None, None), &self.part)
     }
 
     /// This rank's rows of the Darcy operator of permeability `permeability` (`stokes::darcy_part`).
-    pub(super) fn darcy(&self, coef: Coefficients, permeability: f64) -> SparseRows {
+    pub(super) fn darcy(&self, coef: Coefficients, permeability: f64) -> Result<SparseRows> {
         stokes::darcy_part(&self.problem(coef, None, None), &self.part, permeability)
     }
 }

@@ -215,7 +215,7 @@ fn assemble<'a>(
         anisotropic: increment.as_ref().map(|inc| inc.whole.view()),
     };
     let rebuild = solver.as_ref().is_none_or(|s| s.will_rebuild());
-    let mut assembled = op.assemble(coef, None, None, solver.is_none());
+    let mut assembled = op.assemble(coef, None, None, solver.is_none())?;
     // The right-hand side is formed again below with the step's forces, and only a new solver
     // reads the null space: neither is kept through the explicit part's products.
     assembled.system.rhs = Vec::new();
@@ -229,12 +229,15 @@ fn assemble<'a>(
         mass,
         state,
         (&mut fu, &mut fv),
-    );
+    )?;
     if let Some(t) = &tether {
         add_tether(t, scene.solid.stress_step, &state.flow, (&mut fu, &mut fv));
     }
     op.refill_right_hand_side(coef, &fu, &fv, &mut assembled.system);
-    assembled.system.darcy = darcy.filter(|_| rebuild).map(|k| op.darcy(coef, k));
+    assembled.system.darcy = darcy
+        .filter(|_| rebuild)
+        .map(|k| op.darcy(coef, k))
+        .transpose()?;
     // The step's forces are in the system now; the memory goes back before the solve.
     drop((fu, fv));
     let t = Instant::now();
@@ -265,7 +268,7 @@ fn add_explicit_half(
     mass: f64,
     state: &State,
     f: (&mut Array2<f64>, &mut Array2<f64>),
-) {
+) -> Result<()> {
     let explicit = increment.map(|inc| {
         let none = ctx.op.grid.zeros();
         let band = Coefficients {
@@ -274,8 +277,11 @@ fn add_explicit_half(
             drag: None,
             anisotropic: Some(inc.band.view()),
         };
-        ctx.op.assemble(band, None, None, false).system.matrix
+        ctx.op
+            .assemble(band, None, None, false)
+            .map(|a| a.system.matrix)
     });
+    let explicit = explicit.transpose()?;
     add_explicit_viscosity(
         explicit.as_ref().unwrap_or(&system.matrix),
         explicit.is_none().then_some(ctx.a_mu),
@@ -285,6 +291,7 @@ fn add_explicit_half(
         ctx.slab.map_or(0, |d| d.slab.window.start),
         f,
     );
+    Ok(())
 }
 
 /// The tether's force f = -kappa s d^n into the forces, and the drag's product with u^n at the
@@ -339,7 +346,10 @@ fn hand_to_solver<'a>(
             } = taken;
             system.rhs = rhs;
             let t = Instant::now();
-            let preconditioner = rebuild.then(|| ctx.op.preconditioner(coef)).flatten();
+            let preconditioner = match rebuild {
+                true => ctx.op.preconditioner(coef)?,
+                false => None,
+            };
             let pc_rows = t.elapsed().as_secs_f64();
             s.set_up(preconditioner.as_ref(), &schur_diagonal, darcy.as_ref())?;
             Ok(pc_rows)

@@ -40,7 +40,7 @@ fn flux_error(
     let assembled = stokes::assemble(
         &bodies.stokes_problem(&viscosity, 0.0, [dp / lambda, 0.0], None, None, mu),
         true,
-    );
+    )?;
     let mut solver = SaddlePointSolver::new(
         session,
         &assembled.system,
