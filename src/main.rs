@@ -415,24 +415,12 @@ fn cmd_run(
     petsc_args: Vec<String>,
 ) -> softbed::Result<ExitCode> {
     let (loaded, resume) = run_input(scene_file.as_deref(), &set, &start)?;
-    match (&start, &resume) {
-        (Start::Restart(dir), Some((state, _))) => eprintln!(
-            "restarting from {} at step {} (t = {:.4e})",
-            dir.join("checkpoint.json").display(),
-            state.step,
-            state.t
-        ),
-        (Start::From(dir), Some(_)) => eprintln!(
-            "starting from the state in {}, at t = 0 and without its history",
-            dir.join("checkpoint.json").display(),
-        ),
-        _ => {}
+    if let Some((state, _)) = &resume {
+        start.announce(state);
     }
-    let restart = match &start {
-        Start::Restart(dir) => Some(dir.clone()),
-        _ => None,
-    };
-    let out = out.or(restart).unwrap_or_else(|| PathBuf::from("out"));
+    let out = out
+        .or_else(|| start.restarted().cloned())
+        .unwrap_or_else(|| PathBuf::from("out"));
     let s = run::run(&loaded, &out, &petsc_args, resume, force)?;
     if petsc::rank() != 0 {
         return Ok(ExitCode::SUCCESS);
@@ -611,6 +599,31 @@ enum Start {
 }
 
 impl Start {
+    /// The folder a restart continues (and writes into unless --out says otherwise).
+    fn restarted(&self) -> Option<&PathBuf> {
+        match self {
+            Start::Restart(dir) => Some(dir),
+            _ => None,
+        }
+    }
+
+    /// Says on stderr where a run that does not start from rest starts.
+    fn announce(&self, state: &softbed::stepper::State) {
+        match self {
+            Start::Restart(dir) => eprintln!(
+                "restarting from {} at step {} (t = {:.4e})",
+                dir.join("checkpoint.json").display(),
+                state.step,
+                state.t
+            ),
+            Start::From(dir) => eprintln!(
+                "starting from the state in {}, at t = 0 and without its history",
+                dir.join("checkpoint.json").display(),
+            ),
+            Start::Rest => {}
+        }
+    }
+
     fn of(restart: Option<PathBuf>, start_from: Option<PathBuf>) -> Self {
         match (restart, start_from) {
             (Some(dir), _) => Start::Restart(dir),

@@ -523,6 +523,37 @@ fn fill_twins(sweep: &Sweep, rows: &mut BTreeMap<String, ResultRow>) {
     }
 }
 
+/// The rows as the point folders under `out` hold them: a finished point's row read again from
+/// its summary.json, so that results.csv follows what the runs wrote as this version of softbed
+/// reads it; a failed or missing one taken from a run finished by hand (`finished_by_hand`).
+fn rows_from_folders(
+    sweep: &Sweep,
+    out: &Path,
+    order: &[Point],
+    rows: &mut BTreeMap<String, ResultRow>,
+) {
+    for p in order {
+        let dir = out.join("points").join(p.dir_name());
+        match rows.get_mut(&p.key()) {
+            Some(row) if !row.failed() => {
+                if let Ok(summary) = outputs::read_summary(&dir) {
+                    *row = measured(row.clone(), &summary, sweep.diameter);
+                }
+            }
+            _ => {
+                if let Some(summary) = finished_by_hand(sweep, p, &dir) {
+                    eprintln!(
+                        "G {} dP {}: taken from the run that ended in its folder (summary.json)",
+                        p.shear_modulus, p.pressure_drop
+                    );
+                    let row = measured(ResultRow::unmeasured(p), &summary, sweep.diameter);
+                    rows.insert(p.key(), row);
+                }
+            }
+        }
+    }
+}
+
 /// Runs the points not yet in `out/results.csv` or recorded there as failed, `jobs` at a time,
 /// each through `launcher` (e.g. `mpiexec -n 2`; empty: one process per point), and fills in the
 /// points taken from a twin as their twins finish.
@@ -532,33 +563,7 @@ pub fn run(sweep: &Sweep, out: &Path, jobs: usize, launcher: &[String]) -> Resul
     let results = out.join("results.csv");
     let order = points(&sweep.spec);
     let mut rows = existing(&results)?;
-    // A finished point's row is read again from its summary.json, so that results.csv follows
-    // what the runs wrote as this version of softbed reads it.
-    for p in &order {
-        if let (Some(row), Ok(summary)) = (
-            rows.get_mut(&p.key()),
-            outputs::read_summary(&out.join("points").join(p.dir_name())),
-        ) {
-            if !row.failed() {
-                *row = measured(row.clone(), &summary, sweep.diameter);
-            }
-        }
-    }
-    for p in &order {
-        if rows.get(&p.key()).is_some_and(|r| !r.failed()) {
-            continue;
-        }
-        if let Some(summary) = finished_by_hand(sweep, p, &out.join("points").join(p.dir_name())) {
-            eprintln!(
-                "G {} dP {}: taken from the run that ended in its folder (summary.json)",
-                p.shear_modulus, p.pressure_drop
-            );
-            rows.insert(
-                p.key(),
-                measured(ResultRow::unmeasured(p), &summary, sweep.diameter),
-            );
-        }
-    }
+    rows_from_folders(sweep, out, &order, &mut rows);
     fill_twins(sweep, &mut rows);
     // A failed point (or one whose run was interrupted) is run again, and so is one taken from a
     // twin by an earlier sweep that this one does not take; a twin's row follows its twin.

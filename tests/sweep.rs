@@ -68,10 +68,18 @@ fn rigid_bed_sweep_is_linear_and_resumes() {
     // A rerun finds every point done and runs none.
     rerun_reports("0 points run, 4 already done");
     assert_eq!(fs::read_to_string(d.join("o/results.csv")).unwrap(), csv);
-    // A point recorded as failed is run again, and its row replaced.
+    // A point recorded as failed whose folder holds a run of it that ended (one finished by
+    // hand) is taken from that run, as it was.
     let last = csv.lines().last().unwrap();
     let failed = last.replace(",ok", ",failed: interrupted");
     fs::write(d.join("o/results.csv"), csv.replace(last, &failed)).unwrap();
+    rerun_reports("0 points run, 4 already done");
+    assert_eq!(fs::read_to_string(d.join("o/results.csv")).unwrap(), csv);
+    // Without such a run it is run again, and its row replaced.
+    fs::write(d.join("o/results.csv"), csv.replace(last, &failed)).unwrap();
+    for point in fs::read_dir(d.join("o/points")).unwrap() {
+        fs::remove_file(point.unwrap().path().join("summary.json")).unwrap();
+    }
     rerun_reports("1 points run, 3 already done");
     let rerun = fs::read_to_string(d.join("o/results.csv")).unwrap();
     assert!(rerun.lines().all(|l| !l.contains("failed")), "{rerun}");
@@ -279,11 +287,12 @@ fn every_shipped_scene_and_sweep_loads() {
         let name = path.file_name().unwrap().to_string_lossy().into_owned();
         if name.starts_with("sweep_") {
             let s = softbed::sweep::load(&path).unwrap_or_else(|e| panic!("{name}: {e}"));
-            // The paper's 6 x 6, its G = 1 and G = 50 rows up to Delta P = 10, or seven values
-            // of beta at G = 1 with small cores.
+            // The paper's 6 x 6 (for two seeds with tethers), its G = 1 and G = 50 rows up to
+            // Delta P = 10, or seven values of beta at G = 1 with small cores.
             let expected = match name.as_str() {
                 "sweep_8x9_g1_g50.toml" => 10,
                 "sweep_8x9_34_core02.toml" => 7,
+                "sweep_8x9_34_tether100.toml" => 72,
                 _ => 36,
             };
             assert_eq!(softbed::sweep::points(&s.spec).len(), expected, "{name}");
