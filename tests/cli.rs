@@ -798,15 +798,13 @@ fn a_run_started_from_another_runs_state_begins_there_at_t_zero() {
     // b begins at t = 0 with the automatic first step (0.1 mu/G), no history of a's.
     assert_eq!(column("b", "step"), vec![1.0]);
     assert_eq!(column("b", "t"), column("rest", "t"));
-    // Its flow is a's, not the flow from rest: q within a few per cent of a's last, and far
-    // from the first step from rest.
-    let q_end = *column("a", "darcy_flux").last().unwrap();
-    let (q_b, q_rest) = (
-        column("b", "darcy_flux")[0],
-        column("rest", "darcy_flux")[0],
-    );
-    assert!((q_b - q_end).abs() < 0.05 * q_end, "{q_b} vs {q_end}");
-    assert!((q_rest - q_end).abs() > 0.5 * q_end, "{q_rest} vs {q_end}");
+    // Its solid is a's, strained, not the solid at rest: the smallest eigenvalue of B after
+    // one short step within 0.02 of a's last, where the step from rest leaves it near 1.
+    let eig_end = *column("a", "min_eig_b").last().unwrap();
+    let (eig_b, eig_rest) = (column("b", "min_eig_b")[0], column("rest", "min_eig_b")[0]);
+    assert!(eig_end < 0.8, "a strains its solid: {eig_end}");
+    assert!((eig_b - eig_end).abs() < 0.02, "{eig_b} vs {eig_end}");
+    assert!((eig_rest - eig_end).abs() > 0.2, "{eig_rest} vs {eig_end}");
     // Another grid is refused.
     let other = small_soft(
         &sets,
