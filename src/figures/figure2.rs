@@ -55,20 +55,36 @@ pub struct Figure2 {
     pub transients: Transients,
 }
 
-/// The Darcy fit of each G with two or more values of Delta P; `points` are (G, Delta P, q).
+/// The Darcy fit of each G with two or more values of Delta P; `points` are (G, Delta P, q). Points
+/// at the same G and Delta P (the defect realisations of a sweep over seeds) count as one, the
+/// geometric mean of their q; a Delta P with fewer realisations than the most at that G (one
+/// not steady in some) is left out, so that the fit compares the same beds at every Delta P.
 pub fn darcy_fits(points: &[(f64, f64, f64)]) -> Vec<DarcyFit> {
     let mut gs: Vec<f64> = points.iter().map(|p| p.0).collect();
     gs.sort_by(f64::total_cmp);
     gs.dedup();
     gs.into_iter()
         .filter_map(|g| {
-            let mut v: Vec<(f64, f64)> = points
+            let mut all: Vec<(f64, f64)> = points
                 .iter()
                 .filter(|p| p.0 == g && p.1 > 0.0 && p.2 > 0.0)
                 .map(|p| (p.1, p.2))
                 .collect();
-            v.sort_by(|a, b| a.0.total_cmp(&b.0));
-            v.dedup_by(|a, b| a.0 == b.0);
+            all.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let most = all
+                .chunk_by(|a, b| a.0 == b.0)
+                .map(<[_]>::len)
+                .max()
+                .unwrap_or(0);
+            let v: Vec<(f64, f64)> = all
+                .chunk_by(|a, b| a.0 == b.0)
+                .filter(|same| same.len() == most)
+                .map(|same| {
+                    let n = same.len() as f64;
+                    let ln_q = same.iter().map(|p| p.1.ln()).sum::<f64>() / n;
+                    (same[0].0, ln_q.exp())
+                })
+                .collect();
             if v.len() < 2 {
                 return None;
             }
@@ -493,6 +509,19 @@ mod tests {
         assert_eq!(f.len(), 2, "G = 6 has one point only");
         assert!((f[0].exponent - 1.5).abs() < 1e-12 && (f[0].k_ratio - 2.0).abs() < 1e-12);
         assert!((f[1].exponent - 1.0).abs() < 1e-12 && (f[1].k_ratio - 1.0).abs() < 1e-12);
+        // Two realisations at each Delta P, q a factor 2 apart at dP = 4: one point each, the
+        // geometric mean (q = dP, and 2 dP / sqrt 2 at dP = 4: exponent 1.25).
+        // A Delta P that one realisation did not reach is left out.
+        let seeds = [
+            (1.0, 1.0, 1.0),
+            (1.0, 1.0, 1.0),
+            (1.0, 4.0, 4.0),
+            (1.0, 4.0, 8.0),
+            (1.0, 8.0, 100.0),
+        ];
+        let f = darcy_fits(&seeds);
+        assert_eq!(f[0].points, 2);
+        assert!((f[0].exponent - 1.25).abs() < 1e-12, "{}", f[0].exponent);
     }
 
     #[test]
