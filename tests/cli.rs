@@ -42,6 +42,17 @@ fn small_default_run(tail: &[&str], dir: &std::path::Path) -> std::process::Outp
     softbed(&args, dir)
 }
 
+/// The column `name` of a history.csv's text, as numbers.
+fn history_column(history: &str, name: &str) -> Vec<f64> {
+    let head: Vec<&str> = history.lines().next().unwrap().split(',').collect();
+    let at = head.iter().position(|h| *h == name).unwrap();
+    history
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(at).unwrap().parse::<f64>().unwrap())
+        .collect()
+}
+
 fn summary(dir: &std::path::Path) -> serde_json::Value {
     serde_json::from_str(&fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
 }
@@ -731,22 +742,15 @@ fn a_restarted_run_reaches_the_uninterrupted_answer() {
         // The continued run's totals cover both parts: its iterations are the history's (no step
         // was retried), its wall time this process's plus the first part's time stepping.
         let history = fs::read_to_string(d.join("split/history.csv")).unwrap();
-        let column_of = |history: &str, name: &str| {
-            let head: Vec<&str> = history.lines().next().unwrap().split(',').collect();
-            let at = head.iter().position(|h| *h == name).unwrap();
-            history
-                .lines()
-                .skip(1)
-                .map(|l| l.split(',').nth(at).unwrap().parse::<f64>().unwrap())
-                .collect::<Vec<f64>>()
-        };
-        let column = |name: &str| column_of(&history, name);
+        let column = |name: &str| history_column(&history, name);
         assert_eq!(b["step_retries"], 0, "{band}");
         let its: f64 = column("ksp_iterations").iter().sum();
         assert_eq!(b["total_ksp_iterations"].as_f64(), Some(its), "{band}");
         let wall = column("wall_seconds");
         assert!(wall.windows(2).all(|w| w[1] >= w[0]), "{band}: {wall:?}");
-        let before = *column_of(&first_history, "wall_seconds").last().unwrap();
+        let before = *history_column(&first_history, "wall_seconds")
+            .last()
+            .unwrap();
         assert!(before > 0.0, "{band}");
         let (run, process) = (
             b["run_wall_seconds"].as_f64().unwrap(),
@@ -766,15 +770,11 @@ fn a_run_started_from_another_runs_state_begins_there_at_t_zero() {
     assert!(softbed(&small_soft(&sets, &["--out", "a"]), &d)
         .status
         .success());
-    let column = |dir: &str, name: &str| -> Vec<f64> {
-        let history = fs::read_to_string(d.join(dir).join("history.csv")).unwrap();
-        let head: Vec<&str> = history.lines().next().unwrap().split(',').collect();
-        let at = head.iter().position(|h| *h == name).unwrap();
-        history
-            .lines()
-            .skip(1)
-            .map(|l| l.split(',').nth(at).unwrap().parse::<f64>().unwrap())
-            .collect()
+    let column = |dir: &str, name: &str| {
+        history_column(
+            &fs::read_to_string(d.join(dir).join("history.csv")).unwrap(),
+            name,
+        )
     };
     // One step from a's end, and one from rest, at a's drive.
     let one = ["--set", "time.max_steps=1"];
