@@ -20,10 +20,10 @@ pub enum Error {
     Numerical { failure: Failure, message: String },
     /// Memory that could not be allocated: `bytes` for `what`.
     #[error(
-        "could not allocate {:.0} MiB for {what}: the scene is too large for this machine \
-         (`softbed --check run SCENE` prints its estimate); the outputs already written are left \
-         as they were",
-        *bytes as f64 / 1048576.0
+        "could not allocate {:.0} MiB for {what}: {}; the outputs already written are left as \
+         they were",
+        *bytes as f64 / 1048576.0,
+        crate::petsc::TOO_LARGE
     )]
     OutOfMemory { what: String, bytes: usize },
 }

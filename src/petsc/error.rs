@@ -43,6 +43,10 @@ pub type Result<T> = std::result::Result<T, Error>;
 /// PETSc's code for memory it could not allocate (petscerror.h).
 const PETSC_ERR_MEM: i32 = 55;
 
+/// What a message on memory that could not be had says of the scene.
+pub const TOO_LARGE: &str =
+    "the scene is too large for this machine (`softbed --check run SCENE` prints its estimate)";
+
 /// How messages name the solve with options prefix `prefix`.
 fn solve_name(prefix: &str) -> String {
     if prefix.is_empty() {
@@ -64,8 +68,7 @@ impl fmt::Display for Error {
                 if *code == PETSC_ERR_MEM || message.contains("PetscMalloc") {
                     write!(
                         f,
-                        "; PETSc could not allocate the memory it needed: the scene is too large \
-                         for this machine (`softbed --check run SCENE` prints its estimate)"
+                        "; PETSc could not allocate the memory it needed: {TOO_LARGE}"
                     )?;
                 }
                 Ok(())

@@ -15,7 +15,7 @@ mod saddle;
 mod vector;
 
 pub use comm::{Comm, Reduce};
-pub use error::{Error, Result};
+pub use error::{Error, Result, TOO_LARGE};
 pub use ksp::{Ksp, SolveReport};
 pub use matrix::{Matrix, SparseRows};
 pub use options::Options;

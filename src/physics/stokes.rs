@@ -401,11 +401,8 @@ impl<'a> Assembler<'a> {
         let g = self.pb.grid;
         let lay = self.lay;
         let local = 3 * g.nx * cells.len();
-        let mut rows = SparseRows::try_with_capacity(local, Self::ENTRIES_PER_CELL * local / 3)
-            .map_err(|bytes| Error::OutOfMemory {
-                what: format!("the Stokes matrix's {local} rows"),
-                bytes,
-            })?;
+        let entries = Self::ENTRIES_PER_CELL * local / 3;
+        let mut rows = reserved_rows(local, entries, "the Stokes matrix")?;
         // The rows' cells and the next cell row, whose faces the Schur estimate reads.
         let window = cells.start..(cells.end + 1).min(g.ny);
         let mut diagonal = Diagonal {
@@ -486,11 +483,7 @@ impl<'a> Assembler<'a> {
     fn darcy_rows(&self, cells: Range<usize>, permeability: f64, shift: f64) -> Result<SparseRows> {
         let (g, lay, mu, kc) = (self.pb.grid, self.lay, self.pb.viscosity, self.kc);
         let n = cells.len() * g.nx;
-        let mut rows =
-            SparseRows::try_with_capacity(n, 5 * n).map_err(|bytes| Error::OutOfMemory {
-                what: format!("the Darcy operator's {n} rows"),
-                bytes,
-            })?;
+        let mut rows = reserved_rows(n, 5 * n, "the Darcy operator")?;
         let cell = |i: usize, j: usize| j * g.nx + i;
         for j in cells {
             for i in 0..g.nx {
@@ -520,6 +513,15 @@ impl<'a> Assembler<'a> {
         }
         Ok(rows)
     }
+}
+
+/// Room for `rows` rows of `entries` entries in all of the matrix `what`, or the error that says
+/// how much memory it could not have.
+fn reserved_rows(rows: usize, entries: usize, what: &str) -> Result<SparseRows> {
+    SparseRows::try_with_capacity(rows, entries).map_err(|bytes| Error::OutOfMemory {
+        what: format!("{what}'s {rows} rows"),
+        bytes,
+    })
 }
 
 /// Assembles the system; with `preconditioner`, also the Laplacian-form matrix from which the
