@@ -42,6 +42,10 @@ const WALL_STRAINS: [f64; 3] = [1.0, 5.0, 20.0];
 /// strain of 20 the stabilised step at dt = mu / G inverts the map at the interface step after
 /// step, so a comparison that does not settle by then is reported as not steady.
 const COMPARISON_TIME: f64 = 5000.0;
+/// ... or after this many steps: at a wall strain of 20 the stabilised step on 64 cells reaches
+/// G t / mu = 4456 in 20000 steps (q 7% off, B_xx 22 off) and then drifts away over another
+/// 100000 steps (q to 27 times its exact value, dt down to 1e-5) without a check stopping it.
+const COMPARISON_STEPS: usize = 20000;
 
 /// The body force that gives the wall strain `gamma_w` (G = 1).
 fn force(gamma_w: f64) -> f64 {
@@ -50,7 +54,7 @@ fn force(gamma_w: f64) -> f64 {
 
 /// The shipped scene at `cells` across H and wall strain `gamma_w`, with `band` and, when given,
 /// `stress_step` (else the scene's, "linearised"); a comparison run (another band or step) ends
-/// at `COMPARISON_TIME`.
+/// at `COMPARISON_TIME` or `COMPARISON_STEPS`.
 fn scene(cells: usize, gamma_w: f64, band: &str, stress_step: Option<&str>) -> Result<Scene> {
     let length = COLUMNS as f64 * HEIGHT / cells as f64;
     let sets = vec![
@@ -67,7 +71,10 @@ fn scene(cells: usize, gamma_w: f64, band: &str, stress_step: Option<&str>) -> R
     let sets = if band != "reference-map" || stress_step.is_some() {
         [
             sets,
-            vec![format!("time.max_time=\"{COMPARISON_TIME} mu/G\"")],
+            vec![
+                format!("time.max_time=\"{COMPARISON_TIME} mu/G\""),
+                format!("time.max_steps={COMPARISON_STEPS}"),
+            ],
         ]
         .concat()
     } else {
