@@ -1228,6 +1228,18 @@ fn cmd_analyze(dir: &std::path::Path) -> softbed::Result<ExitCode> {
             t.points
         );
     }
+    if let Some(m) = &f.most_deformed {
+        println!(
+            "most deformed point: G {} Delta P {} (beta {:.4}, {}, surface stretch {:.3}): {}/{}",
+            m.shear_modulus,
+            m.pressure_drop,
+            m.beta,
+            m.status,
+            m.min_surface_stretch,
+            dir.display(),
+            m.picture
+        );
+    }
     Ok(ExitCode::SUCCESS)
 }
 

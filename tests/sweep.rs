@@ -235,6 +235,14 @@ fn a_soft_point_at_the_beta_of_another_is_taken_from_it() {
     let figure: serde_json::Value =
         serde_json::from_str(&fs::read_to_string(d.join("all/figure2.json")).unwrap()).unwrap();
     assert_eq!(figure["collapse"]["groups"].as_array().unwrap().len(), 1);
+    // The point whose surface is compressed the most is drawn.
+    let least = all
+        .iter()
+        .filter_map(|r| r.min_surface_stretch)
+        .fold(f64::INFINITY, f64::min);
+    let most = &figure["most_deformed"];
+    assert_eq!(most["min_surface_stretch"].as_f64(), Some(least));
+    assert!(d.join("all/fields_most_deformed.png").is_file());
 
     let o = softbed(&["sweep", "once.toml", "--out", "once", "--jobs", "2"], &d);
     assert!(o.status.success(), "{}", stderr(&o));

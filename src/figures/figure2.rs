@@ -53,6 +53,62 @@ pub struct Figure2 {
     pub channel: Option<ChannelFit>,
     /// k / K_t at fixed G t / mu from each point's history (`transients`).
     pub transients: Transients,
+    /// The point run whose solid surface is compressed the most, and its picture.
+    pub most_deformed: Option<MostDeformed>,
+}
+
+/// The point run (not taken from a twin, not failed) with the smallest surface stretch, its
+/// field picture drawn from the checkpoint in its folder.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct MostDeformed {
+    pub shear_modulus: f64,
+    pub pressure_drop: f64,
+    pub seed: Option<u64>,
+    pub beta: f64,
+    pub min_surface_stretch: f64,
+    /// Its results.csv status: "ok" (steady), "not steady" or cut at time.max_steps.
+    pub status: String,
+    /// `PICTURE` in the sweep folder: tr B, the solid outlined.
+    pub picture: String,
+}
+
+/// The file `analyze` draws the most deformed point into.
+const PICTURE: &str = "fields_most_deformed.png";
+
+/// Draws the most deformed point's tr B into `dir/PICTURE`; none when no point run has a
+/// surface (rigid sweeps) or its folder has no checkpoint.
+fn most_deformed(dir: &Path, rows: &[ResultRow]) -> Result<Option<MostDeformed>> {
+    let run = rows
+        .iter()
+        .filter(|r| !r.failed() && r.taken_from.is_none());
+    let Some((row, stretch)) = run
+        .filter_map(|r| r.min_surface_stretch.map(|s| (r, s)))
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+    else {
+        return Ok(None);
+    };
+    let point = dir.join("points").join(crate::outputs::point_dir_name(
+        row.shear_modulus,
+        row.pressure_drop,
+        row.seed,
+    ));
+    if !point.join("checkpoint.json").is_file() {
+        return Ok(None);
+    }
+    crate::run::picture_of_run(
+        &point,
+        crate::run::PictureField::BTrace,
+        Some(&dir.join(PICTURE)),
+    )?;
+    Ok(Some(MostDeformed {
+        shear_modulus: row.shear_modulus,
+        pressure_drop: row.pressure_drop,
+        seed: row.seed,
+        beta: row.beta,
+        min_surface_stretch: stretch,
+        status: row.status.clone(),
+        picture: PICTURE.into(),
+    }))
 }
 
 /// The Darcy fit of each G with two or more values of Delta P; `points` are (G, Delta P, q). Points
@@ -295,6 +351,7 @@ pub fn analyze(dir: &Path) -> Result<Figure2> {
             .collect(),
         channel,
         transients: transients::draw(dir, &results)?,
+        most_deformed: most_deformed(dir, &results)?,
     };
     io::write_json(&dir.join("figure2.json"), &f)?;
     Ok(f)
