@@ -1179,6 +1179,17 @@ fn cmd_sweep(
         .collect();
     let done = softbed::sweep::run(&sweep, &out, jobs, &launcher)?;
     let failed = done.failed;
+    if done.interrupted + done.not_started > 0 {
+        eprintln!(
+            "stopped by a signal after {} points: {} stopped in their runs (their checkpoints \
+             kept), {} not started; results in {}. The same command continues the sweep",
+            done.run,
+            done.interrupted,
+            done.not_started,
+            out.join("results.csv").display()
+        );
+        return Ok(ExitCode::from(130));
+    }
     println!(
         "{} points run, {} already done, {failed} failed, {} taken from their twins; results in {}",
         done.run,

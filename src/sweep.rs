@@ -1,7 +1,9 @@
 //! `softbed sweep`: a base scene run over lists of shear moduli, pressure drops and seeds, each
 //! point as its own `softbed run` process (PETSc state never crosses points), up to `--jobs` at once.
 //! `results.csv` is rewritten atomically as each point finishes; a rerun skips the points already in
-//! it, so a killed sweep loses nothing. Failed points are recorded with their reason.
+//! it, so a killed sweep loses nothing. Failed points are recorded with their reason. SIGINT or
+//! SIGTERM stops the sweep: each point running gets one SIGTERM (it stops after the step in
+//! progress and writes its checkpoint), no new point starts, and a rerun continues them.
 //!
 //! Without inertia a neo-Hookean scene is one dimensionless problem for each beta = Delta P / G:
 //! scaling G and Delta P by the same factor scales velocity and pressure by it and time by its
@@ -17,9 +19,12 @@ use crate::stepper::Stop;
 use crate::theory::homogenisation::C_AS_PUBLISHED;
 use serde::Deserialize;
 use std::collections::{BTreeMap, VecDeque};
+use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Arc, Mutex};
+use std::time::Duration;
 
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -362,7 +367,8 @@ fn say(bar: &indicatif::ProgressBar, line: String) {
 }
 
 /// Runs one point as `LAUNCHER... softbed run` (no launcher: softbed itself), continuing from the
-/// point's checkpoint when an earlier sweep was stopped during it.
+/// point's checkpoint when an earlier sweep was stopped during it. None when `stop` ended it
+/// before it ended by itself (its checkpoint is where a rerun continues).
 fn run_point(
     exe: &Path,
     launcher: &[String],
@@ -370,7 +376,8 @@ fn run_point(
     p: &Point,
     out: &Path,
     bar: &indicatif::ProgressBar,
-) -> ResultRow {
+    stop: &AtomicBool,
+) -> Option<ResultRow> {
     let dir = out.join("points").join(p.dir_name());
     let mut cmd = match launcher.split_first() {
         Some((program, args)) => {
@@ -407,10 +414,12 @@ fn run_point(
                 ),
             ),
             Ok(None) => {}
-            Err(e) => return ResultRow {
-                status: format!("failed: {}", e.to_string().replace([',', '\n'], ";")),
-                ..ResultRow::unmeasured(p)
-            },
+            Err(e) => {
+                return Some(ResultRow {
+                    status: format!("failed: {}", e.to_string().replace([',', '\n'], ";")),
+                    ..ResultRow::unmeasured(p)
+                })
+            }
         }
         cmd.arg("run").arg(&sweep.scene);
         for s in point_overrides(&sweep.spec, p) {
@@ -423,10 +432,19 @@ fn run_point(
         status: format!("failed: {}", why.replace([',', '\n'], ";")),
         ..row.clone()
     };
-    let output = match cmd.output() {
+    // A process group of its own: a Ctrl-C at the terminal reaches the sweep alone, which
+    // passes it on once (a second signal would stop the run without its checkpoint).
+    cmd.process_group(0)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
+    let output = match cmd.spawn().and_then(|child| wait_passing_stop(child, stop)) {
         Ok(o) => o,
-        Err(e) => return failed(format!("cannot start softbed: {e}")),
+        Err(e) => return Some(failed(format!("cannot start softbed: {e}"))),
     };
+    if stop.load(Ordering::Relaxed) && !output.status.success() {
+        return None;
+    }
     // The run's own warnings, but for its not being steady (results.csv says that).
     let warnings: Vec<String> = String::from_utf8_lossy(&output.stderr)
         .lines()
@@ -450,12 +468,50 @@ fn run_point(
                     .find(|l| l.chars().any(char::is_alphanumeric))
             })
             .unwrap_or("failed");
-        return failed(last.trim_start_matches("error: ").to_string());
+        return Some(failed(last.trim_start_matches("error: ").to_string()));
     }
-    match outputs::read_summary(&dir) {
+    Some(match outputs::read_summary(&dir) {
         Ok(summary) => measured(row, &summary, sweep.diameter),
         Err(e) => failed(e.to_string()),
+    })
+}
+
+/// Waits for a point's run, draining its output, and sends it one SIGTERM once `stop` is set.
+fn wait_passing_stop(mut child: Child, stop: &AtomicBool) -> std::io::Result<Output> {
+    fn drain(
+        pipe: Option<impl std::io::Read + Send + 'static>,
+    ) -> std::thread::JoinHandle<Vec<u8>> {
+        std::thread::spawn(move || {
+            let mut buf = Vec::new();
+            if let Some(mut p) = pipe {
+                let _ = p.read_to_end(&mut buf);
+            }
+            buf
+        })
     }
+    let (out, err) = (drain(child.stdout.take()), drain(child.stderr.take()));
+    let mut told = false;
+    let status = loop {
+        if let Some(status) = child.try_wait()? {
+            break status;
+        }
+        if !told && stop.load(Ordering::Relaxed) {
+            // The child is not reaped yet, so its id is still its own.
+            let pid = libc::pid_t::try_from(child.id()).unwrap_or(libc::pid_t::MAX);
+            // SAFETY: kill(2) with a valid signal number has no memory effects.
+            if unsafe { libc::kill(pid, libc::SIGTERM) } != 0 {
+                let e = std::io::Error::last_os_error();
+                eprintln!("could not pass the stop on to process {pid}: {e}");
+            }
+            told = true;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    Ok(Output {
+        status,
+        stdout: out.join().unwrap_or_default(),
+        stderr: err.join().unwrap_or_default(),
+    })
 }
 
 /// A point's row from its run's summary.json (`diameter`: the lattice spacing of K_t).
@@ -507,6 +563,11 @@ pub struct Outcome {
     pub failed: usize,
     /// Points taken from a twin at equal beta instead of being run (module docs).
     pub taken: usize,
+    /// Points stopped by a signal (SIGINT, SIGTERM) before they ended, their checkpoints kept for
+    /// the next sweep; 0 unless the sweep was stopped.
+    pub interrupted: usize,
+    /// Points not started because the sweep was stopped.
+    pub not_started: usize,
 }
 
 /// Rows for the points taken from a twin (`sweep.twins`) whose twin has a row: all of them, but
@@ -597,11 +658,12 @@ pub fn run(sweep: &Sweep, out: &Path, jobs: usize, launcher: &[String]) -> Resul
         )
         .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
+    let stop = stop_on_signal()?;
     let queue = Arc::new(Mutex::new(todo));
-    let (tx, rx) = mpsc::channel::<(Point, ResultRow)>();
+    let (tx, rx) = mpsc::channel::<(Point, Option<ResultRow>)>();
     let mut workers = Vec::new();
     for _ in 0..jobs.max(1).min(total.max(1)) {
-        let (queue, tx, exe, out, launcher, bar, sweep) = (
+        let (queue, tx, exe, out, launcher, bar, sweep, stop) = (
             Arc::clone(&queue),
             tx.clone(),
             exe.clone(),
@@ -609,20 +671,35 @@ pub fn run(sweep: &Sweep, out: &Path, jobs: usize, launcher: &[String]) -> Resul
             launcher.to_vec(),
             bar.clone(),
             sweep.clone(),
+            Arc::clone(&stop),
         );
         workers.push(std::thread::spawn(move || loop {
+            if stop.load(Ordering::Relaxed) {
+                break;
+            }
             let next = queue.lock().map(|mut q| q.pop_front()).unwrap_or(None);
             let Some(p) = next else { break };
-            let row = run_point(&exe, &launcher, &sweep, &p, &out, &bar);
+            let row = run_point(&exe, &launcher, &sweep, &p, &out, &bar, &stop);
             if tx.send((p, row)).is_err() {
                 break;
             }
         }));
     }
     drop(tx);
-    let mut failures = 0;
+    let (mut failures, mut interrupted) = (0, 0);
     let started = std::time::Instant::now();
     for (p, row) in rx {
+        let Some(row) = row else {
+            interrupted += 1;
+            say(
+                &bar,
+                format!(
+                    "G {} dP {}: stopped, its checkpoint kept for the next sweep",
+                    p.shear_modulus, p.pressure_drop
+                ),
+            );
+            continue;
+        };
         if row.failed() {
             failures += 1;
         }
@@ -652,12 +729,28 @@ pub fn run(sweep: &Sweep, out: &Path, jobs: usize, launcher: &[String]) -> Resul
         let _ = w.join();
     }
     bar.finish_and_clear();
+    let not_started = queue.lock().map(|q| q.len()).unwrap_or(0);
     Ok(Outcome {
-        run: total,
+        run: total - interrupted - not_started,
         skipped,
         failed: failures,
         taken,
+        interrupted,
+        not_started,
     })
+}
+
+/// A flag that the first SIGINT or SIGTERM sets; a second one ends the sweep at once (status
+/// 130), its results.csv as last written.
+fn stop_on_signal() -> Result<Arc<AtomicBool>> {
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register_conditional_shutdown(sig, 130, Arc::clone(&stop))
+            .map_err(|e| Error::io("signal handler", e))?;
+        signal_hook::flag::register(sig, Arc::clone(&stop))
+            .map_err(|e| Error::io("signal handler", e))?;
+    }
+    Ok(stop)
 }
 
 /// A finished point in words, with the sweep's progress after `done` of `total` points in

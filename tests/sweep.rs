@@ -284,6 +284,77 @@ fn a_soft_point_at_the_beta_of_another_is_taken_from_it() {
 }
 
 #[test]
+fn a_stopped_sweep_keeps_its_running_points_checkpoints_and_continues_them() {
+    // A tethered point of the 8 x 9 bed at 10 cells per D, SIGTERM to the sweep alone (as a
+    // batch system or `kill` sends it) once the point has taken a few steps.
+    let d = scratch("sweep-signal");
+    let sweep = |max_steps: usize| {
+        format!(
+            "scene = \"{}/configs/bed_8x9.toml\"\nshear_modulus = [1.0]\npressure_drop = [1.0]\n\
+             set = [\"lattice.cells_per_diameter=10\", \"output.vtk=false\", \
+             \"time.max_time=1000 mu/G\", \"time.max_steps={max_steps}\", \"solver.options=\", \
+             \"solid.band=\\\"reference-map\\\"\", \"solid.core_radius_fraction=0\", \
+             \"solid.tether_stiffness=\\\"100 G/D^2\\\"\"]\n",
+            repo().display()
+        )
+    };
+    fs::write(d.join("long.toml"), sweep(100000)).unwrap();
+    let child = std::process::Command::new(env!("CARGO_BIN_EXE_softbed"))
+        .args(["sweep", "long.toml", "--out", "o"])
+        .current_dir(&d)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let point = d.join("o/points/G1_dP1_seed-");
+    let history = point.join("history.csv");
+    let steps = |path: &std::path::Path| fs::read_to_string(path).map_or(0, |t| t.lines().count());
+    let start = std::time::Instant::now();
+    while steps(&history) < 3 {
+        assert!(start.elapsed().as_secs() < 120, "no steps taken");
+        std::thread::sleep(std::time::Duration::from_millis(200));
+    }
+    let pid = libc::pid_t::try_from(child.id()).unwrap();
+    // SAFETY: kill(2) on the child's id, not yet reaped.
+    assert_eq!(unsafe { libc::kill(pid, libc::SIGTERM) }, 0);
+    let o = child.wait_with_output().unwrap();
+    assert_eq!(o.status.code(), Some(130), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(
+        err.contains("G 1 dP 1: stopped, its checkpoint kept for the next sweep"),
+        "{err}"
+    );
+    assert!(err.contains("1 stopped in their runs"), "{err}");
+    // The point stopped after its step in progress, with its checkpoint and history of it; it is
+    // not recorded as failed.
+    let taken = fs::read_to_string(&history).unwrap();
+    let last = taken
+        .lines()
+        .last()
+        .unwrap()
+        .split(',')
+        .next()
+        .unwrap()
+        .to_string();
+    assert!(point.join("checkpoint.json").is_file());
+    let rows = softbed::outputs::read_results(&d.join("o/results.csv")).unwrap();
+    assert!(rows.iter().all(|r| !r.failed() && r.steps.is_none()));
+    // The same sweep again continues from there.
+    fs::write(
+        d.join("long.toml"),
+        sweep(last.parse::<usize>().unwrap() + 2),
+    )
+    .unwrap();
+    let o = softbed(&["sweep", "long.toml", "--out", "o"], &d);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains(&format!("continuing from its checkpoint at step {last}")),
+        "{}",
+        stderr(&o)
+    );
+}
+
+#[test]
 fn every_shipped_scene_and_sweep_loads() {
     // Each sweep file validates every point's scene; every other configs/*.toml is a scene.
     let mut sweeps = 0;

@@ -98,7 +98,10 @@ pub fn png(path: &Path, fig: &Figure, series: &[Series]) -> Result<()> {
         .filter(|&(x, y)| keep(x, fig.log_x) && keep(y, fig.log_y))
         .collect();
     if pts.is_empty() {
-        return Err(Error::Usage(format!("{}: nothing to plot", path.display())));
+        return Err(Error::Usage(format!(
+            "{}: nothing to plot: no point has finite values (positive ones on a log axis)",
+            path.display()
+        )));
     }
     let range = |vals: Vec<f64>, log: bool| {
         let (lo, hi) = vals
