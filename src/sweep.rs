@@ -379,58 +379,14 @@ fn run_point(
     stop: &AtomicBool,
 ) -> Option<ResultRow> {
     let dir = out.join("points").join(p.dir_name());
-    let mut cmd = match launcher.split_first() {
-        Some((program, args)) => {
-            let mut c = Command::new(program);
-            c.args(args).arg(exe);
-            c
-        }
-        None => Command::new(exe),
-    };
-    if let Some((step, time)) = resumable(sweep, p, &dir) {
-        let note = format!(
-            "G {} dP {}: continuing from its checkpoint at step {step}",
-            p.shear_modulus, p.pressure_drop
-        );
-        say(bar, note);
-        // The checkpoint holds the scene as run; only the time limits are taken from the sweep.
-        cmd.arg("run").arg("--restart").arg(&dir);
-        cmd.arg("--set")
-            .arg(format!("time.max_time={}", time.max_time));
-        cmd.arg("--set")
-            .arg(format!("time.max_steps={}", time.max_steps));
-    } else {
-        // What an earlier run left there is not this point's (another scene, or a run by
-        // hand): kept beside it, never overwritten.
-        match set_aside(&dir) {
-            Ok(Some(kept)) => say(
-                bar,
-                format!(
-                    "G {} dP {}: {} holds a run of another scene; kept as {}, the point runs from rest",
-                    p.shear_modulus,
-                    p.pressure_drop,
-                    dir.display(),
-                    kept.display()
-                ),
-            ),
-            Ok(None) => {}
-            Err(e) => {
-                return Some(ResultRow {
-                    status: format!("failed: {}", e.to_string().replace([',', '\n'], ";")),
-                    ..ResultRow::unmeasured(p)
-                })
-            }
-        }
-        cmd.arg("run").arg(&sweep.scene);
-        for s in point_overrides(&sweep.spec, p) {
-            cmd.arg("--set").arg(s);
-        }
-    }
-    cmd.arg("--out").arg(&dir);
     let row = ResultRow::unmeasured(p);
     let failed = |why: String| ResultRow {
         status: format!("failed: {}", why.replace([',', '\n'], ";")),
         ..row.clone()
+    };
+    let mut cmd = match point_command(exe, launcher, sweep, p, &dir, bar) {
+        Ok(cmd) => cmd,
+        Err(e) => return Some(failed(e.to_string())),
     };
     // A process group of its own: a Ctrl-C at the terminal reaches the sweep alone, which
     // passes it on once (a second signal would stop the run without its checkpoint).
@@ -445,6 +401,76 @@ fn run_point(
     if stop.load(Ordering::Relaxed) && !output.status.success() {
         return None;
     }
+    Some(point_row(&output, sweep, p, &dir, bar))
+}
+
+/// The command that runs point `p` into `dir`: from its checkpoint when an earlier sweep was
+/// stopped during it, else from rest (what another scene's run left in `dir` set aside).
+fn point_command(
+    exe: &Path,
+    launcher: &[String],
+    sweep: &Sweep,
+    p: &Point,
+    dir: &Path,
+    bar: &indicatif::ProgressBar,
+) -> Result<Command> {
+    let mut cmd = match launcher.split_first() {
+        Some((program, args)) => {
+            let mut c = Command::new(program);
+            c.args(args).arg(exe);
+            c
+        }
+        None => Command::new(exe),
+    };
+    if let Some((step, time)) = resumable(sweep, p, dir) {
+        let note = format!(
+            "G {} dP {}: continuing from its checkpoint at step {step}",
+            p.shear_modulus, p.pressure_drop
+        );
+        say(bar, note);
+        // The checkpoint holds the scene as run; only the time limits are taken from the sweep.
+        cmd.arg("run").arg("--restart").arg(dir);
+        cmd.arg("--set")
+            .arg(format!("time.max_time={}", time.max_time));
+        cmd.arg("--set")
+            .arg(format!("time.max_steps={}", time.max_steps));
+    } else {
+        // What an earlier run left there is not this point's (another scene, or a run by
+        // hand): kept beside it, never overwritten.
+        if let Some(kept) = set_aside(dir)? {
+            say(
+                bar,
+                format!(
+                    "G {} dP {}: {} holds a run of another scene; kept as {}, the point runs from rest",
+                    p.shear_modulus,
+                    p.pressure_drop,
+                    dir.display(),
+                    kept.display()
+                ),
+            );
+        }
+        cmd.arg("run").arg(&sweep.scene);
+        for s in point_overrides(&sweep.spec, p) {
+            cmd.arg("--set").arg(s);
+        }
+    }
+    cmd.arg("--out").arg(dir);
+    Ok(cmd)
+}
+
+/// The row of a point from its run's output and summary.json.
+fn point_row(
+    output: &Output,
+    sweep: &Sweep,
+    p: &Point,
+    dir: &Path,
+    bar: &indicatif::ProgressBar,
+) -> ResultRow {
+    let row = ResultRow::unmeasured(p);
+    let failed = |why: String| ResultRow {
+        status: format!("failed: {}", why.replace([',', '\n'], ";")),
+        ..row.clone()
+    };
     // The run's own warnings, but for its not being steady (results.csv says that).
     let warnings: Vec<String> = String::from_utf8_lossy(&output.stderr)
         .lines()
@@ -468,12 +494,12 @@ fn run_point(
                     .find(|l| l.chars().any(char::is_alphanumeric))
             })
             .unwrap_or("failed");
-        return Some(failed(last.trim_start_matches("error: ").to_string()));
+        return failed(last.trim_start_matches("error: ").to_string());
     }
-    Some(match outputs::read_summary(&dir) {
+    match outputs::read_summary(dir) {
         Ok(summary) => measured(row, &summary, sweep.diameter),
         Err(e) => failed(e.to_string()),
-    })
+    }
 }
 
 /// Waits for a point's run, draining its output, and sends it one SIGTERM once `stop` is set.
@@ -661,30 +687,21 @@ pub fn run(sweep: &Sweep, out: &Path, jobs: usize, launcher: &[String]) -> Resul
     let stop = stop_on_signal()?;
     let queue = Arc::new(Mutex::new(todo));
     let (tx, rx) = mpsc::channel::<(Point, Option<ResultRow>)>();
-    let mut workers = Vec::new();
-    for _ in 0..jobs.max(1).min(total.max(1)) {
-        let (queue, tx, exe, out, launcher, bar, sweep, stop) = (
-            Arc::clone(&queue),
-            tx.clone(),
-            exe.clone(),
-            out.to_path_buf(),
-            launcher.to_vec(),
-            bar.clone(),
-            sweep.clone(),
-            Arc::clone(&stop),
-        );
-        workers.push(std::thread::spawn(move || loop {
-            if stop.load(Ordering::Relaxed) {
-                break;
-            }
-            let next = queue.lock().map(|mut q| q.pop_front()).unwrap_or(None);
-            let Some(p) = next else { break };
-            let row = run_point(&exe, &launcher, &sweep, &p, &out, &bar, &stop);
-            if tx.send((p, row)).is_err() {
-                break;
-            }
-        }));
-    }
+    let workers: Vec<_> = (0..jobs.max(1).min(total.max(1)))
+        .map(|_| {
+            let worker = Worker {
+                queue: Arc::clone(&queue),
+                exe: exe.clone(),
+                out: out.to_path_buf(),
+                launcher: launcher.to_vec(),
+                bar: bar.clone(),
+                sweep: sweep.clone(),
+                stop: Arc::clone(&stop),
+            };
+            let tx = tx.clone();
+            std::thread::spawn(move || worker.run(&tx))
+        })
+        .collect();
     drop(tx);
     let (mut failures, mut interrupted) = (0, 0);
     let started = std::time::Instant::now();
@@ -738,6 +755,32 @@ pub fn run(sweep: &Sweep, out: &Path, jobs: usize, launcher: &[String]) -> Resul
         interrupted,
         not_started,
     })
+}
+
+/// One of the `--jobs` threads of a sweep: it runs the queue's points one after another until
+/// the queue is empty or the sweep is stopped.
+struct Worker {
+    queue: Arc<Mutex<VecDeque<Point>>>,
+    exe: PathBuf,
+    out: PathBuf,
+    launcher: Vec<String>,
+    bar: indicatif::ProgressBar,
+    sweep: Sweep,
+    stop: Arc<AtomicBool>,
+}
+
+impl Worker {
+    fn run(&self, tx: &mpsc::Sender<(Point, Option<ResultRow>)>) {
+        while !self.stop.load(Ordering::Relaxed) {
+            let next = self.queue.lock().map(|mut q| q.pop_front()).unwrap_or(None);
+            let Some(p) = next else { break };
+            let (exe, launcher, sweep, out) = (&self.exe, &self.launcher, &self.sweep, &self.out);
+            let row = run_point(exe, launcher, sweep, &p, out, &self.bar, &self.stop);
+            if tx.send((p, row)).is_err() {
+                break;
+            }
+        }
+    }
 }
 
 /// A flag that the first SIGINT or SIGTERM sets; a second one ends the sweep at once (status
