@@ -47,6 +47,107 @@ pub struct Bodies<'a> {
     pub cylinders: &'a [Cylinder],
     pub layers: &'a [Layer],
     pub core_radius_fraction: f64,
+    /// The cylinders by where their rest centres lie, so that a point looks at its neighbours'
+    /// alone (the level set is taken at every cell, every step).
+    bins: Option<Bins>,
+}
+
+/// Square-ish bins tiling the domain, each at least as wide as the largest cylinder's diameter,
+/// holding the cylinders whose centre lies in them: every cylinder whose centre a point lies
+/// within a bin's width of is in the 3 x 3 bins around the point's.
+struct Bins {
+    /// The largest radius.
+    largest: f64,
+    nx: usize,
+    ny: usize,
+    hx: f64,
+    hy: f64,
+    /// Wraps along y too (else the walls clamp a point to the first or last row).
+    periodic_y: bool,
+    cylinders: Vec<Vec<usize>>,
+}
+
+impl Bins {
+    /// None when the domain holds fewer than 3 bins along a direction (then every cylinder is a
+    /// neighbour).
+    fn new(grid: &MacGrid, cylinders: &[Cylinder]) -> Option<Self> {
+        let largest = cylinders.iter().map(|c| c.radius).fold(0.0, f64::max);
+        if largest <= 0.0 {
+            return None;
+        }
+        let count = |l: f64| (l / (2.0 * largest)).floor() as usize;
+        let (nx, ny) = (count(grid.lx), count(grid.ly));
+        if nx < 3 || ny < 3 {
+            return None;
+        }
+        let mut bins = Bins {
+            largest,
+            nx,
+            ny,
+            hx: grid.lx / nx as f64,
+            hy: grid.ly / ny as f64,
+            periodic_y: grid.y_boundary == YBoundary::Periodic,
+            cylinders: vec![Vec::new(); nx * ny],
+        };
+        for (k, c) in cylinders.iter().enumerate() {
+            let (bx, by) = bins.bin(c.x, c.y);
+            bins.cylinders[by * nx + bx].push(k);
+        }
+        Some(bins)
+    }
+
+    fn bin(&self, x: f64, y: f64) -> (usize, usize) {
+        let bx = (x / self.hx).floor() as i64;
+        let by = (y / self.hy).floor() as i64;
+        let by = if self.periodic_y {
+            by.rem_euclid(self.ny as i64)
+        } else {
+            by.clamp(0, self.ny as i64 - 1)
+        };
+        (bx.rem_euclid(self.nx as i64) as usize, by as usize)
+    }
+
+    /// The cylinders in the 3 x 3 bins around (x, y).
+    fn around(&self, x: f64, y: f64) -> impl Iterator<Item = usize> + '_ {
+        let (bx, by) = self.bin(x, y);
+        let rows = [-1i64, 0, 1].into_iter().filter_map(move |dy| {
+            let r = by as i64 + dy;
+            if self.periodic_y {
+                Some(r.rem_euclid(self.ny as i64) as usize)
+            } else {
+                (0..self.ny as i64).contains(&r).then_some(r as usize)
+            }
+        });
+        rows.flat_map(move |r| {
+            [-1i64, 0, 1].into_iter().flat_map(move |dx| {
+                let c = (bx as i64 + dx).rem_euclid(self.nx as i64) as usize;
+                self.cylinders[r * self.nx + c].iter().copied()
+            })
+        })
+    }
+
+    /// The level below which a point's nearest surface is among its 3 x 3 bins' cylinders: one
+    /// beyond them has its centre a bin's width away or more, its level at least that less the
+    /// largest radius.
+    fn reach(&self) -> f64 {
+        self.hx.min(self.hy) - self.largest
+    }
+}
+
+impl<'a> Bodies<'a> {
+    pub fn new(
+        grid: &MacGrid,
+        cylinders: &'a [Cylinder],
+        layers: &'a [Layer],
+        core_radius_fraction: f64,
+    ) -> Self {
+        Bodies {
+            cylinders,
+            layers,
+            core_radius_fraction,
+            bins: Bins::new(grid, cylinders),
+        }
+    }
 }
 
 impl Bodies<'_> {
@@ -60,20 +161,32 @@ impl Bodies<'_> {
         self.cylinder_level(grid, xi).min(layers)
     }
 
+    /// min over the cylinders of |xi - c| - R: over the cylinders in the bins around xi when
+    /// that is within the bins' reach, else over all.
     fn cylinder_level(&self, grid: &MacGrid, xi: (f64, f64)) -> f64 {
         let wrap = |d: f64, l: f64| d - l * (d / l).round();
         let periodic_y = grid.y_boundary == YBoundary::Periodic;
+        let level = |c: &Cylinder| {
+            let ex = wrap(xi.0 - c.x, grid.lx);
+            let ey = if periodic_y {
+                wrap(xi.1 - c.y, grid.ly)
+            } else {
+                xi.1 - c.y
+            };
+            ex.hypot(ey) - c.radius
+        };
+        if let Some(bins) = &self.bins {
+            let near = bins
+                .around(xi.0, xi.1)
+                .map(|k| level(&self.cylinders[k]))
+                .fold(f64::INFINITY, f64::min);
+            if near <= bins.reach() {
+                return near;
+            }
+        }
         self.cylinders
             .iter()
-            .map(|c| {
-                let ex = wrap(xi.0 - c.x, grid.lx);
-                let ey = if periodic_y {
-                    wrap(xi.1 - c.y, grid.ly)
-                } else {
-                    xi.1 - c.y
-                };
-                ex.hypot(ey) - c.radius
-            })
+            .map(level)
             .fold(f64::INFINITY, f64::min)
     }
 
@@ -81,15 +194,23 @@ impl Bodies<'_> {
     fn in_core(&self, grid: &MacGrid, i: usize, j: usize) -> bool {
         let x = (grid.x_centre(i), grid.y_centre(j));
         let f = self.core_radius_fraction;
+        if f <= 0.0 {
+            return false;
+        }
         let wrap = |d: f64, l: f64| d - l * (d / l).round();
-        self.cylinders.iter().any(|c| {
+        let inside = |c: &Cylinder| {
             let ey = if grid.y_boundary == YBoundary::Periodic {
                 wrap(x.1 - c.y, grid.ly)
             } else {
                 x.1 - c.y
             };
             wrap(x.0 - c.x, grid.lx).hypot(ey) < f * c.radius
-        })
+        };
+        // A core holds points within its radius of its centre, less than a bin's width away.
+        match &self.bins {
+            Some(bins) => bins.around(x.0, x.1).any(|k| inside(&self.cylinders[k])),
+            None => self.cylinders.iter().any(inside),
+        }
     }
 }
 
@@ -563,4 +684,47 @@ fn along_y(grid: &MacGrid, a: &Array2<f64>, i: usize, j: usize) -> [f64; 5] {
         get(n),
         get(n.and_then(|k| grid.north(k))),
     ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_binned_level_set_and_cores_are_those_of_all_cylinders() {
+        // A 7 x 6 lattice with one site empty and radii that vary, walls and periodic along y,
+        // points inside, beside and far from the cylinders and beyond the domain.
+        for y_boundary in [YBoundary::Walls, YBoundary::Periodic] {
+            let grid = MacGrid::new(70, 60, 3.5, 3.0, y_boundary);
+            let cylinders: Vec<Cylinder> = (0..42)
+                .filter(|&k| k != 17)
+                .map(|k| Cylinder {
+                    x: 0.25 + 0.5 * (k % 7) as f64 + 0.1 * ((k / 7) % 2) as f64,
+                    y: 0.25 + 0.5 * (k / 7) as f64,
+                    radius: 0.15 + 0.01 * (k % 5) as f64,
+                })
+                .collect();
+            let bodies = Bodies::new(&grid, &cylinders, &[], 0.4);
+            assert!(bodies.bins.is_some());
+            let all = Bodies {
+                bins: None,
+                ..Bodies::new(&grid, &cylinders, &[], 0.4)
+            };
+            let mut fast = 0;
+            for n in 0..4000 {
+                // A quasi-random point over [-0.5, 4) x [-0.5, 3.5).
+                let (a, b) = ((n as f64 * 0.618_034).fract(), (n as f64 * 0.754_878).fract());
+                let xi = (-0.5 + 4.5 * a, -0.5 + 4.0 * b);
+                let level = bodies.cylinder_level(&grid, xi);
+                assert_eq!(level, all.cylinder_level(&grid, xi), "at {xi:?}");
+                fast += usize::from(level <= bodies.bins.as_ref().unwrap().reach());
+            }
+            assert!(fast > 3000, "the bins answer most points: {fast}");
+            for j in 0..grid.ny {
+                for i in 0..grid.nx {
+                    assert_eq!(bodies.in_core(&grid, i, j), all.in_core(&grid, i, j));
+                }
+            }
+        }
+    }
 }

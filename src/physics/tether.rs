@@ -107,11 +107,7 @@ mod tests {
             y: 0.5,
             radius: 0.3,
         }];
-        let bodies = Bodies {
-            cylinders: &cylinders,
-            layers: &[],
-            core_radius_fraction: 0.0,
-        };
+        let bodies = Bodies::new(&grid, &cylinders, &[], 0.0);
         let mut map = ReferenceMap::at_rest(&grid, &bodies);
         map.dx
             .mapv_inplace(|d| if d.is_finite() { 0.01 } else { d });

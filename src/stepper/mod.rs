@@ -221,11 +221,12 @@ pub fn run(
     };
     let a_mu = op.fluid_alone()?;
     let slab = slab_of(session, scene, &grid)?;
-    let rest = refmap::Bodies {
-        cylinders: &scene.cylinders,
-        layers: &scene.layers,
-        core_radius_fraction: scene.solid.core_radius_fraction,
-    };
+    let rest = refmap::Bodies::new(
+        &grid,
+        &scene.cylinders,
+        &scene.layers,
+        scene.solid.core_radius_fraction,
+    );
     let first_dt = match scene.time.dt {
         TimeStep::Auto => 0.1 * mu / g_mod,
         TimeStep::Fixed(_) => limits.dt_max,
