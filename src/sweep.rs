@@ -428,12 +428,20 @@ fn point_command(
             p.shear_modulus, p.pressure_drop
         );
         say(bar, note);
-        // The checkpoint holds the scene as run; only the time limits are taken from the sweep.
+        // The checkpoint holds the scene as run; the time limits and the bounds on the
+        // automatic dt are taken from the sweep.
         cmd.arg("run").arg("--restart").arg(dir);
-        cmd.arg("--set")
-            .arg(format!("time.max_time={}", time.max_time));
-        cmd.arg("--set")
-            .arg(format!("time.max_steps={}", time.max_steps));
+        let mut sets = vec![
+            format!("time.max_time={}", time.max_time),
+            format!("time.max_steps={}", time.max_steps),
+            format!("time.dt_max={}", time.dt_max),
+        ];
+        if let Some(settled) = &time.dt_max_settled {
+            sets.push(format!("time.dt_max_settled={settled}"));
+        }
+        for s in sets {
+            cmd.arg("--set").arg(s);
+        }
     } else {
         // What an earlier run left there is not this point's (another scene, or a run by
         // hand): kept beside it, never overwritten.

@@ -288,17 +288,18 @@ fn a_stopped_sweep_keeps_its_running_points_checkpoints_and_continues_them() {
     // A tethered point of the 8 x 9 bed at 10 cells per D, SIGTERM to the sweep alone (as a
     // batch system or `kill` sends it) once the point has taken a few steps.
     let d = scratch("sweep-signal");
-    let sweep = |max_steps: usize| {
+    let sweep = |max_steps: usize, settled: &str| {
         format!(
             "scene = \"{}/configs/bed_8x9.toml\"\nshear_modulus = [1.0]\npressure_drop = [1.0]\n\
              set = [\"lattice.cells_per_diameter=10\", \"output.vtk=false\", \
              \"time.max_time=1000 mu/G\", \"time.max_steps={max_steps}\", \"solver.options=\", \
+             \"time.dt_max_settled={settled} mu/G\", \
              \"solid.band=\\\"reference-map\\\"\", \"solid.core_radius_fraction=0\", \
              \"solid.tether_stiffness=\\\"100 G/D^2\\\"\"]\n",
             repo().display()
         )
     };
-    fs::write(d.join("long.toml"), sweep(100000)).unwrap();
+    fs::write(d.join("long.toml"), sweep(100000, "1")).unwrap();
     let child = std::process::Command::new(env!("CARGO_BIN_EXE_softbed"))
         .args(["sweep", "long.toml", "--out", "o"])
         .current_dir(&d)
@@ -339,12 +340,9 @@ fn a_stopped_sweep_keeps_its_running_points_checkpoints_and_continues_them() {
     assert!(point.join("checkpoint.json").is_file());
     let rows = softbed::outputs::read_results(&d.join("o/results.csv")).unwrap();
     assert!(rows.iter().all(|r| !r.failed() && r.steps.is_none()));
-    // The same sweep again continues from there.
-    fs::write(
-        d.join("long.toml"),
-        sweep(last.parse::<usize>().unwrap() + 2),
-    )
-    .unwrap();
+    // The same sweep again continues from there, with the sweep's time limits and dt bounds.
+    let more = sweep(last.parse::<usize>().unwrap() + 2, "2");
+    fs::write(d.join("long.toml"), more).unwrap();
     let o = softbed(&["sweep", "long.toml", "--out", "o"], &d);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(
@@ -352,6 +350,8 @@ fn a_stopped_sweep_keeps_its_running_points_checkpoints_and_continues_them() {
         "{}",
         stderr(&o)
     );
+    let ran = fs::read_to_string(point.join("scene.toml")).unwrap();
+    assert!(ran.contains("dt_max_settled = \"2 mu/G\""), "{ran}");
 }
 
 #[test]

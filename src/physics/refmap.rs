@@ -713,7 +713,10 @@ mod tests {
             let mut fast = 0;
             for n in 0..4000 {
                 // A quasi-random point over [-0.5, 4) x [-0.5, 3.5).
-                let (a, b) = ((n as f64 * 0.618_034).fract(), (n as f64 * 0.754_878).fract());
+                let (a, b) = (
+                    (n as f64 * 0.618_034).fract(),
+                    (n as f64 * 0.754_878).fract(),
+                );
                 let xi = (-0.5 + 4.5 * a, -0.5 + 4.0 * b);
                 let level = bodies.cylinder_level(&grid, xi);
                 assert_eq!(level, all.cylinder_level(&grid, xi), "at {xi:?}");
