@@ -37,6 +37,8 @@ pub enum Failure {
     NotPositiveDefinite,
     /// The elastic energy rose in a step by more than the drive's work.
     EnergyJump,
+    /// The elastic energy rose since the march began by more than all the drive's work since.
+    EnergyBudget,
     /// The reference map's gradient singular or inverted inside a body.
     MapInverted,
     /// The transport needed more sub-steps than `time.transport_substeps` allows.

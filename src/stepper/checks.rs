@@ -89,6 +89,77 @@ pub(super) fn within_energy_budget(
 /// The share of the elastic energy a step may gain beyond the drive's work.
 pub(super) const ENERGY_JUMP: f64 = 0.1;
 
+/// Without inertia, since the march began (from rest, a checkpoint or another run's state) the
+/// elastic energy can have grown by no more than the drive's work since then, the sum of
+/// Delta P L_y q dt (signed: a flux against the drive takes work back), and what the tethers held
+/// at the start, which they may give back; viscosity only takes energy away. A step's own check
+/// (`within_energy_budget`) leaves a tenth of the energy for the transport's jitter; this one
+/// catches energy created a little at every step (the shared band on the 8 x 9 bed at 10 cells
+/// per D: q turns against the drive while the energy grows tenfold). In healthy runs the energy
+/// stays below half the work.
+#[derive(Debug, Clone)]
+pub(super) struct EnergyBudget {
+    from_step: usize,
+    start: f64,
+    tethers: f64,
+    /// The drive's work since `from_step`, and the flux at the last step.
+    work: f64,
+    flux: f64,
+}
+
+impl EnergyBudget {
+    pub(super) fn new(from_step: usize, energy: f64, tethers: f64, flux: f64) -> Self {
+        EnergyBudget {
+            from_step,
+            start: energy,
+            tethers,
+            work: 0.0,
+            flux,
+        }
+    }
+
+    /// Adds a step's work, `drive` (Delta P L_y) times the mean of q at its two ends times dt.
+    pub(super) fn add_step(&mut self, drive: f64, flux: f64, dt: f64) {
+        self.work += drive * 0.5 * (self.flux + flux) * dt;
+        self.flux = flux;
+    }
+
+    /// Fails if `energy` exceeds the budget by more than `ENERGY_JUMP` of itself (and the
+    /// round-off of `scale`).
+    pub(super) fn check(&self, energy: f64, scale: f64) -> Result<()> {
+        let gain = energy - self.start;
+        if gain > self.work + self.tethers + ENERGY_JUMP * energy.abs() + 1e-9 * scale {
+            return Err(Error::numerical(
+                Failure::EnergyBudget,
+                format!(
+                    "the elastic energy has grown by {gain:.3e} since step {}, more than all the \
+                     drive's work since then, {:.3e} (the sum of Delta P L_y q dt), plus the \
+                     tethers' energy then, {:.3e}, and {ENERGY_JUMP} of its {energy:.3e}: the \
+                     discretisation created energy step by step",
+                    self.from_step, self.work, self.tethers
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The tethers' energy, 1/2 kappa times the integral of s |d|^2 (the force is -kappa s d).
+pub(super) fn tether_energy(grid: &MacGrid, state: &State, kappa: f64) -> f64 {
+    let Some(map) = state.map.as_ref().filter(|_| kappa > 0.0) else {
+        return 0.0;
+    };
+    let area = grid.dx * grid.dy;
+    let mut sum = 0.0;
+    for ((i, j), &dx) in map.dx.indexed_iter() {
+        let dy = map.dy[[i, j]];
+        if dx.is_finite() && dy.is_finite() {
+            sum += (1.0 - state.phi[[i, j]]) * (dx * dx + dy * dy);
+        }
+    }
+    0.5 * kappa * sum * area
+}
+
 /// Fails if B is not finite anywhere, or not positive definite where the solid fraction is at
 /// least `reset_below`; on a slab over every rank's own rows, the same on every rank
 /// (collective).

@@ -379,6 +379,7 @@ fn march<'a>(
     start: Instant,
 ) -> Result<(Stop, String)> {
     let scene = ctx.scene;
+    let mut budget = energy_budget(ctx, state, &progress.history)?;
     loop {
         let darcy = darcy_permeability(ctx, progress, cores);
         if let Some(stop) = out_of_time(scene, limits, state) {
@@ -391,11 +392,68 @@ fn march<'a>(
             taken.body_speed,
         );
         record(ctx, limits, observer, state, progress, taken, start)?;
+        if let Some(b) = budget.as_mut() {
+            within_budget(ctx, observer, state, &progress.history, b)?;
+        }
         progress.steadiness = Steadiness::of(&progress.history, limits.window, porosity);
         if let Some(stop) = steady_stop(scene, limits, progress.steadiness, flux, body, state.t) {
             return Ok(stop);
         }
     }
+}
+
+/// Without inertia, the energy budget from the state the march starts at (`EnergyBudget`).
+fn energy_budget(
+    ctx: &StepContext,
+    state: &State,
+    history: &[HistoryRow],
+) -> Result<Option<EnergyBudget>> {
+    let scene = ctx.scene;
+    if scene.fluid.inertia {
+        return Ok(None);
+    }
+    let (energy, flux) = match history.last() {
+        Some(r) => (r.elastic_energy, r.darcy_flux),
+        None => {
+            let (grid, solid) = (ctx.op.grid, state.phi.mapv(|p| 1.0 - p));
+            let d = b_diagnostics(&state.b, &solid, ctx.model, grid.dx * grid.dy, ctx.slab)?;
+            (d.energy, 0.0)
+        }
+    };
+    let tethers = tether_energy(ctx.op.grid, state, scene.tether_kappa());
+    Ok(Some(EnergyBudget::new(state.step, energy, tethers, flux)))
+}
+
+/// The step just recorded against the energy budget: past it, the run stops with the state
+/// kept (the energy grew over many steps, so no retry of this one would help).
+fn within_budget(
+    ctx: &StepContext,
+    observer: &mut dyn Observer,
+    state: &State,
+    history: &[HistoryRow],
+    budget: &mut EnergyBudget,
+) -> Result<()> {
+    let Some(row) = history.last() else {
+        return Ok(());
+    };
+    let scene = ctx.scene;
+    budget.add_step(
+        scene.drive.pressure_drop * scene.domain.height,
+        row.darcy_flux,
+        row.dt,
+    );
+    let scale = ctx.model.shear_modulus() * scene.domain.length * scene.domain.height;
+    if let Err(e) = budget.check(row.elastic_energy, scale) {
+        observer.failed(&*handed_out(state, ctx.slab)?, ctx.op.grid)?;
+        return Err(Error::numerical(
+            Failure::EnergyBudget,
+            format!(
+                "the run stopped at step {} (t = {:.4e}): {e}",
+                state.step, state.t
+            ),
+        ));
+    }
+    Ok(())
 }
 
 /// The permeability for the Darcy part of the Schur preconditioner when the options ask for it.

@@ -108,6 +108,24 @@ fn the_steady_test_reads_two_windows_and_the_solid_speed_and_says_which_fails() 
 }
 
 #[test]
+fn a_run_may_store_the_drives_work_since_its_start_and_its_tethers_energy_but_not_more() {
+    // From step 10 at energy 2 with tethers holding 0.5: q = 1 over dt = 1 at a drive of 2 is a
+    // work of 2 per step, a flux against the drive takes it back.
+    let mut b = EnergyBudget::new(10, 2.0, 0.5, 1.0);
+    b.add_step(2.0, 1.0, 1.0);
+    // A gain E - 2 up to the work 2, the tethers' 0.5 and a tenth of E: E up to 5.
+    assert!(b.check(4.999, 1.0).is_ok());
+    assert!(b.check(5.001, 1.0).is_err());
+    // q from 1 to -1 (a mean of 0), then -1: the work is back to 0, and E may reach 2.5 / 0.9.
+    b.add_step(2.0, -1.0, 1.0);
+    b.add_step(2.0, -1.0, 1.0);
+    assert!(b.check(2.77, 1.0).is_ok());
+    let e = b.check(2.79, 1.0).unwrap_err();
+    assert_eq!(e.failure(), Some(Failure::EnergyBudget));
+    assert!(e.to_string().contains("since step 10"), "{e}");
+}
+
+#[test]
 fn a_step_may_store_the_drives_work_but_not_more() {
     // Up to the work plus a tenth of the energy at the start.
     assert!(within_energy_budget(1.9, 1.0, 10.0, 20.0, 0.5).is_ok());
