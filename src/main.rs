@@ -1181,8 +1181,8 @@ fn cmd_sweep(
     let failed = done.failed;
     if done.interrupted + done.not_started > 0 {
         eprintln!(
-            "stopped by a signal after {} points: {} stopped in their runs (their checkpoints \
-             kept), {} not started; results in {}. The same command continues the sweep",
+            "stopped by a signal after {} points: {} stopped in their runs, {} not started; \
+             results in {}. The same command continues the sweep",
             done.run,
             done.interrupted,
             done.not_started,

@@ -3,7 +3,8 @@
 //! `results.csv` is rewritten atomically as each point finishes; a rerun skips the points already in
 //! it, so a killed sweep loses nothing. Failed points are recorded with their reason. SIGINT or
 //! SIGTERM stops the sweep: each point running gets one SIGTERM (it stops after the step in
-//! progress and writes its checkpoint), no new point starts, and a rerun continues them.
+//! progress and writes its checkpoint), no new point starts, and a rerun continues them; a second
+//! signal kills the points' runs (their last periodic checkpoints stay) and ends the sweep.
 //!
 //! Without inertia a neo-Hookean scene is one dimensionless problem for each beta = Delta P / G:
 //! scaling G and Delta P by the same factor scales velocity and pressure by it and time by its
@@ -376,7 +377,7 @@ fn run_point(
     p: &Point,
     out: &Path,
     bar: &indicatif::ProgressBar,
-    stop: &AtomicBool,
+    stop: &Halt,
 ) -> Option<ResultRow> {
     let dir = out.join("points").join(p.dir_name());
     let row = ResultRow::unmeasured(p);
@@ -398,7 +399,7 @@ fn run_point(
         Ok(o) => o,
         Err(e) => return Some(failed(format!("cannot start softbed: {e}"))),
     };
-    if stop.load(Ordering::Relaxed) && !output.status.success() {
+    if stop.asked() && !output.status.success() {
         return None;
     }
     Some(point_row(&output, sweep, p, &dir, bar))
@@ -510,8 +511,9 @@ fn point_row(
     }
 }
 
-/// Waits for a point's run, draining its output, and sends it one SIGTERM once `stop` is set.
-fn wait_passing_stop(mut child: Child, stop: &AtomicBool) -> std::io::Result<Output> {
+/// Waits for a point's run, draining its output; sends it one SIGTERM once the sweep is asked to
+/// stop, and kills it when asked again.
+fn wait_passing_stop(mut child: Child, stop: &Halt) -> std::io::Result<Output> {
     fn drain(
         pipe: Option<impl std::io::Read + Send + 'static>,
     ) -> std::thread::JoinHandle<Vec<u8>> {
@@ -524,12 +526,16 @@ fn wait_passing_stop(mut child: Child, stop: &AtomicBool) -> std::io::Result<Out
         })
     }
     let (out, err) = (drain(child.stdout.take()), drain(child.stderr.take()));
-    let mut told = false;
+    let (mut told, mut killed) = (false, false);
     let status = loop {
         if let Some(status) = child.try_wait()? {
             break status;
         }
-        if !told && stop.load(Ordering::Relaxed) {
+        if !killed && stop.killing.load(Ordering::Relaxed) {
+            child.kill()?;
+            killed = true;
+        }
+        if !told && stop.asked() {
             // The child is not reaped yet, so its id is still its own.
             let pid = libc::pid_t::try_from(child.id()).unwrap_or(libc::pid_t::MAX);
             // SAFETY: kill(2) with a valid signal number has no memory effects.
@@ -716,10 +722,19 @@ pub fn run(sweep: &Sweep, out: &Path, jobs: usize, launcher: &[String]) -> Resul
     for (p, row) in rx {
         let Some(row) = row else {
             interrupted += 1;
+            let kept = out
+                .join("points")
+                .join(p.dir_name())
+                .join("checkpoint.json");
+            let next = if kept.is_file() {
+                "its checkpoint kept for the next sweep"
+            } else {
+                "before its first checkpoint: the next sweep starts it again"
+            };
             say(
                 &bar,
                 format!(
-                    "G {} dP {}: stopped, its checkpoint kept for the next sweep",
+                    "G {} dP {}: stopped, {next}",
                     p.shear_modulus, p.pressure_drop
                 ),
             );
@@ -774,12 +789,12 @@ struct Worker {
     launcher: Vec<String>,
     bar: indicatif::ProgressBar,
     sweep: Sweep,
-    stop: Arc<AtomicBool>,
+    stop: Arc<Halt>,
 }
 
 impl Worker {
     fn run(&self, tx: &mpsc::Sender<(Point, Option<ResultRow>)>) {
-        while !self.stop.load(Ordering::Relaxed) {
+        while !self.stop.asked() {
             let next = self.queue.lock().map(|mut q| q.pop_front()).unwrap_or(None);
             let Some(p) = next else { break };
             let (exe, launcher, sweep, out) = (&self.exe, &self.launcher, &self.sweep, &self.out);
@@ -791,16 +806,33 @@ impl Worker {
     }
 }
 
-/// A flag that the first SIGINT or SIGTERM sets; a second one ends the sweep at once (status
-/// 130), its results.csv as last written.
-fn stop_on_signal() -> Result<Arc<AtomicBool>> {
-    let stop = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register_conditional_shutdown(sig, 130, Arc::clone(&stop))
-            .map_err(|e| Error::io("signal handler", e))?;
-        signal_hook::flag::register(sig, Arc::clone(&stop))
-            .map_err(|e| Error::io("signal handler", e))?;
+/// What SIGINT and SIGTERM ask of a sweep: the first, to stop (its points' runs told to stop
+/// after their step in progress, no new one started); a second, to kill the runs and end now.
+#[derive(Default)]
+struct Halt {
+    asked: AtomicBool,
+    killing: AtomicBool,
+}
+
+impl Halt {
+    fn asked(&self) -> bool {
+        self.asked.load(Ordering::Relaxed)
     }
+}
+
+/// A `Halt` that a thread sets from the signals as they come.
+fn stop_on_signal() -> Result<Arc<Halt>> {
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    let stop = Arc::new(Halt::default());
+    let mut signals = signal_hook::iterator::Signals::new([SIGINT, SIGTERM])
+        .map_err(|e| Error::io("signal handler", e))?;
+    let set = Arc::clone(&stop);
+    std::thread::spawn(move || {
+        for (n, _) in signals.forever().enumerate() {
+            let flag = if n == 0 { &set.asked } else { &set.killing };
+            flag.store(true, Ordering::Relaxed);
+        }
+    });
     Ok(stop)
 }
 
