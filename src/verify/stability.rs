@@ -29,6 +29,7 @@ const NAMED_CAUSES: &[&str] = &[
     "positive definiteness",
     "reference map is inverted",
     "the elastic energy jumped",
+    "the elastic energy has grown",
     "the transport needed more than",
 ];
 
