@@ -380,5 +380,5 @@ fn every_shipped_scene_and_sweep_loads() {
             softbed::scene::load(Some(&path), &[]).unwrap_or_else(|e| panic!("{name}: {e}"));
         }
     }
-    assert_eq!(sweeps, 7);
+    assert_eq!(sweeps, 8);
 }
