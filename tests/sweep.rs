@@ -367,11 +367,13 @@ fn every_shipped_scene_and_sweep_loads() {
         if name.starts_with("sweep_") {
             let s = softbed::sweep::load(&path).unwrap_or_else(|e| panic!("{name}: {e}"));
             // The paper's 6 x 6 (for two seeds with tethers), its G = 1 and G = 50 rows up to
-            // Delta P = 10, or seven values of beta at G = 1 with small cores.
+            // Delta P = 10, its G = 0.5 and G = 50 rows (the softest tether), or seven values of
+            // beta at G = 1 with small cores.
             let expected = match name.as_str() {
                 "sweep_8x9_g1_g50.toml" => 10,
                 "sweep_8x9_34_core02.toml" => 7,
                 "sweep_8x9_34_tether100.toml" => 72,
+                "sweep_8x9_34_tether1.toml" => 12,
                 _ => 36,
             };
             assert_eq!(softbed::sweep::points(&s.spec).len(), expected, "{name}");
