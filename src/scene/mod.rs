@@ -768,13 +768,29 @@ fn expand_lattice(
 
 /// Checks every value against its allowed range; returns the key and the reason of the first failure.
 pub fn validate(s: &Scene) -> Result<(), (String, String)> {
-    fn positive(key: &str, v: f64) -> Result<(), (String, String)> {
-        if v.is_finite() && v > 0.0 {
-            Ok(())
-        } else {
-            Err((key.into(), format!("= {v}: must be a finite number > 0")))
-        }
+    validate_domain(s)?;
+    validate_materials(s)?;
+    if s.solid.model != SolidModel::Rigid {
+        validate_soft(s)?;
+        validate_time(s)?;
     }
+    validate_layers(s)?;
+    validate_cylinders(s)?;
+    validate_overlaps(s)?;
+    validate_solver(s)
+}
+
+/// `Ok` when `v` is finite and positive, else the key and why.
+fn positive(key: &str, v: f64) -> Result<(), (String, String)> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err((key.into(), format!("= {v}: must be a finite number > 0")))
+    }
+}
+
+/// The box and its cells.
+fn validate_domain(s: &Scene) -> Result<(), (String, String)> {
     positive("domain.length", s.domain.length)?;
     positive("domain.height", s.domain.height)?;
     for (key, n) in [
@@ -795,6 +811,11 @@ pub fn validate(s: &Scene) -> Result<(), (String, String)> {
             format!("cells_x * cells_y = {cells}: at most 50000000 cells on one process"),
         ));
     }
+    Ok(())
+}
+
+/// The fluid's and the solid's constants, and the drive.
+fn validate_materials(s: &Scene) -> Result<(), (String, String)> {
     positive("fluid.viscosity", s.fluid.viscosity)?;
     positive("fluid.density", s.fluid.density)?;
     if !s.drive.pressure_drop.is_finite() {
@@ -819,64 +840,81 @@ pub fn validate(s: &Scene) -> Result<(), (String, String)> {
             }
         }
     }
-    if s.solid.model != SolidModel::Rigid {
-        validate_anchors(s)?;
-        let r = s.solid.b_reset_below;
-        if !(r.is_finite() && (0.0..=0.66).contains(&r)) {
+    Ok(())
+}
+
+/// A soft scene's anchors, its B floor and its bodies.
+fn validate_soft(s: &Scene) -> Result<(), (String, String)> {
+    validate_anchors(s)?;
+    let r = s.solid.b_reset_below;
+    if !(r.is_finite() && (0.0..=0.66).contains(&r)) {
+        return Err((
+            "solid.b_reset_below".into(),
+            format!(
+                "= {r}: must be in [0, 0.66] (B goes to I between half and one and a half \
+                 times it, below the solid interior's 0.99)"
+            ),
+        ));
+    }
+    if s.cylinders.is_empty() && s.layers.is_empty() {
+        return Err((
+            "cylinders".into(),
+            "none given: a soft scene needs at least one cylinder or layer".into(),
+        ));
+    }
+    Ok(())
+}
+
+/// A soft scene's time keys.
+fn validate_time(s: &Scene) -> Result<(), (String, String)> {
+    if let TimeStep::Fixed(dt) = s.time.dt {
+        positive("time.dt", dt)?;
+    }
+    positive("time.max_time", s.time.max_time.value())?;
+    positive("time.dt_max", s.time.dt_max.value())?;
+    if let Some(m) = s.time.dt_max_settled {
+        positive("time.dt_max_settled", m.value())?;
+    }
+    if !(s.time.steady_tol.is_finite() && s.time.steady_tol > 0.0 && s.time.steady_tol < 1.0) {
+        return Err((
+            "time.steady_tol".into(),
+            format!("= {}: must be in (0, 1)", s.time.steady_tol),
+        ));
+    }
+    if !(s.time.cfl.is_finite() && s.time.cfl > 0.0 && s.time.cfl <= 0.5) {
+        return Err((
+            "time.cfl".into(),
+            format!(
+                "= {}: must be in (0, 0.5] (the transport is bounded up to 1/2)",
+                s.time.cfl
+            ),
+        ));
+    }
+    if let Some(c) = s.time.shape_cfl {
+        if !(c.is_finite() && c > 0.0 && c <= MAX_SHAPE_CFL) {
             return Err((
-                "solid.b_reset_below".into(),
-                format!(
-                    "= {r}: must be in [0, 0.66] (B goes to I between half and one and a half \
-                     times it, below the solid interior's 0.99)"
-                ),
-            ));
-        }
-        if let TimeStep::Fixed(dt) = s.time.dt {
-            positive("time.dt", dt)?;
-        }
-        positive("time.max_time", s.time.max_time.value())?;
-        positive("time.dt_max", s.time.dt_max.value())?;
-        if let Some(m) = s.time.dt_max_settled {
-            positive("time.dt_max_settled", m.value())?;
-        }
-        if !(s.time.steady_tol.is_finite() && s.time.steady_tol > 0.0 && s.time.steady_tol < 1.0) {
-            return Err((
-                "time.steady_tol".into(),
-                format!("= {}: must be in (0, 1)", s.time.steady_tol),
-            ));
-        }
-        if !(s.time.cfl.is_finite() && s.time.cfl > 0.0 && s.time.cfl <= 0.5) {
-            return Err((
-                "time.cfl".into(),
-                format!(
-                    "= {}: must be in (0, 0.5] (the transport is bounded up to 1/2)",
-                    s.time.cfl
-                ),
-            ));
-        }
-        if let Some(c) = s.time.shape_cfl {
-            if !(c.is_finite() && c > 0.0 && c <= MAX_SHAPE_CFL) {
-                return Err((
-                    "time.shape_cfl".into(),
-                    format!("= {c}: must be in (0, {MAX_SHAPE_CFL}] (cells per flow step)"),
-                ));
-            }
-        }
-        let n = s.time.transport_substeps;
-        if !(1..=MAX_TRANSPORT_SUBSTEPS).contains(&n) {
-            return Err((
-                "time.transport_substeps".into(),
-                format!("= {n}: must be in 1..={MAX_TRANSPORT_SUBSTEPS}"),
-            ));
-        }
-        if s.cylinders.is_empty() && s.layers.is_empty() {
-            return Err((
-                "cylinders".into(),
-                "none given: a soft scene needs at least one cylinder or layer".into(),
+                "time.shape_cfl".into(),
+                format!("= {c}: must be in (0, {MAX_SHAPE_CFL}] (cells per flow step)"),
             ));
         }
     }
-    validate_layers(s)?;
+    let n = s.time.transport_substeps;
+    if !(1..=MAX_TRANSPORT_SUBSTEPS).contains(&n) {
+        return Err((
+            "time.transport_substeps".into(),
+            format!("= {n}: must be in 1..={MAX_TRANSPORT_SUBSTEPS}"),
+        ));
+    }
+    Ok(())
+}
+
+/// Some cylinder in a box periodic in y (nothing else resists the drive); each cylinder inside the
+/// box, off the walls unless its core is fixed to them, and smaller than its periodic image's
+/// distance.
+fn validate_cylinders(s: &Scene) -> Result<(), (String, String)> {
+    if s.domain.y_boundary == YBoundary::Periodic && s.cylinders.is_empty() {
+        return Err(("domain.y_boundary".into(), "= \"periodic\" with no cylinders: nothing resists the drive, the flow has no steady state".into()));
+    }
     let (lx, ly) = (s.domain.length, s.domain.height);
     for (k, c) in s.cylinders.iter().enumerate() {
         let key = |f: &str| format!("cylinders[{k}].{f}");
@@ -933,10 +971,11 @@ pub fn validate(s: &Scene) -> Result<(), (String, String)> {
             ));
         }
     }
-    validate_overlaps(s)?;
-    if s.domain.y_boundary == YBoundary::Periodic && s.cylinders.is_empty() {
-        return Err(("domain.y_boundary".into(), "= \"periodic\" with no cylinders: nothing resists the drive, the flow has no steady state".into()));
-    }
+    Ok(())
+}
+
+/// The solver's options file and extra options.
+fn validate_solver(s: &Scene) -> Result<(), (String, String)> {
     if s.solver.options_file.trim().is_empty() {
         return Err((
             "solver.options_file".into(),
