@@ -191,8 +191,10 @@ enum BenchKind {
         report: Option<PathBuf>,
     },
     /// Soft runs to their end beside a rigid solve of the same scene: the anchored cylinder at 34
-    /// and 68 cells per D and the 8 x 9 bed at 34 to steady, and one bed point at 68 cells per D
-    /// (G t / mu = 40) on each rank count, against its goal of two minutes (about 10 minutes).
+    /// and 68 cells per D and the 8 x 9 bed at 34 to steady, one bed point at 68 cells per D
+    /// (G t / mu = 40) on each rank count against its goal of two minutes, and the tethered
+    /// cylinder at 34 cells per D to steady at beta = 10 and 100 against 30 s and two minutes
+    /// (about 10 minutes).
     Soft {
         /// Rank counts for the bed point at 68 cells per D; the other cases run on one.
         #[arg(long, value_delimiter = ',', default_value = "1,2")]

@@ -16,6 +16,10 @@ const BED_8X9: &str = include_str!("../../configs/bed_8x9.toml");
 /// "well under two minutes").
 pub const BED_POINT_GOAL_SECONDS: f64 = 120.0;
 
+/// The goals for the cylinder held by a tether (kappa D^2 / G = 100) at 34 cells per D, to a true
+/// steady state on one core: beta = 10 under 30 s, beta = 100 under 2 minutes (issue text).
+pub const TETHERED_GOAL_SECONDS: [(f64, f64); 2] = [(10.0, 30.0), (100.0, 120.0)];
+
 pub struct SoftOptions {
     /// Rank counts for the bed point at 68 cells per D (and its rigid twin); the other cases run
     /// on one.
@@ -39,8 +43,9 @@ struct Case {
     ranks: Vec<usize>,
     /// Whether the run is to a true steady state (else a bed point at its `time.max_time`).
     to_steady: bool,
-    /// Whether this is the bed point that the speed goal is about.
-    speed_goal: bool,
+    /// The wall time goal of the case, if it has one (to its end; to a true steady state where
+    /// `to_steady`).
+    goal_seconds: Option<f64>,
 }
 
 fn cases(opts: &SoftOptions) -> Vec<Case> {
@@ -84,9 +89,38 @@ fn cases(opts: &SoftOptions) -> Vec<Case> {
         rigid: with(cylinder(cells), &["solid.model=\"rigid\""]),
         ranks: vec![1],
         to_steady: true,
-        speed_goal: false,
+        goal_seconds: None,
     };
-    vec![
+    // The cylinder held by a tether alone, carried by the reference map (docs/soft_solids.md).
+    let tethered_case = |(beta, goal): (f64, f64)| Case {
+        name: format!(
+            "tethered cylinder, {} cells/D, beta {beta}, to steady",
+            cyl / 2
+        ),
+        scene: SOFT_CYLINDER,
+        file: "soft_cylinder.toml",
+        sets: with(
+            cylinder(cyl),
+            &[
+                "solid.band=\"reference-map\"",
+                "solid.core_radius_fraction=0",
+                "solid.tether_stiffness=\"100 G/D^2\"",
+                "time.max_time=2000",
+                "time.dt_max_settled=\"4 mu/G\"",
+                &format!("drive.pressure_drop={beta}"),
+            ],
+        ),
+        rigid: with(cylinder(cyl), &["solid.model=\"rigid\""]),
+        ranks: vec![1],
+        to_steady: true,
+        goal_seconds: Some(goal),
+    };
+    let tethered = if opts.quick {
+        Vec::new()
+    } else {
+        TETHERED_GOAL_SECONDS.map(tethered_case).into()
+    };
+    let mut cases = vec![
         cylinder_case(cyl),
         cylinder_case(cyl_fine),
         Case {
@@ -105,7 +139,7 @@ fn cases(opts: &SoftOptions) -> Vec<Case> {
             rigid: with(bed_sets(bed), &rigid_bed),
             ranks: vec![1],
             to_steady: true,
-            speed_goal: false,
+            goal_seconds: None,
         },
         Case {
             name: format!(
@@ -120,9 +154,11 @@ fn cases(opts: &SoftOptions) -> Vec<Case> {
             rigid: with(bed_sets(bed_fine), &rigid_bed),
             ranks: opts.ranks.clone(),
             to_steady: false,
-            speed_goal: !opts.quick,
+            goal_seconds: (!opts.quick).then_some(BED_POINT_GOAL_SECONDS),
         },
-    ]
+    ];
+    cases.extend(tethered);
+    cases
 }
 
 #[derive(Debug, Clone, serde::Serialize)]
@@ -132,8 +168,8 @@ pub struct SoftRow {
     pub unknowns: usize,
     /// Whether the case is run to a true steady state (else to its stated G t / mu).
     pub to_steady: bool,
-    /// Whether this is the bed point of the speed goal (`BED_POINT_GOAL_SECONDS`).
-    pub speed_goal: bool,
+    /// The case's wall time goal, if it has one.
+    pub goal_seconds: Option<f64>,
     pub steady: Option<bool>,
     pub stopped_by: Option<String>,
     pub steps: Option<usize>,
@@ -199,7 +235,7 @@ pub fn soft(opts: &SoftOptions) -> Result<Vec<SoftRow>> {
                 ranks: p,
                 unknowns: s.map_or(0, |s| s.unknowns),
                 to_steady: case.to_steady,
-                speed_goal: case.speed_goal,
+                goal_seconds: case.goal_seconds,
                 steady: soft.map(|f| f.steady),
                 stopped_by: soft.map(|f| stop_name(f.stopped_by)),
                 steps,
@@ -260,25 +296,100 @@ pub fn report(rows: &[SoftRow], opts: &SoftOptions) -> String {
             r.status
         ));
     }
-    let goal = rows
-        .iter()
-        .filter(|r| r.speed_goal && r.status == "ok")
-        .min_by(|a, b| a.process_seconds.total_cmp(&b.process_seconds));
-    if let Some(r) = goal {
-        t.push_str(&format!(
-            "\nOne bed point at 68 cells per D (G t / mu = 40): {:.1} s on {} rank(s), goal under {:.0} s: {}.\n",
-            r.process_seconds,
-            r.ranks,
-            BED_POINT_GOAL_SECONDS,
-            if r.process_seconds < BED_POINT_GOAL_SECONDS {
-                "met"
-            } else {
-                "not met"
-            }
-        ));
+    let goals = goal_lines(rows);
+    if !goals.is_empty() {
+        t.push('\n');
+        t.push_str(&goals);
     }
     t.push_str(
         "\nA case run to steady that ends `not steady` is a finding, not a bench failure: its row says where it stopped.\n",
     );
     t
+}
+
+/// One line per case with a goal: its fastest run that reached its end (a true steady state where
+/// the case asks for one) against the goal, or why none did.
+fn goal_lines(rows: &[SoftRow]) -> String {
+    let mut t = String::new();
+    let mut seen: Vec<&str> = Vec::new();
+    for r in rows.iter().filter(|r| r.goal_seconds.is_some()) {
+        if seen.contains(&r.case.as_str()) {
+            continue;
+        }
+        seen.push(&r.case);
+        let goal = r.goal_seconds.unwrap_or_default();
+        let reached = |r: &&SoftRow| r.status == "ok" && (!r.to_steady || r.steady == Some(true));
+        let best = rows
+            .iter()
+            .filter(|o| o.case == r.case)
+            .filter(reached)
+            .min_by(|a, b| a.process_seconds.total_cmp(&b.process_seconds));
+        let verdict = match best {
+            Some(b) => format!(
+                "{:.1} s on {} rank(s), goal under {goal:.0} s: {}",
+                b.process_seconds,
+                b.ranks,
+                if b.process_seconds < goal {
+                    "met"
+                } else {
+                    "not met"
+                }
+            ),
+            None if r.to_steady => {
+                format!("did not end steady (its row), goal under {goal:.0} s: not met")
+            }
+            None => format!("did not reach its end (its row), goal under {goal:.0} s: not met"),
+        };
+        t.push_str(&format!("{}: {verdict}.\n", r.case));
+    }
+    t
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(case: &str, ranks: usize, seconds: f64, steady: Option<bool>, status: &str) -> SoftRow {
+        SoftRow {
+            case: case.into(),
+            ranks,
+            unknowns: 1,
+            to_steady: steady.is_some(),
+            goal_seconds: Some(30.0),
+            steady,
+            stopped_by: None,
+            steps: Some(1),
+            relaxation_times: Some(1.0),
+            process_seconds: seconds,
+            seconds_per_step: None,
+            solve_seconds_per_step: None,
+            iterations_per_solve: None,
+            permeability: None,
+            rigid_seconds: None,
+            rigid_permeability: None,
+            status: status.into(),
+        }
+    }
+
+    #[test]
+    fn a_goal_is_met_only_by_a_run_that_reached_its_end_in_time() {
+        let rows = [
+            row("point", 1, 40.0, None, "ok"),
+            row("point", 2, 25.0, None, "ok"),
+            row("slow steady", 1, 31.0, Some(true), "ok"),
+            row("unsteady", 1, 5.0, Some(false), "ok"),
+            row("failed", 1, 5.0, Some(true), "error: the map inverted"),
+        ];
+        let t = goal_lines(&rows);
+        let lines: Vec<&str> = t.lines().collect();
+        assert_eq!(
+            lines,
+            [
+                "point: 25.0 s on 2 rank(s), goal under 30 s: met.",
+                "slow steady: 31.0 s on 1 rank(s), goal under 30 s: not met.",
+                "unsteady: did not end steady (its row), goal under 30 s: not met.",
+                "failed: did not end steady (its row), goal under 30 s: not met.",
+            ]
+        );
+    }
 }
