@@ -115,11 +115,6 @@ fn cases(opts: &SoftOptions) -> Vec<Case> {
         to_steady: true,
         goal_seconds: Some(goal),
     };
-    let tethered = if opts.quick {
-        Vec::new()
-    } else {
-        TETHERED_GOAL_SECONDS.map(tethered_case).into()
-    };
     let mut cases = vec![
         cylinder_case(cyl),
         cylinder_case(cyl_fine),
@@ -157,7 +152,9 @@ fn cases(opts: &SoftOptions) -> Vec<Case> {
             goal_seconds: (!opts.quick).then_some(BED_POINT_GOAL_SECONDS),
         },
     ];
-    cases.extend(tethered);
+    if !opts.quick {
+        cases.extend(TETHERED_GOAL_SECONDS.map(tethered_case));
+    }
     cases
 }
 
@@ -308,20 +305,18 @@ pub fn report(rows: &[SoftRow], opts: &SoftOptions) -> String {
 }
 
 /// One line per case with a goal: its fastest run that reached its end (a true steady state where
-/// the case asks for one) against the goal, or why none did.
+/// the case asks for one) against the goal, or why none did. A case's rows are adjacent (one per
+/// rank count, `soft`).
 fn goal_lines(rows: &[SoftRow]) -> String {
     let mut t = String::new();
-    let mut seen: Vec<&str> = Vec::new();
-    for r in rows.iter().filter(|r| r.goal_seconds.is_some()) {
-        if seen.contains(&r.case.as_str()) {
+    for runs in rows.chunk_by(|a, b| a.case == b.case) {
+        let first = &runs[0];
+        let Some(goal) = first.goal_seconds else {
             continue;
-        }
-        seen.push(&r.case);
-        let goal = r.goal_seconds.unwrap_or_default();
+        };
         let reached = |r: &&SoftRow| r.status == "ok" && (!r.to_steady || r.steady == Some(true));
-        let best = rows
+        let best = runs
             .iter()
-            .filter(|o| o.case == r.case)
             .filter(reached)
             .min_by(|a, b| a.process_seconds.total_cmp(&b.process_seconds));
         let verdict = match best {
@@ -335,12 +330,12 @@ fn goal_lines(rows: &[SoftRow]) -> String {
                     "not met"
                 }
             ),
-            None if r.to_steady => {
+            None if first.to_steady => {
                 format!("did not end steady (its row), goal under {goal:.0} s: not met")
             }
             None => format!("did not reach its end (its row), goal under {goal:.0} s: not met"),
         };
-        t.push_str(&format!("{}: {verdict}.\n", r.case));
+        t.push_str(&format!("{}: {verdict}.\n", first.case));
     }
     t
 }
