@@ -13,6 +13,7 @@ pub mod io;
 pub mod outputs;
 pub mod petsc;
 pub mod physics;
+pub mod refine;
 pub mod run;
 pub mod scene;
 pub mod steady;

@@ -110,6 +110,23 @@ enum Command {
         #[arg(long)]
         launcher: Option<String>,
     },
+    /// Run a scene at several resolutions: how each run ended and when, k and its observed order
+    /// in dx, and when the solid's surface first passed the creasing stretch: whether a stop is
+    /// the grid's or the physics' (refine.md, refine.csv, refine.json in OUT).
+    Refine {
+        /// Scene file (TOML) with cylinders or a [lattice].
+        scene: PathBuf,
+        /// Override a scene key, as `run` takes it (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// Resolutions, coarsest first, in cells per diameter of the smallest cylinder: a
+        /// lattice's `cells_per_diameter`, or the domain's cells scaled by whole numbers.
+        #[arg(long, value_delimiter = ',', default_value = "17,34,68")]
+        cells_per_diameter: Vec<usize>,
+        /// Output folder: cpdN/ per resolution, refine.md / .csv / .json.
+        #[arg(long, default_value = "out/refine")]
+        out: PathBuf,
+    },
     /// Figure 2 of a sweep folder (figure2.csv, figure2_q.png, figure2_k.png, figure2.json), or
     /// figure 3 of a run folder (figure3.csv/.json/.png, porosity_map.png).
     Analyze {
@@ -286,6 +303,17 @@ fn dispatch(command: Command) -> softbed::Result<ExitCode> {
             Analyzed::Run => cmd_figure3(&dir, r#box),
         },
         Command::Theory { json, csv, png } => cmd_theory(json, csv, png),
+        Command::Refine {
+            scene,
+            set,
+            cells_per_diameter,
+            out,
+        } => cmd_refine(softbed::refine::Study {
+            scene,
+            set,
+            cells_per_diameter,
+            out,
+        }),
         Command::Plot { dir, field, out } => cmd_plot(&dir, field, out.as_deref()),
         Command::Bench {
             what:
@@ -362,6 +390,16 @@ fn go_on_hint(
             out.display()
         )
     })
+}
+
+fn cmd_refine(study: softbed::refine::Study) -> softbed::Result<ExitCode> {
+    let levels = softbed::refine::run(&study)?;
+    print!("{}", softbed::refine::markdown(&study, &levels));
+    println!(
+        "outputs           {}/refine.md, refine.csv, refine.json",
+        study.out.display()
+    );
+    Ok(ExitCode::SUCCESS)
 }
 
 fn cmd_plot(
@@ -742,6 +780,25 @@ fn cmd_check(command: &Command) -> softbed::Result<ExitCode> {
         Command::Analyze { dir, .. } => {
             analyzed(dir)?;
             format!("folder {}", dir.display())
+        }
+        Command::Refine {
+            scene,
+            set,
+            cells_per_diameter,
+            out,
+        } => {
+            let study = softbed::refine::Study {
+                scene: scene.clone(),
+                set: set.clone(),
+                cells_per_diameter: cells_per_diameter.clone(),
+                out: out.clone(),
+            };
+            softbed::refine::check(&study)?;
+            format!(
+                "grid study of {} at {:?} cells per D",
+                scene.display(),
+                cells_per_diameter
+            )
         }
         Command::Plot { dir, .. } => {
             softbed::outputs::read_checkpoint(&dir.join("checkpoint.json"))?;

@@ -1049,3 +1049,102 @@ fn soft_bench_runs_each_case_to_its_end_beside_its_rigid_twin() {
         "the quick bench has no goal line"
     );
 }
+
+#[test]
+fn refine_runs_a_scene_at_each_resolution_and_reads_the_order_and_the_stops() {
+    let d = scratch("refine");
+    let scene = soft_scene_file();
+    let rigid = [
+        "refine",
+        &scene,
+        "--set",
+        "solid.model=\"rigid\"",
+        "--set",
+        "output.vtk=false",
+        "--cells-per-diameter",
+        "8,16,32",
+        "--out",
+        "rigid",
+    ];
+    let o = softbed(&rigid, &d);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let levels: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(d.join("rigid/refine.json")).unwrap()).unwrap();
+    let k: Vec<f64> = levels
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|l| {
+            assert_eq!(l["end"], "solved");
+            l["permeability"].as_f64().unwrap()
+        })
+        .collect();
+    assert_eq!(k.len(), 3);
+    // The fixed faces inside the cylinder are a staircase (first order), the ghost values through
+    // the exact surface crossing second order: k's observed order lies between.
+    let order = ((k[0] - k[1]) / (k[1] - k[2])).ln() / 2f64.ln();
+    assert!((1.0..2.5).contains(&order), "order {order}");
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        out.contains(&format!("observed order {order:.2}: converging")),
+        "{out}"
+    );
+    assert!(d.join("rigid/refine.csv").is_file() && d.join("rigid/refine.md").is_file());
+
+    // A tethered cylinder driven at beta = 100 stops at both resolutions, past the creasing
+    // stretch; each stop is named, and its time beside the crease's onset.
+    let soft = [
+        "refine",
+        &scene,
+        "--set",
+        "solid.band=\"reference-map\"",
+        "--set",
+        "solid.core_radius_fraction=0",
+        "--set",
+        "solid.tether_stiffness=\"100 G/D^2\"",
+        "--set",
+        "drive.pressure_drop=100",
+        "--set",
+        "output.vtk=false",
+        "--cells-per-diameter",
+        "8,17",
+        "--out",
+        "soft",
+    ];
+    let o = softbed(&soft, &d);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let levels: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(d.join("soft/refine.json")).unwrap()).unwrap();
+    for l in levels.as_array().unwrap() {
+        assert_eq!(l["end"], "stopped", "{l}");
+        assert!(l["reason"]
+            .as_str()
+            .unwrap()
+            .starts_with("the run stopped at step"));
+        let (onset, end) = (
+            l["crease_onset"].as_f64().unwrap(),
+            l["end_time"].as_f64().unwrap(),
+        );
+        assert!(0.0 < onset && onset < end, "{l}");
+    }
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.contains("G t / mu of the stop:"), "{out}");
+
+    // A resolution the scene's grid cannot take in whole cells is refused before any run: with
+    // 51 x 68 cells (25.5 cells per D along x), 20 cells per D would give 53.3 cells along y.
+    let mut bad = rigid.to_vec();
+    bad[7] = "20";
+    bad.extend(["--set", "domain.cells_x=51"]);
+    let o = softbed(&bad, &d);
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("--cells-per-diameter 20") && stderr(&o).contains("domain.cells_y"),
+        "{}",
+        stderr(&o)
+    );
+    let o = softbed(
+        &["--check", "refine", &scene, "--cells-per-diameter", "17,34"],
+        &d,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+}
