@@ -382,5 +382,5 @@ fn every_shipped_scene_and_sweep_loads() {
             softbed::scene::load(Some(&path), &[]).unwrap_or_else(|e| panic!("{name}: {e}"));
         }
     }
-    assert_eq!(sweeps, 9);
+    assert_eq!(sweeps, 10);
 }
