@@ -16,7 +16,7 @@ use crate::scene::{self, Scene};
 use serde::Serialize;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 
 /// What a study runs: a scene file, its overrides, the resolutions.
 pub struct Study {
@@ -98,8 +98,21 @@ pub fn resolution_sets(scene: &Scene, cpd: usize) -> Result<Vec<String>> {
     ])
 }
 
+/// One resolution of a study: its cells per D, the study's overrides with the resolution's, and the
+/// scene they load.
+struct Resolution {
+    cpd: usize,
+    set: Vec<String>,
+    scene: Scene,
+}
+
 /// Checks the study's input as `run` does before computing: the scene, the resolutions.
-pub fn check(study: &Study) -> Result<Scene> {
+pub fn check(study: &Study) -> Result<()> {
+    resolutions(study).map(|_| ())
+}
+
+/// The scene at each of the study's resolutions, each loaded and checked.
+fn resolutions(study: &Study) -> Result<Vec<Resolution>> {
     let loaded = scene::load(Some(&study.scene), &study.set)?;
     if study.cells_per_diameter.is_empty() {
         return Err(Error::Usage(
@@ -115,27 +128,28 @@ pub fn check(study: &Study) -> Result<Scene> {
             study.cells_per_diameter
         )));
     }
-    for &cpd in &study.cells_per_diameter {
-        let mut set = study.set.clone();
-        set.extend(resolution_sets(&loaded.scene, cpd)?);
-        scene::load(Some(&study.scene), &set)?;
-    }
-    Ok(loaded.scene)
+    study
+        .cells_per_diameter
+        .iter()
+        .map(|&cpd| {
+            let mut set = study.set.clone();
+            set.extend(resolution_sets(&loaded.scene, cpd)?);
+            let scene = scene::load(Some(&study.scene), &set)?.scene;
+            Ok(Resolution { cpd, set, scene })
+        })
+        .collect()
 }
 
 /// Runs the scene at each resolution, coarsest first, each into OUT/cpdN, and writes
 /// OUT/refine.md, refine.csv and refine.json.
 pub fn run(study: &Study) -> Result<Vec<Level>> {
-    let scene = check(study)?;
+    let resolutions = resolutions(study)?;
     std::fs::create_dir_all(&study.out).map_err(|e| Error::io(&study.out, e))?;
     let mut levels = Vec::new();
-    for &cpd in &study.cells_per_diameter {
-        let mut set = study.set.clone();
-        set.extend(resolution_sets(&scene, cpd)?);
-        let at = scene::load(Some(&study.scene), &set)?.scene;
-        let dir = study.out.join(format!("cpd{cpd}"));
-        let (seconds, error) = run_level(&study.scene, &set, &dir, cpd)?;
-        levels.push(level(&at, cpd, &dir, seconds, error)?);
+    for r in resolutions {
+        let dir = study.out.join(format!("cpd{}", r.cpd));
+        let (seconds, error) = run_level(&study.scene, &r.set, &dir, r.cpd)?;
+        levels.push(level(&r.scene, r.cpd, &dir, seconds, error)?);
         write_reports(study, &levels)?;
     }
     Ok(levels)
@@ -149,18 +163,11 @@ fn run_level(
     dir: &Path,
     cpd: usize,
 ) -> Result<(f64, Option<String>)> {
-    let exe = std::env::current_exe().map_err(|e| Error::io("softbed executable", e))?;
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     let log = dir.join("run.log");
     let stdout = std::fs::File::create(&log).map_err(|e| Error::io(&log, e))?;
-    let mut cmd = Command::new(exe);
-    cmd.arg("run").arg(scene);
-    for s in set {
-        cmd.arg("--set").arg(s);
-    }
-    cmd.arg("--out")
-        .arg(dir)
-        .stdin(Stdio::null())
+    let mut cmd = crate::bench::softbed_run(None, scene, set, dir)?;
+    cmd.stdin(Stdio::null())
         .stdout(stdout)
         .stderr(Stdio::piped());
     eprintln!("refine: {cpd} cells per D into {}", dir.display());
@@ -210,10 +217,7 @@ fn level(
     let end = match (&summary, soft) {
         (None, _) => "stopped".to_string(),
         (Some(_), None) => "solved".to_string(),
-        (Some(_), Some(s)) => serde_json::to_value(s.stopped_by)
-            .ok()
-            .and_then(|v| v.as_str().map(str::to_string))
-            .unwrap_or_else(|| format!("{:?}", s.stopped_by)),
+        (Some(_), Some(s)) => s.stopped_by.name(),
     };
     let crease_onset = history
         .iter()

@@ -174,7 +174,7 @@ impl Finished {
 
 /// `softbed run SCENE --set S... --out DIR` as a process of its own: through `launcher` (its
 /// program and own arguments, then `-n RANKS`) where one is given, else softbed itself.
-fn softbed_run(
+pub(crate) fn softbed_run(
     launcher: Option<(&[String], usize)>,
     scene: &Path,
     sets: &[String],

@@ -234,7 +234,7 @@ pub fn soft(opts: &SoftOptions) -> Result<Vec<SoftRow>> {
                 to_steady: case.to_steady,
                 goal_seconds: case.goal_seconds,
                 steady: soft.map(|f| f.steady),
-                stopped_by: soft.map(|f| stop_name(f.stopped_by)),
+                stopped_by: soft.map(|f| f.stopped_by.name()),
                 steps,
                 relaxation_times,
                 process_seconds: done.seconds,
@@ -249,14 +249,6 @@ pub fn soft(opts: &SoftOptions) -> Result<Vec<SoftRow>> {
         }
     }
     Ok(rows)
-}
-
-/// `stopped_by` as summary.json writes it.
-fn stop_name(stop: crate::stepper::Stop) -> String {
-    serde_json::to_value(stop)
-        .ok()
-        .and_then(|v| v.as_str().map(String::from))
-        .unwrap_or_default()
 }
 
 /// The table, and the bed point at 68 cells per D against its goal.

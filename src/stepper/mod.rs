@@ -96,6 +96,16 @@ pub enum Stop {
     MaxSteps,
 }
 
+impl Stop {
+    /// The name summary.json writes: "steady", "max_time" or "max_steps".
+    pub fn name(self) -> String {
+        serde_json::to_value(self)
+            .ok()
+            .and_then(|v| v.as_str().map(String::from))
+            .unwrap_or_default()
+    }
+}
+
 pub struct SoftSolution {
     pub grid: MacGrid,
     pub state: State,
