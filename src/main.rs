@@ -97,7 +97,7 @@ enum Command {
     },
     /// Run a base scene over lists of G, Delta P and seeds; results.csv grows as points finish.
     Sweep {
-        /// Sweep file (TOML): scene, shear_modulus, pressure_drop, seeds, set, reuse_similar.
+        /// Sweep file (TOML): scene, shear_modulus, pressure_drop, seeds, set, reuse_similar, max_beta.
         sweep: PathBuf,
         /// Output folder: results.csv, sweep.json, points/.
         #[arg(long, default_value = "out/sweep")]
@@ -127,14 +127,20 @@ enum Command {
         #[arg(long, default_value = "out/refine")]
         out: PathBuf,
     },
-    /// Figure 2 of a sweep folder (figure2.csv, figure2_q.png, figure2_k.png, figure2.json), or
-    /// figure 3 of a run folder (figure3.csv/.json/.png, porosity_map.png).
+    /// Figure 2 of a sweep folder (figure2.csv, figure2_q.png, figure2_k.png, figure2.json),
+    /// figure 3 of a run folder (figure3.csv/.json/.png, porosity_map.png), or several sweep
+    /// folders side by side (compare.csv/.md/.json, compare_k.png in --out).
     Analyze {
-        /// A folder written by `softbed sweep` or by `softbed run`.
-        dir: PathBuf,
+        /// A folder written by `softbed sweep` or by `softbed run`; or several sweep folders
+        /// (beds of other sizes, seeds or anchorings), compared point by point.
+        #[arg(required = true, num_args = 1..)]
+        dirs: Vec<PathBuf>,
         /// Sub-domain size L in cylinder diameters (figure 3).
         #[arg(long, default_value_t = 8.0)]
         r#box: f64,
+        /// Output folder of a comparison of several sweeps.
+        #[arg(long, default_value = "out/compare")]
+        out: PathBuf,
     },
     /// Benchmarks (release build): `softbed bench stokes`.
     Bench {
@@ -298,9 +304,15 @@ fn dispatch(command: Command) -> softbed::Result<ExitCode> {
             jobs,
             launcher,
         } => cmd_sweep(sweep, out, jobs, launcher),
-        Command::Analyze { dir, r#box } => match analyzed(&dir)? {
-            Analyzed::Sweep => cmd_analyze(&dir),
-            Analyzed::Run => cmd_figure3(&dir, r#box),
+        Command::Analyze { dirs, r#box, out } => match dirs.as_slice() {
+            [dir] => match analyzed(dir)? {
+                Analyzed::Sweep => cmd_analyze(dir),
+                Analyzed::Run => cmd_figure3(dir, r#box),
+            },
+            _ => {
+                sweep_folders(&dirs)?;
+                cmd_compare(&dirs, &out)
+            }
         },
         Command::Theory { json, csv, png } => cmd_theory(json, csv, png),
         Command::Refine {
@@ -603,7 +615,6 @@ fn cmd_verify(
     })
 }
 
-/// `--ranks`: each rank count from 1 to 4096.
 /// What `softbed analyze DIR` draws: figure 2 of a sweep folder, or figure 3 of a run folder.
 enum Analyzed {
     Sweep,
@@ -622,6 +633,18 @@ fn analyzed(dir: &Path) -> softbed::Result<Analyzed> {
              (checkpoint.json, for figure 3)",
             dir.display()
         )))
+    }
+}
+
+/// Several folders to compare: each must be a sweep folder.
+fn sweep_folders(dirs: &[PathBuf]) -> softbed::Result<()> {
+    match dirs.iter().find(|d| !d.join("results.csv").is_file()) {
+        Some(d) => Err(softbed::Error::Usage(format!(
+            "{}: not a sweep folder (no results.csv): several folders given to analyze are \
+             compared as sweeps",
+            d.display()
+        ))),
+        None => Ok(()),
     }
 }
 
@@ -777,9 +800,20 @@ fn cmd_check(command: &Command) -> softbed::Result<ExitCode> {
             check_bench(what)?;
             "bench arguments".into()
         }
-        Command::Analyze { dir, .. } => {
-            analyzed(dir)?;
-            format!("folder {}", dir.display())
+        Command::Analyze { dirs, .. } => {
+            if let [dir] = dirs.as_slice() {
+                analyzed(dir)?;
+            } else {
+                sweep_folders(dirs)?;
+            }
+            format!(
+                "folder{} {}",
+                if dirs.len() > 1 { "s" } else { "" },
+                dirs.iter()
+                    .map(|d| d.display().to_string())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
         }
         Command::Refine {
             scene,
@@ -1309,6 +1343,32 @@ fn cmd_analyze(dir: &std::path::Path) -> softbed::Result<ExitCode> {
             dir.display(),
             m.picture
         );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `softbed analyze DIR DIR ...`: the sweeps side by side.
+fn cmd_compare(dirs: &[PathBuf], out: &Path) -> softbed::Result<ExitCode> {
+    let c = softbed::figures::compare::compare(dirs, out)?;
+    println!(
+        "compared {}: {}/compare.csv, compare.md, compare.json, compare_k.png",
+        c.sweeps.join(", "),
+        out.display()
+    );
+    for p in &c.shared {
+        let ks = p.cells();
+        println!(
+            "beta {:.4} (G {} Delta P {}): k/K_t {}; largest difference from {} {:.2}%",
+            p.beta,
+            p.shear_modulus,
+            p.pressure_drop,
+            ks.join(", "),
+            c.sweeps[0],
+            100.0 * p.largest_difference
+        );
+    }
+    for (g, dp, lacking) in &c.unmatched {
+        println!("G {g} Delta P {dp}: not finished in {}", lacking.join(", "));
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -43,6 +43,9 @@ pub struct SweepFile {
     /// scaled alike (module docs) is taken from it instead of being run.
     #[serde(default = "yes")]
     pub reuse_similar: bool,
+    /// Leave out the points whose beta = Delta P / G exceeds this (none left out when absent).
+    #[serde(default)]
+    pub max_beta: Option<f64>,
 }
 
 fn yes() -> bool {
@@ -192,6 +195,25 @@ pub fn load(path: &Path) -> Result<Sweep> {
             ));
         }
     }
+    if let Some(b) = spec.max_beta {
+        if !(b.is_finite() && b > 0.0) {
+            return Err(bad(
+                "max_beta",
+                format!("= {b}: must be a finite number > 0"),
+            ));
+        }
+        if points(&spec).is_empty() {
+            let least = spec
+                .shear_modulus
+                .iter()
+                .flat_map(|g| spec.pressure_drop.iter().map(move |dp| dp / g))
+                .fold(f64::INFINITY, f64::min);
+            return Err(bad(
+                "max_beta",
+                format!("= {b} leaves no point: the smallest beta = Delta P / G listed is {least}"),
+            ));
+        }
+    }
     let given = Path::new(&spec.scene);
     let beside = path.parent().map(|d| d.join(given));
     let scene = match beside {
@@ -259,6 +281,9 @@ pub fn points(spec: &SweepFile) -> Vec<Point> {
     for &seed in &seeds {
         for &g in &spec.shear_modulus {
             for &dp in &spec.pressure_drop {
+                if spec.max_beta.is_some_and(|b| dp / g > b) {
+                    continue;
+                }
                 out.push(Point {
                     shear_modulus: g,
                     pressure_drop: dp,
@@ -868,6 +893,7 @@ mod tests {
             seeds: vec![],
             set: set.iter().map(|s| s.as_ref().to_string()).collect(),
             reuse_similar: true,
+            max_beta: None,
         };
         let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/bed_8x9.toml");
         let problems: Vec<_> = points(&spec)
@@ -1021,6 +1047,41 @@ mod tests {
             run_wall_seconds: wall,
             ..outputs::SoftSummary::default()
         }
+    }
+
+    #[test]
+    fn max_beta_leaves_out_the_points_above_it_and_a_bad_value_is_refused_with_its_key() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+        let dir = std::env::temp_dir().join(format!("softbed-{}-max-beta", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("s.toml");
+        let write = |max_beta: &str| {
+            let text = format!(
+                "scene = {:?}\nshear_modulus = [1.0, 50.0]\npressure_drop = [0.5, 5.0, 50.0]\n{max_beta}",
+                root.join("configs/bed_8x9.toml").display().to_string()
+            );
+            std::fs::write(&file, text).unwrap();
+            load(&file)
+        };
+        let all = write("").unwrap();
+        assert_eq!(points(&all.spec).len(), 6);
+        let some = write("max_beta = 10.0").unwrap();
+        let betas: Vec<f64> = points(&some.spec)
+            .iter()
+            .map(|p| p.pressure_drop / p.shear_modulus)
+            .collect();
+        assert_eq!(betas, vec![0.5, 5.0, 0.01, 0.1, 1.0]);
+        for (bad, says) in [
+            ("max_beta = -1.0", "must be a finite number > 0"),
+            (
+                "max_beta = 0.001",
+                "leaves no point: the smallest beta = Delta P / G listed is 0.01",
+            ),
+        ] {
+            let e = write(bad).err().expect("refused").to_string();
+            assert!(e.contains("s.toml: max_beta") && e.contains(says), "{e}");
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

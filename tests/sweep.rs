@@ -368,12 +368,13 @@ fn every_shipped_scene_and_sweep_loads() {
             let s = softbed::sweep::load(&path).unwrap_or_else(|e| panic!("{name}: {e}"));
             // The paper's 6 x 6 (for two seeds with tethers), its G = 1 and G = 50 rows up to
             // Delta P = 10, its G = 0.5 and G = 50 rows (the softest tether), or seven values of
-            // beta at G = 1 with small cores.
+            // beta at G = 1 with small cores, or the G = 1 and G = 50 rows up to beta = 10 (sizes).
             let expected = match name.as_str() {
                 "sweep_8x9_g1_g50.toml" => 10,
                 "sweep_8x9_34_core02.toml" => 7,
                 "sweep_8x9_34_tether100.toml" => 72,
                 "sweep_8x9_34_tether1.toml" => 12,
+                "sweep_sizes_8x9.toml" | "sweep_sizes_16x18.toml" | "sweep_sizes_32x36.toml" => 5,
                 _ => 36,
             };
             assert_eq!(softbed::sweep::points(&s.spec).len(), expected, "{name}");
@@ -382,5 +383,5 @@ fn every_shipped_scene_and_sweep_loads() {
             softbed::scene::load(Some(&path), &[]).unwrap_or_else(|e| panic!("{name}: {e}"));
         }
     }
-    assert_eq!(sweeps, 10);
+    assert_eq!(sweeps, 13);
 }
