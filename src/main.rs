@@ -97,7 +97,8 @@ enum Command {
     },
     /// Run a base scene over lists of G, Delta P and seeds; results.csv grows as points finish.
     Sweep {
-        /// Sweep file (TOML): scene, shear_modulus, pressure_drop, seeds, set, reuse_similar, max_beta.
+        /// Sweep file (TOML): scene, shear_modulus, pressure_drop, seeds, set, reuse_similar,
+        /// max_beta, continuation.
         sweep: PathBuf,
         /// Output folder: results.csv, sweep.json, points/.
         #[arg(long, default_value = "out/sweep")]
@@ -1264,6 +1265,13 @@ fn cmd_sweep(
             "{} of them pose the same problem as another at equal beta (no inertia, times in \
              mu/G) and are taken from it (reuse_similar = false runs them)",
             sweep.twins.len()
+        );
+    }
+    if sweep.spec.continuation {
+        eprintln!(
+            "continuation: each point starts from the steady state of the one before it at its \
+             G and seed (the next smaller Delta P), from rest when that did not end steady; \
+             every point is run"
         );
     }
     let launcher: Vec<String> = launcher

@@ -46,6 +46,11 @@ pub struct SweepFile {
     /// Leave out the points whose beta = Delta P / G exceeds this (none left out when absent).
     #[serde(default)]
     pub max_beta: Option<f64>,
+    /// Start each point from the steady state of the point before it in its chain (its seed
+    /// and G, by Delta P; `predecessor`) instead of from rest. Every point is then run: twins at
+    /// equal beta start from other states.
+    #[serde(default)]
+    pub continuation: bool,
 }
 
 fn yes() -> bool {
@@ -262,7 +267,7 @@ pub fn load(path: &Path) -> Result<Sweep> {
         scene,
         length: loaded.scene.domain.length,
         diameter,
-        twins: if spec.reuse_similar {
+        twins: if spec.reuse_similar && !spec.continuation {
             twins(&problems)
         } else {
             Vec::new()
@@ -293,6 +298,20 @@ pub fn points(spec: &SweepFile) -> Vec<Point> {
         }
     }
     out
+}
+
+/// Under `continuation`, the point `p` starts from: the one before it in its chain, the points
+/// of `order` of its seed and G, by Delta P (None for the first).
+fn predecessor(order: &[Point], p: &Point) -> Option<Point> {
+    order
+        .iter()
+        .filter(|q| {
+            q.seed == p.seed
+                && q.shear_modulus == p.shear_modulus
+                && q.pressure_drop < p.pressure_drop
+        })
+        .max_by(|a, b| a.pressure_drop.total_cmp(&b.pressure_drop))
+        .copied()
 }
 
 fn point_overrides(spec: &SweepFile, p: &Point) -> Vec<String> {
@@ -399,7 +418,7 @@ fn run_point(
     exe: &Path,
     launcher: &[String],
     sweep: &Sweep,
-    p: &Point,
+    (p, from): (&Point, Option<&Path>),
     out: &Path,
     bar: &indicatif::ProgressBar,
     stop: &Halt,
@@ -410,7 +429,7 @@ fn run_point(
         status: format!("failed: {}", why.replace([',', '\n'], ";")),
         ..row.clone()
     };
-    let mut cmd = match point_command(exe, launcher, sweep, p, &dir, bar) {
+    let mut cmd = match point_command(exe, launcher, sweep, (p, from), &dir, bar) {
         Ok(cmd) => cmd,
         Err(e) => return Some(failed(e.to_string())),
     };
@@ -431,12 +450,13 @@ fn run_point(
 }
 
 /// The command that runs point `p` into `dir`: from its checkpoint when an earlier sweep was
-/// stopped during it, else from rest (what another scene's run left in `dir` set aside).
+/// stopped during it, else from the state in `from` (continuation) or from rest (what another
+/// scene's run left in `dir` set aside).
 fn point_command(
     exe: &Path,
     launcher: &[String],
     sweep: &Sweep,
-    p: &Point,
+    (p, from): (&Point, Option<&Path>),
     dir: &Path,
     bar: &indicatif::ProgressBar,
 ) -> Result<Command> {
@@ -475,7 +495,7 @@ fn point_command(
             say(
                 bar,
                 format!(
-                    "G {} dP {}: {} holds a run of another scene; kept as {}, the point runs from rest",
+                    "G {} dP {}: {} holds a run of another scene; kept as {}",
                     p.shear_modulus,
                     p.pressure_drop,
                     dir.display(),
@@ -486,6 +506,16 @@ fn point_command(
         cmd.arg("run").arg(&sweep.scene);
         for s in point_overrides(&sweep.spec, p) {
             cmd.arg("--set").arg(s);
+        }
+        if let Some(from) = from {
+            let note = format!(
+                "G {} dP {}: starting from the steady state in {}",
+                p.shear_modulus,
+                p.pressure_drop,
+                from.display()
+            );
+            say(bar, note);
+            cmd.arg("--start-from").arg(from);
         }
     }
     cmd.arg("--out").arg(dir);
@@ -725,11 +755,19 @@ pub fn run(sweep: &Sweep, out: &Path, jobs: usize, launcher: &[String]) -> Resul
     );
     let stop = stop_on_signal()?;
     let queue = Arc::new(Mutex::new(todo));
+    let done_rows = |rows: &BTreeMap<String, ResultRow>| -> BTreeMap<String, ResultRow> {
+        rows.iter()
+            .filter(|(_, r)| r.done_itself())
+            .map(|(k, r)| (k.clone(), r.clone()))
+            .collect()
+    };
+    let finished = Arc::new(Mutex::new(done_rows(&rows)));
     let (tx, rx) = mpsc::channel::<(Point, Option<ResultRow>)>();
     let workers: Vec<_> = (0..jobs.max(1).min(total.max(1)))
         .map(|_| {
             let worker = Worker {
                 queue: Arc::clone(&queue),
+                finished: Arc::clone(&finished),
                 exe: exe.clone(),
                 out: out.to_path_buf(),
                 launcher: launcher.to_vec(),
@@ -786,6 +824,9 @@ pub fn run(sweep: &Sweep, out: &Path, jobs: usize, launcher: &[String]) -> Resul
                 )
             );
         }
+        if let Ok(mut f) = finished.lock() {
+            f.insert(p.key(), row.clone());
+        }
         rows.insert(p.key(), row);
         fill_twins(sweep, &mut rows);
         write_results(&results, &order, &rows)?;
@@ -809,6 +850,9 @@ pub fn run(sweep: &Sweep, out: &Path, jobs: usize, launcher: &[String]) -> Resul
 /// the queue is empty or the sweep is stopped.
 struct Worker {
     queue: Arc<Mutex<VecDeque<Point>>>,
+    /// The rows of the points finished (by this sweep, or done by an earlier one), for
+    /// `continuation`.
+    finished: Arc<Mutex<BTreeMap<String, ResultRow>>>,
     exe: PathBuf,
     out: PathBuf,
     launcher: Vec<String>,
@@ -820,15 +864,72 @@ struct Worker {
 impl Worker {
     fn run(&self, tx: &mpsc::Sender<(Point, Option<ResultRow>)>) {
         while !self.stop.asked() {
-            let next = self.queue.lock().map(|mut q| q.pop_front()).unwrap_or(None);
-            let Some(p) = next else { break };
+            let (p, from) = match self.next() {
+                Next::Ready(p, from) => (p, from),
+                Next::Wait => {
+                    std::thread::sleep(Duration::from_millis(200));
+                    continue;
+                }
+                Next::Done => break,
+            };
             let (exe, launcher, sweep, out) = (&self.exe, &self.launcher, &self.sweep, &self.out);
-            let row = run_point(exe, launcher, sweep, &p, out, &self.bar, &self.stop);
+            let row = run_point(
+                exe,
+                launcher,
+                sweep,
+                (&p, from.as_deref()),
+                out,
+                &self.bar,
+                &self.stop,
+            );
             if tx.send((p, row)).is_err() {
                 break;
             }
         }
     }
+
+    /// The first point of the queue that can start: any, or under `continuation` the first
+    /// whose predecessor has finished, with the folder of its steady state (None when it
+    /// did not end steady: the point runs from rest).
+    fn next(&self) -> Next {
+        let Ok(mut queue) = self.queue.lock() else {
+            return Next::Done;
+        };
+        if queue.is_empty() {
+            return Next::Done;
+        }
+        if !self.sweep.spec.continuation {
+            return queue
+                .pop_front()
+                .map_or(Next::Done, |p| Next::Ready(p, None));
+        }
+        let order = points(&self.sweep.spec);
+        let Ok(finished) = self.finished.lock() else {
+            return Next::Done;
+        };
+        let ready = queue.iter().enumerate().find_map(|(n, p)| {
+            let Some(before) = predecessor(&order, p) else {
+                return Some((n, None));
+            };
+            let row = finished.get(&before.key())?;
+            let dir = self.out.join("points").join(row.run_dir_name());
+            let steady = row.status == "ok" && dir.join("checkpoint.json").is_file();
+            Some((n, steady.then_some(dir)))
+        });
+        match ready {
+            Some((n, from)) => queue.remove(n).map_or(Next::Done, |p| Next::Ready(p, from)),
+            None => Next::Wait,
+        }
+    }
+}
+
+/// What a worker does next.
+enum Next {
+    /// Runs the point, from the state in the folder when one is given.
+    Ready(Point, Option<PathBuf>),
+    /// Waits for a point still running (the predecessor of every point left).
+    Wait,
+    Done,
 }
 
 /// What SIGINT and SIGTERM ask of a sweep: the first, to stop (its points' runs told to stop
@@ -894,6 +995,7 @@ mod tests {
             set: set.iter().map(|s| s.as_ref().to_string()).collect(),
             reuse_similar: true,
             max_beta: None,
+            continuation: false,
         };
         let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/bed_8x9.toml");
         let problems: Vec<_> = points(&spec)
@@ -1047,6 +1149,29 @@ mod tests {
             run_wall_seconds: wall,
             ..outputs::SoftSummary::default()
         }
+    }
+
+    #[test]
+    fn a_points_predecessor_is_the_one_before_it_at_its_seed_and_g() {
+        let spec = SweepFile {
+            scene: String::new(),
+            shear_modulus: vec![1.0, 2.0],
+            pressure_drop: vec![5.0, 0.5, 1.0],
+            seeds: vec![1, 2],
+            set: vec![],
+            reuse_similar: true,
+            max_beta: None,
+            continuation: true,
+        };
+        let order = points(&spec);
+        let at = |g: f64, dp: f64, seed: u64| Point {
+            shear_modulus: g,
+            pressure_drop: dp,
+            seed: Some(seed),
+        };
+        assert_eq!(predecessor(&order, &at(2.0, 5.0, 2)), Some(at(2.0, 1.0, 2)));
+        assert_eq!(predecessor(&order, &at(1.0, 1.0, 1)), Some(at(1.0, 0.5, 1)));
+        assert_eq!(predecessor(&order, &at(1.0, 0.5, 2)), None);
     }
 
     #[test]

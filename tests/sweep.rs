@@ -385,3 +385,53 @@ fn every_shipped_scene_and_sweep_loads() {
     }
     assert_eq!(sweeps, 13);
 }
+
+#[test]
+fn under_continuation_a_point_waits_for_its_predecessor_and_starts_from_its_steady_state() {
+    // Two tethered points of the 8 x 9 bed at 10 cells per D in one chain (G = 1, Delta P = 0.5
+    // then 1), two jobs: the second waits for the first to end steady and starts from its state.
+    let d = scratch("sweep-continuation");
+    let sweep = format!(
+        "scene = \"{}/configs/bed_8x9.toml\"\nshear_modulus = [1.0]\npressure_drop = [0.5, 1.0]\n\
+         continuation = true\n\
+         set = [\"lattice.cells_per_diameter=10\", \"output.vtk=false\", \
+         \"time.max_time=1000 mu/G\", \"solver.options=\", \"time.dt_max_settled=1 mu/G\", \
+         \"solid.band=\\\"reference-map\\\"\", \"solid.core_radius_fraction=0\", \
+         \"solid.tether_stiffness=\\\"100 G/D^2\\\"\"]\n",
+        repo().display()
+    );
+    fs::write(d.join("s.toml"), sweep).unwrap();
+    let o = softbed(&["sweep", "s.toml", "--out", "o", "--jobs", "2"], &d);
+    let err = stderr(&o);
+    assert!(o.status.success(), "{err}");
+    let started = err
+        .find("G 1 dP 1: starting from the steady state in o/points/G1_dP0.5_seed-")
+        .unwrap_or_else(|| panic!("{err}"));
+    let first_done = err
+        .find("[1/2] G 1 dP 0.5")
+        .unwrap_or_else(|| panic!("{err}"));
+    assert!(first_done < started, "{err}");
+    let rows = softbed::outputs::read_results(&d.join("o/results.csv")).unwrap();
+    assert!(rows.iter().all(|r| r.status == "ok"), "{rows:?}");
+    // The second point's first step holds the first's strain: its elastic energy is the first's
+    // at its end, not the nearly unstrained solid of a start from rest.
+    let energy = |dir: &str, row: usize| -> f64 {
+        let text = fs::read_to_string(d.join("o/points").join(dir).join("history.csv")).unwrap();
+        let header = text.lines().next().unwrap();
+        let col = header
+            .split(',')
+            .position(|c| c == "elastic_energy")
+            .unwrap();
+        let line = if row == 0 {
+            text.lines().nth(1).unwrap()
+        } else {
+            text.lines().last().unwrap()
+        };
+        line.split(',').nth(col).unwrap().parse().unwrap()
+    };
+    let (end_first, start_second) = (energy("G1_dP0.5_seed-", 1), energy("G1_dP1_seed-", 0));
+    assert!(
+        start_second > 0.9 * end_first,
+        "{start_second} against {end_first}"
+    );
+}
