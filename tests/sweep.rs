@@ -374,7 +374,10 @@ fn every_shipped_scene_and_sweep_loads() {
                 "sweep_8x9_34_core02.toml" => 7,
                 "sweep_8x9_34_tether100.toml" => 72,
                 "sweep_8x9_34_tether1.toml" => 12,
-                "sweep_sizes_8x9.toml" | "sweep_sizes_16x18.toml" | "sweep_sizes_32x36.toml" => 5,
+                "sweep_sizes_8x9.toml"
+                | "sweep_sizes_16x18.toml"
+                | "sweep_sizes_32x36.toml"
+                | "sweep_8x9_gap005.toml" => 5,
                 _ => 36,
             };
             assert_eq!(softbed::sweep::points(&s.spec).len(), expected, "{name}");
@@ -383,7 +386,7 @@ fn every_shipped_scene_and_sweep_loads() {
             softbed::scene::load(Some(&path), &[]).unwrap_or_else(|e| panic!("{name}: {e}"));
         }
     }
-    assert_eq!(sweeps, 13);
+    assert_eq!(sweeps, 14);
 }
 
 #[test]
