@@ -438,3 +438,50 @@ fn under_continuation_a_point_waits_for_its_predecessor_and_starts_from_its_stea
         "{start_second} against {end_first}"
     );
 }
+
+#[test]
+fn two_sweeps_are_put_side_by_side_point_by_point() {
+    // The rigid bed of configs/quick.toml at 14 and 20 cells per D over Delta P = 1, 2; the
+    // second also at 3, which the first lacks.
+    let d = scratch("sweep-compare");
+    let sweep = |cells: usize, drops: &str| {
+        format!(
+            "scene = \"{}/configs/quick.toml\"\nshear_modulus = [1.0]\npressure_drop = [{drops}]\n\
+             set = [\"lattice.cells_per_diameter={cells}\"]\n",
+            repo().display()
+        )
+    };
+    fs::write(d.join("coarse.toml"), sweep(14, "1.0, 2.0")).unwrap();
+    fs::write(d.join("fine.toml"), sweep(20, "1.0, 2.0, 3.0")).unwrap();
+    for name in ["coarse", "fine"] {
+        let o = softbed(&["sweep", &format!("{name}.toml"), "--out", name], &d);
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    let o = softbed(&["analyze", "coarse", "fine", "--out", "both"], &d);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(
+        out.contains("compared coarse, fine: both/compare.csv"),
+        "{out}"
+    );
+    assert!(
+        out.contains("G 1 Delta P 3: not finished in coarse"),
+        "{out}"
+    );
+    let c: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(d.join("both/compare.json")).unwrap()).unwrap();
+    let shared = c["shared"].as_array().unwrap();
+    assert_eq!(shared.len(), 2, "{c}");
+    // A rigid bed's k / K_t is the same at every Delta P, so the two points differ alike.
+    let diff = |n: usize| shared[n]["largest_difference"].as_f64().unwrap();
+    assert!(diff(0) > 1e-4 && (diff(0) - diff(1)).abs() < 1e-7, "{c}");
+    assert!(d.join("both/compare_k.png").is_file());
+    // A folder that is not a sweep's is refused, naming it.
+    let o = softbed(&["analyze", "coarse", "nowhere", "--out", "both"], &d);
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("nowhere: not a sweep folder"),
+        "{}",
+        stderr(&o)
+    );
+}
