@@ -746,22 +746,15 @@ pub fn run(sweep: &Sweep, out: &Path, jobs: usize, launcher: &[String]) -> Resul
     )?;
     write_results(&results, &order, &rows)?;
     let total = todo.len();
-    let bar = indicatif::ProgressBar::new(total as u64);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{elapsed_precise} [{bar:30}] {pos}/{len} points, eta {eta} {msg}",
-        )
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
+    let bar = progress_bar(total);
     let stop = stop_on_signal()?;
     let queue = Arc::new(Mutex::new(todo));
-    let done_rows = |rows: &BTreeMap<String, ResultRow>| -> BTreeMap<String, ResultRow> {
-        rows.iter()
-            .filter(|(_, r)| r.done_itself())
-            .map(|(k, r)| (k.clone(), r.clone()))
-            .collect()
-    };
-    let finished = Arc::new(Mutex::new(done_rows(&rows)));
+    let done: BTreeMap<String, ResultRow> = rows
+        .iter()
+        .filter(|(_, r)| r.done_itself())
+        .map(|(k, r)| (k.clone(), r.clone()))
+        .collect();
+    let finished = Arc::new(Mutex::new(done));
     let (tx, rx) = mpsc::channel::<(Point, Option<ResultRow>)>();
     let workers: Vec<_> = (0..jobs.max(1).min(total.max(1)))
         .map(|_| {
@@ -785,45 +778,13 @@ pub fn run(sweep: &Sweep, out: &Path, jobs: usize, launcher: &[String]) -> Resul
     for (p, row) in rx {
         let Some(row) = row else {
             interrupted += 1;
-            let kept = out
-                .join("points")
-                .join(p.dir_name())
-                .join("checkpoint.json");
-            let next = if kept.is_file() {
-                "its checkpoint kept for the next sweep"
-            } else {
-                "before its first checkpoint: the next sweep starts it again"
-            };
-            say(
-                &bar,
-                format!(
-                    "G {} dP {}: stopped, {next}",
-                    p.shear_modulus, p.pressure_drop
-                ),
-            );
+            say_stopped(&bar, out, &p);
             continue;
         };
         if row.failed() {
             failures += 1;
         }
-        bar.set_message(format!(
-            "last: G {} dP {}",
-            p.shear_modulus, p.pressure_drop
-        ));
-        bar.inc(1);
-        if bar.is_hidden() {
-            // No terminal (a log file, a batch job): one line per finished point instead.
-            eprintln!(
-                "{}",
-                progress_line(
-                    &p,
-                    &row,
-                    bar.position() as usize,
-                    total,
-                    started.elapsed().as_secs_f64()
-                )
-            );
-        }
+        advance(&bar, &p, &row, total, started.elapsed().as_secs_f64());
         if let Ok(mut f) = finished.lock() {
             f.insert(p.key(), row.clone());
         }
@@ -844,6 +805,52 @@ pub fn run(sweep: &Sweep, out: &Path, jobs: usize, launcher: &[String]) -> Resul
         interrupted,
         not_started,
     })
+}
+
+/// The sweep's progress bar over `total` points.
+fn progress_bar(total: usize) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new(total as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:30}] {pos}/{len} points, eta {eta} {msg}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    bar
+}
+
+/// Moves the progress bar on by point `p`, finished with `row`; without a terminal (a log file,
+/// a batch job) one line per finished point instead.
+fn advance(bar: &indicatif::ProgressBar, p: &Point, row: &ResultRow, total: usize, wall: f64) {
+    bar.set_message(format!(
+        "last: G {} dP {}",
+        p.shear_modulus, p.pressure_drop
+    ));
+    bar.inc(1);
+    if bar.is_hidden() {
+        let done = bar.position() as usize;
+        eprintln!("{}", progress_line(p, row, done, total, wall));
+    }
+}
+
+/// Says that point `p` was stopped by a signal, and where the next sweep takes it up.
+fn say_stopped(bar: &indicatif::ProgressBar, out: &Path, p: &Point) {
+    let kept = out
+        .join("points")
+        .join(p.dir_name())
+        .join("checkpoint.json");
+    let next = if kept.is_file() {
+        "its checkpoint kept for the next sweep"
+    } else {
+        "before its first checkpoint: the next sweep starts it again"
+    };
+    say(
+        bar,
+        format!(
+            "G {} dP {}: stopped, {next}",
+            p.shear_modulus, p.pressure_drop
+        ),
+    );
 }
 
 /// One of the `--jobs` threads of a sweep: it runs the queue's points one after another until
