@@ -120,7 +120,8 @@ pub fn analyze(dir: &Path, box_d: f64) -> Result<Figure3> {
             x_label: "Phi_L",
             y_label: "K_L / (C D^2)",
             log_x: false,
-            log_y: false,
+            // The theory's f(beta) may lie decades above the boxes of a soft bed.
+            log_y: true,
         },
         &[
             plot::Series {
