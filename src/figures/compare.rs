@@ -211,9 +211,12 @@ fn markdown(c: &Comparison) -> String {
             100.0 * p.largest_difference
         );
     }
+    if !c.unmatched.is_empty() {
+        s.push('\n');
+    }
     for (g, dp, lacking) in &c.unmatched {
         s += &format!(
-            "\nG {g} Delta P {dp}: not finished in {}\n",
+            "G {g} Delta P {dp}: not finished in {}  \n",
             lacking.join(", ")
         );
     }
