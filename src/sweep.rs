@@ -65,7 +65,8 @@ pub struct Point {
 }
 
 impl Point {
-    fn key(&self) -> String {
+    /// The point's identity in results.csv: G, Delta P and seed.
+    pub(crate) fn key(&self) -> String {
         format!(
             "{}|{}|{}",
             self.shear_modulus,
@@ -117,7 +118,7 @@ impl ResultRow {
         self.taken_from.is_none() && !self.failed()
     }
 
-    fn point(&self) -> Point {
+    pub(crate) fn point(&self) -> Point {
         Point {
             shear_modulus: self.shear_modulus,
             pressure_drop: self.pressure_drop,
@@ -755,11 +756,13 @@ pub fn run(sweep: &Sweep, out: &Path, jobs: usize, launcher: &[String]) -> Resul
         .map(|(k, r)| (k.clone(), r.clone()))
         .collect();
     let finished = Arc::new(Mutex::new(done));
+    let chains: Arc<[Point]> = order.clone().into();
     let (tx, rx) = mpsc::channel::<(Point, Option<ResultRow>)>();
     let workers: Vec<_> = (0..jobs.max(1).min(total.max(1)))
         .map(|_| {
             let worker = Worker {
                 queue: Arc::clone(&queue),
+                order: Arc::clone(&chains),
                 finished: Arc::clone(&finished),
                 exe: exe.clone(),
                 out: out.to_path_buf(),
@@ -857,6 +860,8 @@ fn say_stopped(bar: &indicatif::ProgressBar, out: &Path, p: &Point) {
 /// the queue is empty or the sweep is stopped.
 struct Worker {
     queue: Arc<Mutex<VecDeque<Point>>>,
+    /// The sweep's points in order, whose chains `continuation` follows.
+    order: Arc<[Point]>,
     /// The rows of the points finished (by this sweep, or done by an earlier one), for
     /// `continuation`.
     finished: Arc<Mutex<BTreeMap<String, ResultRow>>>,
@@ -910,12 +915,11 @@ impl Worker {
                 .pop_front()
                 .map_or(Next::Done, |p| Next::Ready(p, None));
         }
-        let order = points(&self.sweep.spec);
         let Ok(finished) = self.finished.lock() else {
             return Next::Done;
         };
         let ready = queue.iter().enumerate().find_map(|(n, p)| {
-            let Some(before) = predecessor(&order, p) else {
+            let Some(before) = predecessor(&self.order, p) else {
                 return Some((n, None));
             };
             let row = finished.get(&before.key())?;

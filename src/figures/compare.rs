@@ -96,11 +96,12 @@ fn read(dirs: &[PathBuf]) -> Result<Vec<Sweep>> {
         .collect()
 }
 
-fn same_point(a: &ResultRow, b: &ResultRow) -> bool {
-    let close = |x: f64, y: f64| (x - y).abs() <= 1e-12 * x.abs().max(y.abs());
-    close(a.shear_modulus, b.shear_modulus)
-        && close(a.pressure_drop, b.pressure_drop)
-        && a.seed == b.seed
+impl Sweep {
+    /// This sweep's row of the point (G, Delta P, seed) that `r` is a row of.
+    fn row_of(&self, r: &ResultRow) -> Option<&ResultRow> {
+        let key = r.point().key();
+        self.rows.iter().find(|x| x.point().key() == key)
+    }
 }
 
 /// Compares the sweeps in `dirs` (at least two) and writes compare.csv, compare.md,
@@ -115,16 +116,12 @@ pub fn compare(dirs: &[PathBuf], out: &Path) -> Result<Comparison> {
     let first = &sweeps[0];
     let mut shared = Vec::new();
     let mut unmatched = Vec::new();
-    let mut seen: Vec<&ResultRow> = Vec::new();
+    let mut seen = std::collections::BTreeSet::new();
     for r in sweeps.iter().flat_map(|s| &s.rows) {
-        if seen.iter().any(|s| same_point(s, r)) {
+        if !seen.insert(r.point().key()) {
             continue;
         }
-        seen.push(r);
-        let found: Vec<Option<&ResultRow>> = sweeps
-            .iter()
-            .map(|s| s.rows.iter().find(|x| same_point(x, r)))
-            .collect();
+        let found: Vec<Option<&ResultRow>> = sweeps.iter().map(|s| s.row_of(r)).collect();
         let lacking: Vec<String> = sweeps
             .iter()
             .zip(&found)
@@ -170,7 +167,7 @@ pub fn compare(dirs: &[PathBuf], out: &Path) -> Result<Comparison> {
 fn write_csv(sweeps: &[Sweep], first: &Sweep, path: &Path) -> Result<()> {
     let lines = sweeps.iter().flat_map(|s| {
         s.rows.iter().map(|r| {
-            let base = first.rows.iter().find(|x| same_point(x, r));
+            let base = first.row_of(r);
             Line {
                 sweep: &s.label,
                 shear_modulus: r.shear_modulus,
