@@ -76,42 +76,8 @@ pub fn run(
     let s = &loaded.scene;
     // Rank 0 alone prints and writes files.
     let root = petsc::rank() == 0;
-    let ranks = petsc::size();
     if root {
-        for w in loaded.warnings() {
-            eprintln!("warning: {w}");
-        }
-        eprintln!(
-            "softbed: {} | {} x {} cells, {} cylinders ({:?}), Delta P = {} | solver {}",
-            loaded.name(),
-            s.domain.cells_x,
-            s.domain.cells_y,
-            s.cylinders.len(),
-            s.solid.model,
-            s.drive.pressure_drop,
-            if s.solver.options.trim().is_empty() {
-                shown.clone()
-            } else {
-                format!("{shown} {}", s.solver.options.trim())
-            }
-        );
-    }
-    if ranks > 1 && root {
-        eprintln!(
-            "MPI: {ranks} ranks, each owning a slab of about {} cell rows",
-            s.domain.cells_y / ranks
-        );
-    }
-    if let (Some(bed), true) = (&loaded.bed, root) {
-        eprintln!(
-            "bed: {} lattice sites, {} removed, {} cylinders; porosity {:.4} (full lattice {:.4}); wall clearance {:.3} D",
-            bed.sites,
-            bed.removed,
-            bed.cylinders.len(),
-            bed.porosity,
-            bed.full_porosity,
-            bed.wall_clearance
-        );
+        announce(loaded, &shown);
     }
     if !force {
         refuse_beyond_memory(s, &session)?;
@@ -120,22 +86,7 @@ pub fn run(
         let sol = steady::solve(s, &session, &SolverSetup::default())?;
         Outcome::Rigid(Box::new(sol))
     } else {
-        std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
-        let stop = Arc::new(AtomicBool::new(false));
-        // The first signal stops the run after the step in progress, with a checkpoint of it; a
-        // second one, while that step's solve is still running, exits at once (status 130), with
-        // the checkpoint and results already written left as they are.
-        for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-            signal_hook::flag::register_conditional_shutdown(sig, 130, Arc::clone(&stop))
-                .map_err(|e| Error::io("signal handler", e))?;
-            signal_hook::flag::register(sig, Arc::clone(&stop))
-                .map_err(|e| Error::io("signal handler", e))?;
-        }
-        let history = resume.as_ref().map(|r| r.1.clone()).unwrap_or_default();
-        let mut observer = RunObserver::new(out, loaded, history, stop, session.comm(), root)?;
-        let sol = stepper::run(s, &session, &SolverSetup::default(), &mut observer, resume);
-        observer.finish();
-        Outcome::Soft(Box::new(sol?))
+        Outcome::Soft(Box::new(run_soft(loaded, out, &session, resume, root)?))
     };
     let options = session.options();
     let effective = options.effective()?;
@@ -160,6 +111,78 @@ pub fn run(
         write_outputs(loaded, out, &result, &summary, &effective)?;
     }
     Ok(summary)
+}
+
+/// The run's first lines: the scene, its grid and solver, the ranks' slabs, the bed.
+fn announce(loaded: &LoadedScene, shown: &str) {
+    let s = &loaded.scene;
+    let ranks = petsc::size();
+    for w in loaded.warnings() {
+        eprintln!("warning: {w}");
+    }
+    eprintln!(
+        "softbed: {} | {} x {} cells, {} cylinders ({:?}), Delta P = {} | solver {}",
+        loaded.name(),
+        s.domain.cells_x,
+        s.domain.cells_y,
+        s.cylinders.len(),
+        s.solid.model,
+        s.drive.pressure_drop,
+        if s.solver.options.trim().is_empty() {
+            shown.to_string()
+        } else {
+            format!("{shown} {}", s.solver.options.trim())
+        }
+    );
+    if ranks > 1 {
+        eprintln!(
+            "MPI: {ranks} ranks, each owning a slab of about {} cell rows",
+            s.domain.cells_y / ranks
+        );
+    }
+    if let Some(bed) = &loaded.bed {
+        eprintln!(
+            "bed: {} lattice sites, {} removed, {} cylinders; porosity {:.4} (full lattice {:.4}); wall clearance {:.3} D",
+            bed.sites,
+            bed.removed,
+            bed.cylinders.len(),
+            bed.porosity,
+            bed.full_porosity,
+            bed.wall_clearance
+        );
+    }
+}
+
+/// The soft march, its checkpoints and history written into `out` as it goes. The first signal
+/// stops the run after the step in progress, with a checkpoint of it; a second one, while that
+/// step's solve is still running, exits at once (status 130), with the checkpoint and results
+/// already written left as they are.
+fn run_soft(
+    loaded: &LoadedScene,
+    out: &Path,
+    session: &Session,
+    resume: Option<(State, Vec<HistoryRow>)>,
+    root: bool,
+) -> Result<SoftSolution> {
+    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register_conditional_shutdown(sig, 130, Arc::clone(&stop))
+            .map_err(|e| Error::io("signal handler", e))?;
+        signal_hook::flag::register(sig, Arc::clone(&stop))
+            .map_err(|e| Error::io("signal handler", e))?;
+    }
+    let history = resume.as_ref().map(|r| r.1.clone()).unwrap_or_default();
+    let mut observer = RunObserver::new(out, loaded, history, stop, session.comm(), root)?;
+    let sol = stepper::run(
+        &loaded.scene,
+        session,
+        &SolverSetup::default(),
+        &mut observer,
+        resume,
+    );
+    observer.finish();
+    sol
 }
 
 /// Refuses a scene whose estimated memory on this machine exceeds what it has available, on
@@ -493,34 +516,7 @@ fn summarise(
     };
     let soft = match result {
         Outcome::Rigid(_) => None,
-        Outcome::Soft(r) => {
-            let run_wall_seconds = wall + r.earlier_wall_seconds;
-            Some(SoftSummary {
-                steady: r.steady(),
-                stopped_by: r.stop,
-                stop_reason: r.reason.clone(),
-                steps: r.state.step,
-                sim_time: r.state.t,
-                q_change: r.q_change,
-                solid_speed_ratio: r.solid_speed_ratio,
-                shear_modulus: r.shear_modulus,
-                beta: s.drive.pressure_drop / r.shear_modulus,
-                min_eig_b: r.min_eig_b,
-                max_det_b_error: r.max_det_b_error,
-                solid_merges: s.cylinders.len() as i64
-                    - crate::analysis::solid_bodies(grid, &r.state.phi) as i64,
-                min_surface_stretch: r.surface.min,
-                surface_cells_past_crease: r.surface.past_crease,
-                step_retries: r.retries,
-                steps_retaken: r.steps_retaken,
-                run_wall_seconds,
-                seconds_per_step: run_wall_seconds / r.state.step.max(1) as f64,
-                total_ksp_iterations: r.total_ksp_iterations,
-                preconditioner_setups: r.preconditioner_setups,
-                transport_substeps: r.history.iter().map(|h| h.transport_substeps).sum(),
-                step_timings: r.timings,
-            })
-        }
+        Outcome::Soft(r) => Some(soft_summary(s, grid, r, wall)),
     };
     let report = report.unwrap_or_else(|| crate::petsc::SolveReport {
         iterations: 0,
@@ -560,6 +556,37 @@ fn summarise(
         peak_memory_mib,
         unused_petsc_options: unused,
         soft,
+    }
+}
+
+/// The soft run's part of summary.json: how it ended, its solid and its cost (`wall` of this
+/// process, to which an interrupted run's earlier wall time is added).
+fn soft_summary(s: &scene::Scene, grid: &MacGrid, r: &SoftSolution, wall: f64) -> SoftSummary {
+    let run_wall_seconds = wall + r.earlier_wall_seconds;
+    SoftSummary {
+        steady: r.steady(),
+        stopped_by: r.stop,
+        stop_reason: r.reason.clone(),
+        steps: r.state.step,
+        sim_time: r.state.t,
+        q_change: r.q_change,
+        solid_speed_ratio: r.solid_speed_ratio,
+        shear_modulus: r.shear_modulus,
+        beta: s.drive.pressure_drop / r.shear_modulus,
+        min_eig_b: r.min_eig_b,
+        max_det_b_error: r.max_det_b_error,
+        solid_merges: s.cylinders.len() as i64
+            - crate::analysis::solid_bodies(grid, &r.state.phi) as i64,
+        min_surface_stretch: r.surface.min,
+        surface_cells_past_crease: r.surface.past_crease,
+        step_retries: r.retries,
+        steps_retaken: r.steps_retaken,
+        run_wall_seconds,
+        seconds_per_step: run_wall_seconds / r.state.step.max(1) as f64,
+        total_ksp_iterations: r.total_ksp_iterations,
+        preconditioner_setups: r.preconditioner_setups,
+        transport_substeps: r.history.iter().map(|h| h.transport_substeps).sum(),
+        step_timings: r.timings,
     }
 }
 

@@ -138,14 +138,31 @@ pub fn run(session: &Session, level: Level) -> Result<Vec<Check>> {
     let setup = crate::run::shipped_solver(session, "schur_hypre.opts")?;
     let mut checks = Vec::new();
     for gamma_w in WALL_STRAINS {
-        let mut errors = Vec::new();
-        for &cells in grids {
-            let e = run_case(session, &setup, cells, gamma_w, "reference-map", None)?;
-            let end = match e.run.stop {
-                Stop::Steady => format!("steady at G t / mu = {:.1}", e.run.state.t),
-                _ => e.run.reason.clone(),
-            };
-            checks.push(Check::at_least(
+        checks.extend(map_checks(session, &setup, grids, gamma_w)?);
+        if level == Level::Full {
+            checks.extend(comparison_checks(session, &setup, grids, gamma_w));
+        }
+    }
+    Ok(checks)
+}
+
+/// The map with the linearised stress step at wall strain `gamma_w` on each grid: steady, the
+/// observed orders of the q and B errors, and q against the exact steady state.
+fn map_checks(
+    session: &Session,
+    setup: &SolverSetup,
+    grids: &[usize],
+    gamma_w: f64,
+) -> Result<Vec<Check>> {
+    let mut checks = Vec::new();
+    let mut errors = Vec::new();
+    for &cells in grids {
+        let e = run_case(session, setup, cells, gamma_w, "reference-map", None)?;
+        let end = match e.run.stop {
+            Stop::Steady => format!("steady at G t / mu = {:.1}", e.run.state.t),
+            _ => e.run.reason.clone(),
+        };
+        checks.push(Check::at_least(
                 CASE,
                 format!(
                     "steady at gamma_w = {gamma_w}: {end} ({} steps; errors q {:.3e}, B_xy {:.3e}, B_xx {:.3e})",
@@ -158,92 +175,98 @@ pub fn run(session: &Session, level: Level) -> Result<Vec<Check>> {
                 format!("{cells} cells across H"),
                 e.wall,
             ));
-            errors.push(e);
-        }
-        let n = errors.len();
-        let (coarse, fine) = (&errors[n - 2], &errors[n - 1]);
-        let cells = format!("{} and {} cells across H", grids[n - 2], grids[n - 1]);
-        let wall = coarse.wall + fine.wall;
-        const SECOND: &str = "second-order stencils, the interface on a cell face at rest";
-        const FIRST: &str = "first order at the last cell inside the layer, whose difference \
+        errors.push(e);
+    }
+    let n = errors.len();
+    let (coarse, fine) = (&errors[n - 2], &errors[n - 1]);
+    let cells = format!("{} and {} cells across H", grids[n - 2], grids[n - 1]);
+    let wall = coarse.wall + fine.wall;
+    const SECOND: &str = "second-order stencils, the interface on a cell face at rest";
+    const FIRST: &str = "first order at the last cell inside the layer, whose difference \
                              reaches into the linearly extrapolated band";
-        type Measure = (&'static str, fn(&Errors) -> f64, f64, &'static str);
-        let measures: [Measure; 3] = [
-            ("q", |e| e.q, 2.0, SECOND),
-            ("B_xy", |e| e.b_xy, 1.0, FIRST),
-            ("B_xx", |e| e.b_xx, 1.0, FIRST),
-        ];
-        for (name, of, formal, why) in measures {
-            let order = (of(coarse) / of(fine)).log2();
-            checks.push(Check::at_least(
-                CASE,
-                format!(
-                    "observed order of the {name} error at gamma_w = {gamma_w} ({:.3e} -> {:.3e})",
-                    of(coarse),
-                    of(fine)
+    type Measure = (&'static str, fn(&Errors) -> f64, f64, &'static str);
+    let measures: [Measure; 3] = [
+        ("q", |e| e.q, 2.0, SECOND),
+        ("B_xy", |e| e.b_xy, 1.0, FIRST),
+        ("B_xx", |e| e.b_xx, 1.0, FIRST),
+    ];
+    for (name, of, formal, why) in measures {
+        let order = (of(coarse) / of(fine)).log2();
+        checks.push(Check::at_least(
+            CASE,
+            format!(
+                "observed order of the {name} error at gamma_w = {gamma_w} ({:.3e} -> {:.3e})",
+                of(coarse),
+                of(fine)
+            ),
+            order,
+            0.9 * formal,
+            why,
+            "the formal order, less 10% for the pre-asymptotic range",
+            cells.clone(),
+            wall,
+        ));
+    }
+    checks.push(Check::new(
+        CASE,
+        format!("q at gamma_w = {gamma_w}"),
+        fine.run.measures.darcy_flux,
+        fine.q_exact,
+        "the exact steady state, q = f (H - h)^3 / (12 mu H)",
+        (fine.run.measures.darcy_flux - coarse.run.measures.darcy_flux).abs()
+            / fine.run.measures.darcy_flux,
+        "a convergent scheme's error on the finer grid is at most its change from the coarser",
+        format!("{} cells across H", grids[n - 1]),
+        fine.wall,
+    ));
+    Ok(checks)
+}
+
+/// Beside it, the paper's shared transport, and the map with the old stress and an isotropic
+/// stabilising viscosity: a run that stops on its own is reported as such.
+fn comparison_checks(
+    session: &Session,
+    setup: &SolverSetup,
+    grids: &[usize],
+    gamma_w: f64,
+) -> Vec<Check> {
+    let mut checks = Vec::new();
+    let others = [
+        ("band = \"extrapolate\"", "extrapolate", None),
+        (
+            "stress_step = \"stabilised\"",
+            "reference-map",
+            Some("stabilised"),
+        ),
+    ];
+    for (name, band, step) in others {
+        for &cells in grids {
+            let t = Instant::now();
+            let (what, q, wall) = match run_case(session, setup, cells, gamma_w, band, step) {
+                Ok(e) => (
+                    format!(
+                        "{:?} at G t / mu = {:.1}, {} steps; B_xy {:.3e}, B_xx {:.3e}",
+                        e.run.stop, e.run.state.t, e.run.state.step, e.b_xy, e.b_xx
+                    ),
+                    e.q,
+                    e.wall,
                 ),
-                order,
-                0.9 * formal,
-                why,
-                "the formal order, less 10% for the pre-asymptotic range",
-                cells.clone(),
+                Err(err) => (
+                    format!("stopped: {err}"),
+                    f64::NAN,
+                    t.elapsed().as_secs_f64(),
+                ),
+            };
+            checks.push(Check::report(
+                CASE,
+                format!("{name} at gamma_w = {gamma_w}: q error ({what})"),
+                q,
+                0.0,
+                "beside the reference map with the linearised stress step",
+                format!("{cells} cells across H"),
                 wall,
             ));
         }
-        checks.push(Check::new(
-            CASE,
-            format!("q at gamma_w = {gamma_w}"),
-            fine.run.measures.darcy_flux,
-            fine.q_exact,
-            "the exact steady state, q = f (H - h)^3 / (12 mu H)",
-            (fine.run.measures.darcy_flux - coarse.run.measures.darcy_flux).abs()
-                / fine.run.measures.darcy_flux,
-            "a convergent scheme's error on the finer grid is at most its change from the coarser",
-            format!("{} cells across H", grids[n - 1]),
-            fine.wall,
-        ));
-        if level == Level::Full {
-            // The paper's shared transport, and the map with the old stress and an isotropic
-            // stabilising viscosity: a run that stops on its own is reported as such.
-            let others = [
-                ("band = \"extrapolate\"", "extrapolate", None),
-                (
-                    "stress_step = \"stabilised\"",
-                    "reference-map",
-                    Some("stabilised"),
-                ),
-            ];
-            for (name, band, step) in others {
-                for &cells in grids {
-                    let t = Instant::now();
-                    let (what, q, wall) =
-                        match run_case(session, &setup, cells, gamma_w, band, step) {
-                            Ok(e) => (
-                                format!(
-                                    "{:?} at G t / mu = {:.1}, {} steps; B_xy {:.3e}, B_xx {:.3e}",
-                                    e.run.stop, e.run.state.t, e.run.state.step, e.b_xy, e.b_xx
-                                ),
-                                e.q,
-                                e.wall,
-                            ),
-                            Err(err) => (
-                                format!("stopped: {err}"),
-                                f64::NAN,
-                                t.elapsed().as_secs_f64(),
-                            ),
-                        };
-                    checks.push(Check::report(
-                        CASE,
-                        format!("{name} at gamma_w = {gamma_w}: q error ({what})"),
-                        q,
-                        0.0,
-                        "beside the reference map with the linearised stress step",
-                        format!("{cells} cells across H"),
-                        wall,
-                    ));
-                }
-            }
-        }
     }
-    Ok(checks)
+    checks
 }

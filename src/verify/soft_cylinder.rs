@@ -147,16 +147,26 @@ pub fn run(session: &Session, level: Level) -> Result<Vec<Check>> {
         Level::Fast => 4.0,
         Level::Full => 10.0,
     };
-    let band = "extrapolate";
     let setup = crate::run::shipped_solver(session, "schur_hypre.opts")?;
-    let mut checks = Vec::new();
+    let mut checks = steady_checks(session, &setup)?;
+    checks.push(dx_check(session, &setup)?);
+    let (dt, q_34) = dt_checks(session, &setup, t_end)?;
+    checks.extend(dt);
+    if level == Level::Full {
+        checks.push(band_check(session, &setup, t_end, q_34)?);
+    }
+    Ok(checks)
+}
 
-    // Steady states at beta = 0.5, 1, 2 (G = 1, Delta P = beta), 34 cells per D (68 cells across).
+/// Steady states at beta = 0.5, 1, 2 (G = 1, Delta P = beta), 34 cells per D (68 cells across):
+/// both steady tests met, and the flux rising with beta.
+fn steady_checks(session: &Session, setup: &SolverSetup) -> Result<Vec<Check>> {
+    let mut checks = Vec::new();
     let mut at_beta = Vec::new();
     for beta in [0.5, 1.0, 2.0] {
         let scene = steady_scene(68, beta)?;
         let tol = scene.time.steady_tol;
-        let (st, wall) = steady_run(session, &setup, &scene)?;
+        let (st, wall) = steady_run(session, setup, &scene)?;
         let when = if st.steady {
             format!("steady at G t / mu = {:.1}", st.t)
         } else {
@@ -207,17 +217,22 @@ pub fn run(session: &Session, level: Level) -> Result<Vec<Check>> {
         ));
     }
 
-    // dx: D = 0.5, so 17, 34, 68 cells per D are 34, 68, 136 cells across the unit cell.
+    Ok(checks)
+}
+
+/// The steady q's observed order in dx. D = 0.5, so 17, 34, 68 cells per D are 34, 68, 136 cells
+/// across the unit cell.
+fn dx_check(session: &Session, setup: &SolverSetup) -> Result<Check> {
     let mut qx = [0.0; 3];
     let mut wall = 0.0;
     let mut all_steady = true;
     for (k, cells) in [34, 68, 136].into_iter().enumerate() {
-        let (st, w) = steady_run(session, &setup, &steady_scene(cells, 1.0)?)?;
+        let (st, w) = steady_run(session, setup, &steady_scene(cells, 1.0)?)?;
         qx[k] = st.q;
         all_steady &= st.steady;
         wall += w;
     }
-    checks.push(Check::at_least(
+    Ok(Check::at_least(
         CASE,
         format!(
             "dx order of the steady q, 17/34/68 cells/D (q = {:.6e}, {:.6e}, {:.6e}{})",
@@ -232,12 +247,17 @@ pub fn run(session: &Session, level: Level) -> Result<Vec<Check>> {
         "the interface band is first order in dx; a lower observed order means the answer is not converging as designed",
         "34^2, 68^2, 136^2".into(),
         wall,
-    ));
+    ))
+}
 
-    // dt at 34 cells per D, on the transient.
+/// The observed order in dt of q(t) on the transient at 34 cells per D, and that run's q at
+/// t_end with dt = 0.05 mu/G.
+fn dt_checks(session: &Session, setup: &SolverSetup, t_end: f64) -> Result<(Vec<Check>, f64)> {
+    let band = "extrapolate";
+    let mut checks = Vec::new();
     let ([r0, r1, r2], wall) = three_runs(
         session,
-        &setup,
+        setup,
         [0.1, 0.05, 0.025].map(|dt| scene(68, dt, t_end, 1.0, band)),
         |sol| (sol.measures.darcy_flux, flux_history(sol)),
     )?;
@@ -265,33 +285,36 @@ pub fn run(session: &Session, level: Level) -> Result<Vec<Check>> {
         "68^2".into(),
         0.0,
     ));
+    Ok((checks, r1.0))
+}
 
-    if level == Level::Full {
-        let t = Instant::now();
-        let at_68 = |band: &str| -> Result<f64> {
-            Ok(flux(session, &setup, &scene(136, 0.05, t_end, 1.0, band)?)?.0)
-        };
-        let (q_34, q_68) = (r1.0, at_68("extrapolate")?);
-        let (q_map_34, _) = flux(
-            session,
-            &setup,
-            &scene(68, 0.05, t_end, 1.0, "reference-map")?,
-        )?;
-        let q_map_68 = at_68("reference-map")?;
-        let allowed = (q_map_68 - q_map_34).abs() + (q_68 - q_34).abs();
-        checks.push(Check::new(
-            CASE,
-            format!("q(t = {t_end}) with band = \"reference-map\" at 68 cells/D"),
-            q_map_68,
-            q_68,
-            "the same run with band = \"extrapolate\"",
-            allowed / q_68,
-            "the sum of both treatments' error estimates (their change from 34 to 68 cells per D)",
-            "136^2".into(),
-            t.elapsed().as_secs_f64(),
-        ));
-    }
-    Ok(checks)
+/// q(t_end) with the reference map against the shared transport at 68 cells per D, within the
+/// sum of both treatments' change from 34 to 68 cells per D (`q_34`: the shared transport's at
+/// 34).
+fn band_check(session: &Session, setup: &SolverSetup, t_end: f64, q_34: f64) -> Result<Check> {
+    let t = Instant::now();
+    let at_68 = |band: &str| -> Result<f64> {
+        Ok(flux(session, setup, &scene(136, 0.05, t_end, 1.0, band)?)?.0)
+    };
+    let q_68 = at_68("extrapolate")?;
+    let (q_map_34, _) = flux(
+        session,
+        setup,
+        &scene(68, 0.05, t_end, 1.0, "reference-map")?,
+    )?;
+    let q_map_68 = at_68("reference-map")?;
+    let allowed = (q_map_68 - q_map_34).abs() + (q_68 - q_34).abs();
+    Ok(Check::new(
+        CASE,
+        format!("q(t = {t_end}) with band = \"reference-map\" at 68 cells/D"),
+        q_map_68,
+        q_68,
+        "the same run with band = \"extrapolate\"",
+        allowed / q_68,
+        "the sum of both treatments' error estimates (their change from 34 to 68 cells per D)",
+        "136^2".into(),
+        t.elapsed().as_secs_f64(),
+    ))
 }
 
 #[cfg(test)]

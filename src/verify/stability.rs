@@ -77,12 +77,37 @@ fn outcome(session: &Session, scene: &Scene, setup: &SolverSetup) -> (bool, Stri
 }
 
 pub fn run(session: &Session, level: Level) -> Result<Vec<Check>> {
+    let soft = crate::run::shipped_solver(session, "schur_hypre.opts")?;
+    let bed_solver = crate::run::shipped_solver(session, "bed_schur.opts")?;
+    let mut checks = Vec::new();
+    for (name, scene, setup) in hard_cases(level, &soft, &bed_solver)? {
+        let start = Instant::now();
+        let (ok, how) = outcome(session, &scene, setup);
+        checks.push(Check::at_least(
+            CASE,
+            format!("{name}: {how}"),
+            if ok { 1.0 } else { 0.0 },
+            1.0,
+            "1 = a documented ending (steady, time limit with finite q and SPD B, or a named stop)",
+            "a NaN, an indefinite B or an unexplained error is 0",
+            format!("{}x{}", scene.domain.cells_x, scene.domain.cells_y),
+            start.elapsed().as_secs_f64(),
+        ));
+    }
+    checks.push(failing_solve(session)?);
+    Ok(checks)
+}
+
+/// Cases 1-4 of the module's list, each with its solver.
+fn hard_cases<'s>(
+    level: Level,
+    soft: &'s SolverSetup,
+    bed_solver: &'s SolverSetup,
+) -> Result<Vec<(&'static str, Scene, &'s SolverSetup)>> {
     let t_scale = match level {
         Level::Fast => 0.5,
         Level::Full => 1.0,
     };
-    let soft = crate::run::shipped_solver(session, "schur_hypre.opts")?;
-    let bed_solver = crate::run::shipped_solver(session, "bed_schur.opts")?;
     let bed = format!(
         "[lattice]\nkind = \"hexagonal\"\ndiameter = 0.22\ncolumns = 3\nrows = 3\ngap = 0.05\n\
          porosity = 0.42\nseed = 1\ncells_per_diameter = 34\n\n[drive]\npressure_drop = 50.0\n\n\
@@ -98,11 +123,11 @@ pub fn run(session: &Session, level: Level) -> Result<Vec<Check>> {
         "[[cylinders]]\nx = 0.3\ny = 0.5\nradius = 0.19\n\n[[cylinders]]\nx = 0.7\ny = 0.5\nradius = 0.19\n",
     );
     let t = |v: f64| format!("time.max_time={}", v * t_scale);
-    let cases: Vec<(&str, Scene, &SolverSetup)> = vec![
+    Ok(vec![
         (
             "beta = 100 (G = 0.5, Delta P = 50), 3 x 3 bed, 34 cells/D",
             parse::<&str>(&bed, &[])?,
-            &bed_solver,
+            bed_solver,
         ),
         (
             "G = 50, dt = 10 mu/G, soft cylinder, 34 cells/D",
@@ -117,7 +142,7 @@ pub fn run(session: &Session, level: Level) -> Result<Vec<Check>> {
                     "output.vtk=false",
                 ],
             )?,
-            &soft,
+            soft,
         ),
         (
             "two soft cylinders one cell apart, 17 cells/D",
@@ -130,7 +155,7 @@ pub fn run(session: &Session, level: Level) -> Result<Vec<Check>> {
                     "output.vtk=false",
                 ],
             )?,
-            &soft,
+            soft,
         ),
         (
             "inertia on (rho = 1), soft cylinder, 12 cells/D",
@@ -144,26 +169,14 @@ pub fn run(session: &Session, level: Level) -> Result<Vec<Check>> {
                     "output.vtk=false",
                 ],
             )?,
-            &soft,
+            soft,
         ),
-    ];
-    let mut checks = Vec::new();
-    for (name, scene, setup) in cases {
-        let start = Instant::now();
-        let (ok, how) = outcome(session, &scene, setup);
-        checks.push(Check::at_least(
-            CASE,
-            format!("{name}: {how}"),
-            if ok { 1.0 } else { 0.0 },
-            1.0,
-            "1 = a documented ending (steady, time limit with finite q and SPD B, or a named stop)",
-            "a NaN, an indefinite B or an unexplained error is 0",
-            format!("{}x{}", scene.domain.cells_x, scene.domain.cells_y),
-            start.elapsed().as_secs_f64(),
-        ));
-    }
+    ])
+}
 
-    // A solve that cannot converge: the run must stop with that reason and keep its last state.
+/// Case 5: a solve that cannot converge must stop the run with that reason and keep its last
+/// good state, which must survive a checkpoint round trip unchanged.
+fn failing_solve(session: &Session) -> Result<Check> {
     let start = Instant::now();
     let text = format!(
         "{}\n-ksp_max_it 2\n",
@@ -221,7 +234,7 @@ pub fn run(session: &Session, level: Level) -> Result<Vec<Check>> {
             "ran on although every solve was limited to 2 iterations".into(),
         ),
     };
-    checks.push(Check::at_least(
+    Ok(Check::at_least(
         CASE,
         format!("linear solve limited to 2 iterations: {how}"),
         if ok { 1.0 } else { 0.0 },
@@ -230,6 +243,5 @@ pub fn run(session: &Session, level: Level) -> Result<Vec<Check>> {
         "the failure must be reported, not absorbed",
         "24x24".into(),
         start.elapsed().as_secs_f64(),
-    ));
-    Ok(checks)
+    ))
 }
