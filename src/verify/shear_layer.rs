@@ -163,18 +163,18 @@ fn map_checks(
             _ => e.run.reason.clone(),
         };
         checks.push(Check::at_least(
-                CASE,
-                format!(
-                    "steady at gamma_w = {gamma_w}: {end} ({} steps; errors q {:.3e}, B_xy {:.3e}, B_xx {:.3e})",
-                    e.run.state.step, e.q, e.b_xy, e.b_xx
-                ),
-                f64::from(u8::from(e.run.stop == Stop::Steady)),
-                1.0,
-                "the exact steady state exists at any strain",
-                "1 when the run ends steady by both tests at time.steady_tol = 1e-6",
-                format!("{cells} cells across H"),
-                e.wall,
-            ));
+            CASE,
+            format!(
+                "steady at gamma_w = {gamma_w}: {end} ({} steps; errors q {:.3e}, B_xy {:.3e}, B_xx {:.3e})",
+                e.run.state.step, e.q, e.b_xy, e.b_xx
+            ),
+            f64::from(u8::from(e.run.stop == Stop::Steady)),
+            1.0,
+            "the exact steady state exists at any strain",
+            "1 when the run ends steady by both tests at time.steady_tol = 1e-6",
+            format!("{cells} cells across H"),
+            e.wall,
+        ));
         errors.push(e);
     }
     let n = errors.len();
@@ -183,7 +183,7 @@ fn map_checks(
     let wall = coarse.wall + fine.wall;
     const SECOND: &str = "second-order stencils, the interface on a cell face at rest";
     const FIRST: &str = "first order at the last cell inside the layer, whose difference \
-                             reaches into the linearly extrapolated band";
+                         reaches into the linearly extrapolated band";
     type Measure = (&'static str, fn(&Errors) -> f64, f64, &'static str);
     let measures: [Measure; 3] = [
         ("q", |e| e.q, 2.0, SECOND),
@@ -222,8 +222,9 @@ fn map_checks(
     Ok(checks)
 }
 
-/// Beside it, the paper's shared transport, and the map with the old stress and an isotropic
-/// stabilising viscosity: a run that stops on its own is reported as such.
+/// Beside the map with the linearised step: the paper's shared transport, and the map with the
+/// old stress and an isotropic stabilising viscosity; a run that stops on its own is reported as
+/// such.
 fn comparison_checks(
     session: &Session,
     setup: &SolverSetup,
