@@ -83,9 +83,9 @@ fn reference_map_at_rest_stays_at_rest() {
     assert_identity(&sol.state.b);
     let map = sol.state.map.as_ref().expect("the reference map is kept");
     assert!(map
-        .dx
+        .sheets
         .iter()
-        .chain(map.dy.iter())
+        .flat_map(|s| s.dx.iter().chain(s.dy.iter()))
         .all(|&d| d.is_nan() || d.abs() < 1e-14));
     // The solid is the cylinder: the ramp's solid area is the circle's.
     let g = &sol.grid;
@@ -650,7 +650,7 @@ fn tether_balance(stress_step: &str) {
     let drive = scene.drive.pressure_drop / scene.domain.length * grid.lx * grid.ly;
     // The tether is loaded: at rest the integral of s d_x is the drive over kappa (a mean
     // displacement of about half the radius here).
-    let displaced = map
+    let displaced = map.sheets[0]
         .dx
         .iter()
         .zip(solid.iter())

@@ -3,7 +3,7 @@
 use crate::error::{Error, Result};
 use crate::grid::MacGrid;
 use crate::io;
-use crate::physics::refmap::ReferenceMap;
+use crate::physics::refmap::{ReferenceMap, Sheet};
 use crate::physics::solid::{BField, Interior};
 use crate::physics::stokes::Flow;
 use crate::stepper::{HistoryRow, State};
@@ -22,8 +22,10 @@ impl serde::Serialize for Flat<'_> {
 
 /// The layout of the checkpoints this build writes. A checkpoint without `format_version` has the
 /// layout of version 1 (it was written before the field existed); one of a later version is
-/// refused, naming both versions.
-pub const CHECKPOINT_VERSION: u64 = 1;
+/// refused, naming both versions. Version 2 holds the reference map as `map_sheets`, one entry
+/// per sheet of bodies; version 1 held one map (`map_dx`, `map_dy`, `map_solid`), read as one
+/// sheet.
+pub const CHECKPOINT_VERSION: u64 = 2;
 
 /// What a checkpoint holds; see `write_checkpoint`.
 #[derive(serde::Serialize)]
@@ -53,12 +55,17 @@ struct CheckpointDoc<'a> {
     #[serde(skip_serializing_if = "Option::is_none")]
     interior_node: Option<Flat<'a>>,
     history: &'a [HistoryRow],
+    /// The reference map's sheets (absent without the map).
     #[serde(skip_serializing_if = "Option::is_none")]
-    map_dx: Option<Flat<'a>>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    map_dy: Option<Flat<'a>>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    map_solid: Option<Flat<'a>>,
+    map_sheets: Option<Vec<SheetDoc<'a>>>,
+}
+
+/// One sheet of the map: d (NaN, written null, where undefined) and the material cells (1 or 0).
+#[derive(serde::Serialize)]
+struct SheetDoc<'a> {
+    dx: Flat<'a>,
+    dy: Flat<'a>,
+    solid: Flat<'a>,
 }
 
 /// The full state as JSON: the scene as run (TOML), time, step, dt, grid size, every field in
@@ -71,10 +78,23 @@ pub fn write_checkpoint(
     scene_toml: &str,
     history: &[HistoryRow],
 ) -> Result<()> {
-    let solid = state
-        .map
-        .as_ref()
-        .map(|m| m.solid.mapv(|s| if s { 1.0 } else { 0.0 }));
+    let masks: Option<Vec<Array2<f64>>> = state.map.as_ref().map(|m| {
+        m.sheets
+            .iter()
+            .map(|s| s.solid.mapv(|s| if s { 1.0 } else { 0.0 }))
+            .collect()
+    });
+    let map_sheets = state.map.as_ref().zip(masks.as_ref()).map(|(m, masks)| {
+        m.sheets
+            .iter()
+            .zip(masks)
+            .map(|(s, solid)| SheetDoc {
+                dx: Flat(&s.dx),
+                dy: Flat(&s.dy),
+                solid: Flat(solid),
+            })
+            .collect()
+    });
     let doc = CheckpointDoc {
         format: "softbed checkpoint",
         format_version: CHECKPOINT_VERSION,
@@ -95,9 +115,7 @@ pub fn write_checkpoint(
         interior: state.b.interior.as_ref().map(|h| Flat(&h.cells)),
         interior_node: state.b.interior.as_ref().map(|h| Flat(&h.nodes)),
         history,
-        map_dx: state.map.as_ref().map(|m| Flat(&m.dx)),
-        map_dy: state.map.as_ref().map(|m| Flat(&m.dy)),
-        map_solid: solid.as_ref().map(Flat),
+        map_sheets,
     };
     io::write_atomic_with(path, |w| {
         serde_json::to_writer(&mut *w, &doc).map_err(std::io::Error::other)?;
@@ -135,7 +153,7 @@ pub fn read_checkpoint(path: &Path) -> Result<(String, State, Vec<HistoryRow>)> 
     }
     let nx = doc["cells_x"].as_u64().ok_or_else(|| bad("cells_x"))? as usize;
     let ny = doc["cells_y"].as_u64().ok_or_else(|| bad("cells_y"))? as usize;
-    let field_sized = |name: &str, nx: usize, ny: usize| -> Result<Array2<f64>> {
+    let field_of = |doc: &serde_json::Value, name: &str, nx: usize, ny: usize| {
         let v: Vec<f64> = doc[name]
             .as_array()
             .ok_or_else(|| bad(name))?
@@ -154,7 +172,31 @@ pub fn read_checkpoint(path: &Path) -> Result<(String, State, Vec<HistoryRow>)> 
             .map_err(|e| bad(&e.to_string()))?
             .reversed_axes())
     };
+    let field_sized = |name: &str, nx: usize, ny: usize| field_of(&doc, name, nx, ny);
     let field = |name: &str| field_sized(name, nx, ny);
+    let sheet = |doc: &serde_json::Value, prefix: &str| -> Result<Sheet> {
+        Ok(Sheet {
+            dx: field_of(doc, &format!("{prefix}dx"), nx, ny)?,
+            dy: field_of(doc, &format!("{prefix}dy"), nx, ny)?,
+            solid: field_of(doc, &format!("{prefix}solid"), nx, ny)?.mapv(|s| s > 0.5),
+            // Derived from the map once the bodies are known (`ReferenceMap::refresh`).
+            fraction: Array2::zeros((nx, ny)),
+        })
+    };
+    let map = match (doc.get("map_sheets"), doc.get("map_dx")) {
+        (Some(sheets), _) => Some(ReferenceMap {
+            sheets: sheets
+                .as_array()
+                .ok_or_else(|| bad("map_sheets is not a list"))?
+                .iter()
+                .map(|s| sheet(s, ""))
+                .collect::<Result<_>>()?,
+        }),
+        (None, Some(_)) => Some(ReferenceMap {
+            sheets: vec![sheet(&doc, "map_")?],
+        }),
+        (None, None) => None,
+    };
     let state = State {
         t: doc["t"].as_f64().ok_or_else(|| bad("t"))?,
         step: doc["step"].as_u64().ok_or_else(|| bad("step"))? as usize,
@@ -183,15 +225,7 @@ pub fn read_checkpoint(path: &Path) -> Result<(String, State, Vec<HistoryRow>)> 
                 None
             },
         },
-        map: if doc.get("map_dx").is_some() {
-            Some(ReferenceMap {
-                dx: field("map_dx")?,
-                dy: field("map_dy")?,
-                solid: field("map_solid")?.mapv(|s| s > 0.5),
-            })
-        } else {
-            None
-        },
+        map,
     };
     let history: Vec<HistoryRow> =
         serde_json::from_value(doc["history"].clone()).map_err(|e| bad(&e.to_string()))?;
@@ -238,10 +272,9 @@ mod tests {
         doc["format_version"] = (CHECKPOINT_VERSION + 1).into();
         std::fs::write(&path, doc.to_string()).unwrap();
         let e = read_checkpoint(&path).unwrap_err().to_string();
-        assert!(
-            e.contains("format_version 2 is newer") && e.contains("up to 1"),
-            "{e}"
-        );
+        let newer = format!("format_version {} is newer", CHECKPOINT_VERSION + 1);
+        let reads = format!("up to {CHECKPOINT_VERSION}");
+        assert!(e.contains(&newer) && e.contains(&reads), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -33,16 +33,37 @@ const LAYERS: usize = 4;
 /// material cells.
 const MASK_HYSTERESIS: f64 = 0.1;
 
+/// The bodies' maps: one sheet for each set of bodies far enough apart that their maps never
+/// meet (`Bodies::sheets`), so that each body has a map of its own.
 #[derive(Debug, Clone)]
 pub struct ReferenceMap {
+    pub sheets: Vec<Sheet>,
+}
+
+/// The maps of the bodies on one sheet, held on one array of the grid.
+#[derive(Debug, Clone)]
+pub struct Sheet {
     pub dx: Array2<f64>,
     pub dy: Array2<f64>,
     /// Cells whose centre is in the solid. It grows only next to itself (the interface moves less
     /// than a cell per step), so extrapolated d far out in the fluid cannot make phantom solid.
     pub solid: Array2<bool>,
+    /// The solid fraction of the sheet's bodies in every cell (`Sheet::fraction_of`).
+    pub fraction: Array2<f64>,
 }
 
-/// The bodies of a soft scene: rest shapes and rigid cores.
+/// Whether each body has a map of its own (`solid.maps`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MapSharing {
+    /// Bodies closer than `sheet_reach` on different sheets.
+    PerBody,
+    /// Every body on one sheet: where two bodies' bands meet, d is extrapolated from both.
+    Shared,
+}
+
+/// The bodies of a soft scene: rest shapes and rigid cores, and the sheet that holds each one's
+/// map.
 pub struct Bodies<'a> {
     pub cylinders: &'a [Cylinder],
     pub layers: &'a [Layer],
@@ -50,6 +71,9 @@ pub struct Bodies<'a> {
     /// The cylinders by where their rest centres lie, so that a point looks at its neighbours'
     /// alone (the level set is taken at every cell, every step).
     bins: Option<Bins>,
+    /// The sheet of each body, cylinders first, then layers (`sheets_of`).
+    sheet_of: Vec<usize>,
+    sheets: usize,
 }
 
 /// Square-ish bins tiling the domain, each at least as wide as the largest cylinder's diameter,
@@ -135,35 +159,99 @@ impl Bins {
 }
 
 impl<'a> Bodies<'a> {
+    /// The bodies, each with a map of its own (`MapSharing::PerBody`) or all on one
+    /// (`MapSharing::Shared`).
     pub fn new(
         grid: &MacGrid,
         cylinders: &'a [Cylinder],
         layers: &'a [Layer],
         core_radius_fraction: f64,
+        sharing: MapSharing,
     ) -> Self {
+        let count = cylinders.len() + layers.len();
+        let sheet_of = match sharing {
+            MapSharing::PerBody => sheets_of(grid, cylinders, layers),
+            MapSharing::Shared => vec![0; count],
+        };
         Bodies {
             cylinders,
             layers,
             core_radius_fraction,
             bins: Bins::new(grid, cylinders),
+            sheets: sheet_of.iter().map(|&g| g + 1).max().unwrap_or(1),
+            sheet_of,
         }
+    }
+
+    /// How many sheets hold the bodies' maps.
+    pub fn sheets(&self) -> usize {
+        self.sheets
     }
 }
 
+/// Each body's sheet: bodies whose rest surfaces lie closer than `sheet_reach` take different
+/// sheets (greedy colouring in the bodies' order), so that on one sheet no body's map and its
+/// LAYERS of extrapolation meet another's while the two move by less than a radius and a cell
+/// toward each other. The hexagonal beds take 3-4 sheets.
+fn sheets_of(grid: &MacGrid, cylinders: &[Cylinder], layers: &[Layer]) -> Vec<usize> {
+    let reach = sheet_reach(grid, cylinders);
+    let wrap = |d: f64, l: f64| d - l * (d / l).round();
+    let periodic_y = grid.y_boundary == YBoundary::Periodic;
+    let gap = |a: &Cylinder, b: &Cylinder| {
+        let ey = if periodic_y {
+            wrap(a.y - b.y, grid.ly)
+        } else {
+            a.y - b.y
+        };
+        wrap(a.x - b.x, grid.lx).hypot(ey) - a.radius - b.radius
+    };
+    let n = cylinders.len();
+    let near = |a: usize, b: usize| match (a < n, b < n) {
+        (true, true) => gap(&cylinders[a], &cylinders[b]) < reach,
+        (true, false) => {
+            let c = &cylinders[a];
+            layers[b - n].level(c.y, grid.ly) - c.radius < reach
+        }
+        (false, true) => {
+            let c = &cylinders[b];
+            layers[a - n].level(c.y, grid.ly) - c.radius < reach
+        }
+        // Two layers face each other across the channel.
+        (false, false) => true,
+    };
+    let mut sheet = Vec::with_capacity(n + layers.len());
+    for k in 0..n + layers.len() {
+        let taken: Vec<usize> = (0..k).filter(|&m| near(k, m)).map(|m| sheet[m]).collect();
+        sheet.push((0..).find(|g| !taken.contains(g)).unwrap_or(0));
+    }
+    sheet
+}
+
+/// The surface gap below which two bodies take different sheets: the largest radius and twice
+/// LAYERS + 1 cells (each body's extrapolated band, and a cell between).
+fn sheet_reach(grid: &MacGrid, cylinders: &[Cylinder]) -> f64 {
+    let largest = cylinders.iter().map(|c| c.radius).fold(0.0, f64::max);
+    largest + 2.0 * (LAYERS + 1) as f64 * grid.dx.max(grid.dy)
+}
+
 impl Bodies<'_> {
-    /// Signed distance-like level set of the rest shapes at reference point xi (negative inside).
-    fn level(&self, grid: &MacGrid, xi: (f64, f64)) -> f64 {
+    /// Signed distance-like level set at reference point xi of the rest shapes on sheet `g`
+    /// (negative inside).
+    fn level(&self, grid: &MacGrid, xi: (f64, f64), g: usize) -> f64 {
+        let n = self.cylinders.len();
         let layers = self
             .layers
             .iter()
-            .map(|l| l.level(xi.1, grid.ly))
+            .enumerate()
+            .filter(|(l, _)| self.sheet_of[n + l] == g)
+            .map(|(_, l)| l.level(xi.1, grid.ly))
             .fold(f64::INFINITY, f64::min);
-        self.cylinder_level(grid, xi).min(layers)
+        self.cylinder_level(grid, xi, g).min(layers)
     }
 
-    /// min over the cylinders of |xi - c| - R: over the cylinders in the bins around xi when
+    /// min over the cylinders of sheet `g` of |xi - c| - R: over those in the bins around xi when
     /// that is within the bins' reach, else over all.
-    fn cylinder_level(&self, grid: &MacGrid, xi: (f64, f64)) -> f64 {
+    fn cylinder_level(&self, grid: &MacGrid, xi: (f64, f64), g: usize) -> f64 {
         let wrap = |d: f64, l: f64| d - l * (d / l).round();
         let periodic_y = grid.y_boundary == YBoundary::Periodic;
         let level = |c: &Cylinder| {
@@ -175,62 +263,209 @@ impl Bodies<'_> {
             };
             ex.hypot(ey) - c.radius
         };
+        let on_sheet = |k: &usize| self.sheet_of[*k] == g;
         if let Some(bins) = &self.bins {
             let near = bins
                 .around(xi.0, xi.1)
+                .filter(on_sheet)
                 .map(|k| level(&self.cylinders[k]))
                 .fold(f64::INFINITY, f64::min);
             if near <= bins.reach() {
                 return near;
             }
         }
-        self.cylinders
-            .iter()
-            .map(level)
+        (0..self.cylinders.len())
+            .filter(on_sheet)
+            .map(|k| level(&self.cylinders[k]))
             .fold(f64::INFINITY, f64::min)
     }
 
-    /// Whether the cell centre is inside a rigid core (held at rest, d = 0).
-    fn in_core(&self, grid: &MacGrid, i: usize, j: usize) -> bool {
+    /// Whether the cell centre is inside a rigid core of sheet `g` (held at rest, d = 0).
+    fn in_core(&self, grid: &MacGrid, i: usize, j: usize, g: usize) -> bool {
         let x = (grid.x_centre(i), grid.y_centre(j));
         let f = self.core_radius_fraction;
         if f <= 0.0 {
             return false;
         }
         let wrap = |d: f64, l: f64| d - l * (d / l).round();
-        let inside = |c: &Cylinder| {
+        let inside = |k: usize| {
+            let c = &self.cylinders[k];
             let ey = if grid.y_boundary == YBoundary::Periodic {
                 wrap(x.1 - c.y, grid.ly)
             } else {
                 x.1 - c.y
             };
-            wrap(x.0 - c.x, grid.lx).hypot(ey) < f * c.radius
+            self.sheet_of[k] == g && wrap(x.0 - c.x, grid.lx).hypot(ey) < f * c.radius
         };
         // A core holds points within its radius of its centre, less than a bin's width away.
         match &self.bins {
-            Some(bins) => bins.around(x.0, x.1).any(|k| inside(&self.cylinders[k])),
-            None => self.cylinders.iter().any(inside),
+            Some(bins) => bins.around(x.0, x.1).any(inside),
+            None => (0..self.cylinders.len()).any(inside),
         }
     }
 }
 
+/// The velocity at the cell centres, (u, v).
+type Velocity = (Array2<f64>, Array2<f64>);
+
 impl ReferenceMap {
-    /// The map at rest: d = 0 in the solid and its extrapolation layers.
+    /// The maps at rest, on `Bodies::sheets` sheets.
     pub fn at_rest(grid: &MacGrid, bodies: &Bodies) -> Self {
-        let mut m = ReferenceMap {
+        ReferenceMap {
+            sheets: (0..bodies.sheets())
+                .map(|g| Sheet::at_rest(grid, bodies, g))
+                .collect(),
+        }
+    }
+
+    /// The largest component of the centre velocity over the material cells of every body: the
+    /// only cells whose d `advance` carries (the rest is extrapolated from them), so the speed
+    /// that bounds the map's step. The fluid slipping past the surface in the band does not count.
+    pub fn material_speed(&self, grid: &MacGrid, flow: &Flow) -> f64 {
+        self.sheets
+            .iter()
+            .map(|s| s.material_speed(grid, flow))
+            .fold(0.0, f64::max)
+    }
+
+    /// The solid fraction of every cell: the sum of the sheets', at most 1.
+    pub fn solid_fraction(&self) -> Array2<f64> {
+        let mut sum = self.sheets[0].fraction.clone();
+        if self.sheets.len() > 1 {
+            for sheet in &self.sheets[1..] {
+                sum += &sheet.fraction;
+            }
+            sum.mapv_inplace(|s| s.min(1.0));
+        }
+        sum
+    }
+
+    /// B of every cell and node: a body's own where it alone holds solid, and where two bodies'
+    /// solid meets their mean weighted by the solid fractions (so that the neo-Hookean stress
+    /// s G (B - I) there is the sum of the two bodies'). Err names the cell or node where a
+    /// body's grad xi is singular or inverted.
+    pub fn left_cauchy_green(&self, grid: &MacGrid) -> Result<BField, String> {
+        let mut parts = self
+            .sheets
+            .iter()
+            .map(|s| s.left_cauchy_green(grid))
+            .collect::<Result<Vec<_>, _>>()?;
+        if parts.len() == 1 {
+            return Ok(parts.remove(0));
+        }
+        let mut b = BField::identity_centred(grid);
+        for j in 0..grid.ny {
+            for i in 0..grid.nx {
+                let of_sheets = self.sheets.iter().zip(&parts);
+                let weighted = of_sheets.map(|(s, p)| (s.fraction[[i, j]], p.at(i, j)));
+                if let Some(mean) = weighted_mean(weighted) {
+                    b.set(i, j, mean);
+                }
+            }
+        }
+        let mut node = Array2::zeros((grid.nx, grid.ny + 1));
+        for j in 0..grid.node_rows() {
+            for i in 0..grid.nx {
+                let of_sheets = self.sheets.iter().zip(&parts);
+                let weighted = of_sheets.map(|(s, p)| {
+                    let xy = p.node_xy.as_ref().map_or(0.0, |n| n[[i, j]]);
+                    let b = Sym2 {
+                        xx: 0.0,
+                        xy,
+                        yy: 0.0,
+                    };
+                    (grid.node_mean(&s.fraction, i, j), b)
+                });
+                node[[i, j]] = weighted_mean(weighted).map_or(0.0, |m| m.xy);
+            }
+        }
+        grid.repeat_first_node_row(&mut node);
+        b.node_xy = Some(node);
+        Ok(b)
+    }
+
+    /// One step of D d / Dt = u on every sheet (`Sheet::advance`).
+    pub fn advance(&mut self, grid: &MacGrid, flow: &Flow, bodies: &Bodies, dt: f64) {
+        let mut vel = (grid.zeros(), grid.zeros());
+        for j in 0..grid.ny {
+            for i in 0..grid.nx {
+                let (uc, vc) = flow.centre_velocity(grid, i, j);
+                vel.0[[i, j]] = uc;
+                vel.1[[i, j]] = vc;
+            }
+        }
+        for (g, sheet) in self.sheets.iter_mut().enumerate() {
+            sheet.advance(grid, &vel, bodies, g, dt);
+        }
+    }
+
+    /// The sheets' solid fractions from their maps (a map read back from a checkpoint).
+    pub fn refresh(&mut self, grid: &MacGrid, bodies: &Bodies) {
+        for (g, sheet) in self.sheets.iter_mut().enumerate() {
+            sheet.fraction = sheet.fraction_of(grid, bodies, g);
+        }
+    }
+
+    /// Each sheet with the solid fraction that weighs its displacement: its own, or on a single
+    /// sheet the mixture's `solid`.
+    pub fn weighted<'a>(
+        &'a self,
+        solid: &'a Array2<f64>,
+    ) -> impl Iterator<Item = (&'a Sheet, &'a Array2<f64>)> + 'a {
+        let one = self.sheets.len() == 1;
+        self.sheets
+            .iter()
+            .map(move |s| (s, if one { solid } else { &s.fraction }))
+    }
+}
+
+/// The mean of the tensors of positive weight, weighted; the tensor itself when only one has
+/// weight; None when none has.
+fn weighted_mean(parts: impl Iterator<Item = (f64, Sym2)>) -> Option<Sym2> {
+    let (mut w, mut count, mut last) = (0.0, 0, None);
+    let mut sum = Sym2 {
+        xx: 0.0,
+        xy: 0.0,
+        yy: 0.0,
+    };
+    for (s, b) in parts.filter(|(s, _)| *s > 0.0) {
+        w += s;
+        sum.xx += s * b.xx;
+        sum.xy += s * b.xy;
+        sum.yy += s * b.yy;
+        count += 1;
+        last = Some(b);
+    }
+    match count {
+        0 => None,
+        1 => last,
+        _ => Some(Sym2 {
+            xx: sum.xx / w,
+            xy: sum.xy / w,
+            yy: sum.yy / w,
+        }),
+    }
+}
+
+impl Sheet {
+    /// Sheet `g` at rest: d = 0 in the solid and its extrapolation layers.
+    fn at_rest(grid: &MacGrid, bodies: &Bodies, g: usize) -> Self {
+        let mut m = Sheet {
             dx: grid.zeros(),
             dy: grid.zeros(),
             solid: Array2::from_elem((grid.nx, grid.ny), false),
+            fraction: grid.zeros(),
         };
-        m.solid = m.level_set(grid, bodies).mapv(|p| p <= 0.0);
+        m.solid = m.level_set(grid, bodies, g).mapv(|p| p <= 0.0);
         m.keep_near_solid(grid);
+        m.fraction = m.fraction_of(grid, bodies, g);
         m
     }
 
     /// The largest component of the centre velocity over the material cells: the only cells
     /// whose d `advance` carries (the rest is extrapolated from them), so the speed that bounds
     /// the map's step. The fluid slipping past the surface in the band does not count.
-    pub fn material_speed(&self, grid: &MacGrid, flow: &Flow) -> f64 {
+    fn material_speed(&self, grid: &MacGrid, flow: &Flow) -> f64 {
         let material = self.solid.indexed_iter().filter(|(_, &m)| m);
         flow.fastest_centre(grid, material.map(|(c, _)| c))
     }
@@ -239,8 +474,8 @@ impl ReferenceMap {
         self.dx[[i, j]].is_finite()
     }
 
-    /// psi at cell centres (NaN where d is undefined).
-    fn level_set(&self, grid: &MacGrid, bodies: &Bodies) -> Array2<f64> {
+    /// psi of sheet `g` at cell centres (NaN where d is undefined).
+    fn level_set(&self, grid: &MacGrid, bodies: &Bodies, g: usize) -> Array2<f64> {
         let mut psi = grid.filled(f64::NAN);
         for ((i, j), p) in psi.indexed_iter_mut() {
             if self.defined(i, j) {
@@ -248,7 +483,7 @@ impl ReferenceMap {
                     grid.x_centre(i) - self.dx[[i, j]],
                     grid.y_centre(j) - self.dy[[i, j]],
                 );
-                *p = bodies.level(grid, xi);
+                *p = bodies.level(grid, xi, g);
             }
         }
         psi
@@ -295,9 +530,9 @@ impl ReferenceMap {
         (gx, gy)
     }
 
-    /// The solid fraction of every cell.
-    pub fn solid_fraction(&self, grid: &MacGrid, bodies: &Bodies) -> Array2<f64> {
-        let psi = self.level_set(grid, bodies);
+    /// The solid fraction of sheet `g`'s bodies in every cell.
+    fn fraction_of(&self, grid: &MacGrid, bodies: &Bodies, g: usize) -> Array2<f64> {
+        let psi = self.level_set(grid, bodies, g);
         let mut s = grid.zeros();
         for ((i, j), out) in s.indexed_iter_mut() {
             let p = psi[[i, j]];
@@ -313,9 +548,10 @@ impl ReferenceMap {
         s
     }
 
-    /// B = F F^T from F^-1 = I - grad d, scaled to det B = 1, where the solid fraction is positive;
-    /// I elsewhere. Err names the cell where grad xi is singular or inverted.
-    pub fn left_cauchy_green(&self, grid: &MacGrid, solid: &Array2<f64>) -> Result<BField, String> {
+    /// B = F F^T from F^-1 = I - grad d, scaled to det B = 1, where the sheet's solid fraction is
+    /// positive; I elsewhere. Err names the cell where grad xi is singular or inverted.
+    fn left_cauchy_green(&self, grid: &MacGrid) -> Result<BField, String> {
+        let solid = &self.fraction;
         let mut b = BField::identity_centred(grid);
         // Cells outside the bodies (a sliver of solid, d extrapolated) whose gradient inverts.
         let mut inverted = Vec::new();
@@ -446,33 +682,26 @@ impl ReferenceMap {
         Some(g)
     }
 
-    /// One step of D d / Dt = u by Heun's method with second-order upwind (minmod-limited)
-    /// differences, then d = 0 in the rigid cores and re-extrapolation outside the solid.
-    pub fn advance(&mut self, grid: &MacGrid, flow: &Flow, bodies: &Bodies, dt: f64) {
-        let mut vel = (grid.zeros(), grid.zeros());
-        for j in 0..grid.ny {
-            for i in 0..grid.nx {
-                let (uc, vc) = flow.centre_velocity(grid, i, j);
-                vel.0[[i, j]] = uc;
-                vel.1[[i, j]] = vc;
-            }
-        }
+    /// One step of D d / Dt = u (`vel` at the cell centres) by Heun's method with second-order
+    /// upwind (minmod-limited) differences, then d = 0 in the rigid cores of sheet `g`,
+    /// re-extrapolation outside the solid and the new solid fraction.
+    fn advance(&mut self, grid: &MacGrid, vel: &Velocity, bodies: &Bodies, g: usize, dt: f64) {
         let start = self.clone();
-        let k1 = self.rate(grid, &vel);
+        let k1 = self.rate(grid, vel);
         self.add(&k1, dt);
-        let k2 = self.rate(grid, &vel);
+        let k2 = self.rate(grid, vel);
         *self = start;
         self.add(&k1, 0.5 * dt);
         self.add(&k2, 0.5 * dt);
         for j in 0..grid.ny {
             for i in 0..grid.nx {
-                if bodies.in_core(grid, i, j) {
+                if bodies.in_core(grid, i, j, g) {
                     self.dx[[i, j]] = 0.0;
                     self.dy[[i, j]] = 0.0;
                 }
             }
         }
-        let psi = self.level_set(grid, bodies);
+        let psi = self.level_set(grid, bodies, g);
         let before = self.solid.clone();
         // A cell whose centre sits on the surface would join and leave the material from step to
         // step as the surface trembles, switching its neighbours' one-sided differences each
@@ -488,6 +717,7 @@ impl ReferenceMap {
             };
         }
         self.keep_near_solid(grid);
+        self.fraction = self.fraction_of(grid, bodies, g);
     }
 
     fn add(&mut self, k: &(Array2<f64>, Array2<f64>), dt: f64) {
@@ -496,7 +726,7 @@ impl ReferenceMap {
     }
 
     /// u - (u . grad) d at every defined cell (NaN stays NaN).
-    fn rate(&self, grid: &MacGrid, vel: &(Array2<f64>, Array2<f64>)) -> (Array2<f64>, Array2<f64>) {
+    fn rate(&self, grid: &MacGrid, vel: &Velocity) -> (Array2<f64>, Array2<f64>) {
         let mut r = (grid.zeros(), grid.zeros());
         for j in 0..grid.ny {
             for i in 0..grid.nx {
@@ -704,30 +934,147 @@ mod tests {
                     radius: 0.15 + 0.01 * (k % 5) as f64,
                 })
                 .collect();
-            let bodies = Bodies::new(&grid, &cylinders, &[], 0.4);
-            assert!(bodies.bins.is_some());
-            let all = Bodies {
-                bins: None,
-                ..Bodies::new(&grid, &cylinders, &[], 0.4)
-            };
-            let mut fast = 0;
-            for n in 0..4000 {
-                // A quasi-random point over [-0.5, 4) x [-0.5, 3.5).
-                let (a, b) = (
-                    (n as f64 * 0.618_034).fract(),
-                    (n as f64 * 0.754_878).fract(),
-                );
-                let xi = (-0.5 + 4.5 * a, -0.5 + 4.0 * b);
-                let level = bodies.cylinder_level(&grid, xi);
-                assert_eq!(level, all.cylinder_level(&grid, xi), "at {xi:?}");
+            for sharing in [MapSharing::Shared, MapSharing::PerBody] {
+                binned_level_set_and_cores_are_all_cylinders(&grid, &cylinders, sharing);
+            }
+        }
+    }
+
+    /// The binned level set and cores of every sheet against those taken over all cylinders.
+    fn binned_level_set_and_cores_are_all_cylinders(
+        grid: &MacGrid,
+        cylinders: &[Cylinder],
+        sharing: MapSharing,
+    ) {
+        let bodies = Bodies::new(grid, cylinders, &[], 0.4, sharing);
+        assert!(bodies.bins.is_some());
+        let all = Bodies {
+            bins: None,
+            ..Bodies::new(grid, cylinders, &[], 0.4, sharing)
+        };
+        let mut fast = 0;
+        for n in 0..4000 {
+            // A quasi-random point over [-0.5, 4) x [-0.5, 3.5).
+            let (a, b) = (
+                (n as f64 * 0.618_034).fract(),
+                (n as f64 * 0.754_878).fract(),
+            );
+            let xi = (-0.5 + 4.5 * a, -0.5 + 4.0 * b);
+            for g in 0..bodies.sheets() {
+                let level = bodies.cylinder_level(grid, xi, g);
+                assert_eq!(level, all.cylinder_level(grid, xi, g), "at {xi:?}");
                 fast += usize::from(level <= bodies.bins.as_ref().unwrap().reach());
             }
+        }
+        // On one sheet (of all cylinders) the bins answer most points.
+        if sharing == MapSharing::Shared {
             assert!(fast > 3000, "the bins answer most points: {fast}");
+        }
+        for g in 0..bodies.sheets() {
             for j in 0..grid.ny {
                 for i in 0..grid.nx {
-                    assert_eq!(bodies.in_core(&grid, i, j), all.in_core(&grid, i, j));
+                    assert_eq!(bodies.in_core(grid, i, j, g), all.in_core(grid, i, j, g));
                 }
             }
         }
+    }
+
+    #[test]
+    fn bodies_within_reach_of_each_other_take_different_sheets() {
+        // A hexagonal lattice of spacing 1.15 D (gap 0.15 D) at 34 cells per D: neighbours
+        // never share a sheet, and the lattice takes few.
+        let grid = MacGrid::new(272, 306, 8.0, 9.0, YBoundary::Walls);
+        let (d, a) = (1.0, 1.15);
+        let mut cylinders = Vec::new();
+        for row in 0..7 {
+            for col in 0..7 {
+                let shift = if row % 2 == 1 { 0.5 * a } else { 0.0 };
+                cylinders.push(Cylinder {
+                    x: 0.5 + col as f64 * a + shift,
+                    y: 1.0 + row as f64 * a * 3f64.sqrt() / 2.0,
+                    radius: 0.5 * d,
+                });
+            }
+        }
+        let layers = [Layer {
+            wall: crate::geometry::Wall::Bottom,
+            thickness: 0.2,
+        }];
+        let bodies = Bodies::new(&grid, &cylinders, &layers, 0.0, MapSharing::PerBody);
+        let reach = sheet_reach(&grid, &cylinders);
+        for (k, a) in cylinders.iter().enumerate() {
+            for (m, b) in cylinders.iter().enumerate().skip(k + 1) {
+                let gap = (a.x - b.x).hypot(a.y - b.y) - a.radius - b.radius;
+                if gap < reach {
+                    assert_ne!(bodies.sheet_of[k], bodies.sheet_of[m], "{k} and {m}");
+                }
+            }
+        }
+        // The first row sits 0.3 D above the layer.
+        let n = cylinders.len();
+        assert!((0..7).all(|k| bodies.sheet_of[k] != bodies.sheet_of[n]));
+        assert!((3..=5).contains(&bodies.sheets()), "{}", bodies.sheets());
+        let shared = Bodies::new(&grid, &cylinders, &layers, 0.0, MapSharing::Shared);
+        assert_eq!(shared.sheets(), 1);
+    }
+
+    #[test]
+    fn two_bodies_on_their_own_sheets_add_their_solid_and_weigh_their_strain() {
+        // Two cylinders a quarter of a cell into each other: two sheets, each at rest holding
+        // its own body; the solid fractions add, and B where both hold solid is their weighted
+        // mean.
+        let grid = MacGrid::new(64, 32, 2.0, 1.0, YBoundary::Walls);
+        let cylinders = [
+            Cylinder {
+                x: 0.6,
+                y: 0.5,
+                radius: 0.3,
+            },
+            Cylinder {
+                x: 1.1921875,
+                y: 0.5,
+                radius: 0.3,
+            },
+        ];
+        let bodies = Bodies::new(&grid, &cylinders, &[], 0.0, MapSharing::PerBody);
+        assert_eq!(bodies.sheets(), 2);
+        let mut map = ReferenceMap::at_rest(&grid, &bodies);
+        let solid = map.solid_fraction();
+        let area: f64 = solid.sum() * grid.dx * grid.dy;
+        let exact = 2.0 * std::f64::consts::PI * 0.09;
+        assert!((area - exact).abs() < 0.01 * exact, "{area} vs {exact}");
+        // Each sheet holds one body: its material cells lie on its own side.
+        for (g, sheet) in map.sheets.iter().enumerate() {
+            for ((i, _), &m) in sheet.solid.indexed_iter() {
+                if m {
+                    let x = grid.x_centre(i);
+                    assert!((x - cylinders[g].x).abs() < 0.31, "sheet {g} at x = {x}");
+                }
+            }
+        }
+        // A uniform shear of the second body's map alone: where only the first holds solid B
+        // is I, where only the second B is the shear's, between the weighted mean.
+        let second = &mut map.sheets[1];
+        for ((_, j), d) in second.dx.indexed_iter_mut() {
+            if d.is_finite() {
+                *d = 0.1 * grid.y_centre(j);
+            }
+        }
+        let b = map.left_cauchy_green(&grid).unwrap();
+        let j = 16;
+        let only = |g: usize, i: usize| {
+            map.sheets[g].fraction[[i, j]] > 0.0 && map.sheets[1 - g].fraction[[i, j]] == 0.0
+        };
+        let i0 = (0..grid.nx).find(|&i| only(0, i)).unwrap();
+        let i1 = (0..grid.nx).find(|&i| only(1, i)).unwrap();
+        approx::assert_abs_diff_eq!(b.at(i0, j).xy, 0.0, epsilon = 1e-12);
+        approx::assert_abs_diff_eq!(b.at(i1, j).xy, 0.1, epsilon = 1e-12);
+        let fraction = |g: usize, i: usize| map.sheets[g].fraction[[i, j]];
+        let both = (0..grid.nx)
+            .find(|&i| fraction(0, i) > 0.0 && fraction(1, i) > 0.0)
+            .expect("a cell where the two bodies' solid meets");
+        let (s0, s1) = (fraction(0, both), fraction(1, both));
+        approx::assert_abs_diff_eq!(b.at(both, j).xy, 0.1 * s1 / (s0 + s1), epsilon = 1e-12);
+        approx::assert_abs_diff_eq!(solid[[both, j]], (s0 + s1).min(1.0), epsilon = 1e-15);
     }
 }

@@ -17,7 +17,7 @@
 //! with q 8.4e-4 higher after one step of 0.11 mu/G among steps of 0.29.)
 
 use crate::grid::MacGrid;
-use crate::physics::refmap::ReferenceMap;
+use crate::physics::refmap::{ReferenceMap, Sheet};
 use ndarray::Array2;
 
 /// A step's tether terms at the x-faces (u) and y-faces (v).
@@ -33,7 +33,8 @@ pub struct Tether {
 
 impl Tether {
     /// The terms of stiffness `kappa` over a step of `dt`, from the map and the solid fraction at
-    /// the step's start.
+    /// the step's start: the drag on the mixture's solid, the force the sum over the bodies of
+    /// each one's -kappa s_k d_k.
     pub fn new(
         grid: &MacGrid,
         map: &ReferenceMap,
@@ -53,12 +54,9 @@ impl Tether {
         for j in 0..grid.ny {
             for i in 0..grid.nx {
                 // x-face (i, j) between cells (i - 1, j) and (i, j).
-                let w = grid.west(i);
-                let s = 0.5 * (solid[[w, j]] + solid[[i, j]]);
+                let s = 0.5 * (solid[[grid.west(i), j]] + solid[[i, j]]);
                 if s > 0.0 {
-                    let d = face_mean(map.dx[[w, j]], map.dx[[i, j]]);
                     t.drag_u[[i, j]] = kappa * s * dt;
-                    t.force_u[[i, j]] = -kappa * s * d;
                     if band(s) {
                         t.band_u[[i, j]] = kappa * s * dt;
                     }
@@ -67,9 +65,7 @@ impl Tether {
                 if let Some(js) = grid.south(j) {
                     let s = 0.5 * (solid[[i, js]] + solid[[i, j]]);
                     if s > 0.0 {
-                        let d = face_mean(map.dy[[i, js]], map.dy[[i, j]]);
                         t.drag_v[[i, j]] = kappa * s * dt;
-                        t.force_v[[i, j]] = -kappa * s * d;
                         if band(s) {
                             t.band_v[[i, j]] = kappa * s * dt;
                         }
@@ -77,7 +73,31 @@ impl Tether {
                 }
             }
         }
+        for (sheet, s) in map.weighted(solid) {
+            t.add_force(grid, sheet, s, kappa);
+        }
         t
+    }
+
+    /// -kappa s d of one sheet's bodies at the faces.
+    fn add_force(&mut self, grid: &MacGrid, sheet: &Sheet, solid: &Array2<f64>, kappa: f64) {
+        for j in 0..grid.ny {
+            for i in 0..grid.nx {
+                let w = grid.west(i);
+                let s = 0.5 * (solid[[w, j]] + solid[[i, j]]);
+                if s > 0.0 {
+                    let d = face_mean(sheet.dx[[w, j]], sheet.dx[[i, j]]);
+                    self.force_u[[i, j]] -= kappa * s * d;
+                }
+                if let Some(js) = grid.south(j) {
+                    let s = 0.5 * (solid[[i, js]] + solid[[i, j]]);
+                    if s > 0.0 {
+                        let d = face_mean(sheet.dy[[i, js]], sheet.dy[[i, j]]);
+                        self.force_v[[i, j]] -= kappa * s * d;
+                    }
+                }
+            }
+        }
     }
 }
 
@@ -97,7 +117,7 @@ mod tests {
     use super::*;
     use crate::geometry::Cylinder;
     use crate::grid::YBoundary;
-    use crate::physics::refmap::Bodies;
+    use crate::physics::refmap::{Bodies, MapSharing};
 
     #[test]
     fn a_uniformly_displaced_solid_is_pulled_back_in_proportion() {
@@ -107,13 +127,16 @@ mod tests {
             y: 0.5,
             radius: 0.3,
         }];
-        let bodies = Bodies::new(&grid, &cylinders, &[], 0.0);
+        let bodies = Bodies::new(&grid, &cylinders, &[], 0.0, MapSharing::PerBody);
         let mut map = ReferenceMap::at_rest(&grid, &bodies);
-        map.dx
+        let sheet = &mut map.sheets[0];
+        sheet
+            .dx
             .mapv_inplace(|d| if d.is_finite() { 0.01 } else { d });
-        map.dy
+        sheet
+            .dy
             .mapv_inplace(|d| if d.is_finite() { -0.02 } else { d });
-        let solid = map.solid_fraction(&grid, &bodies);
+        let solid = map.solid_fraction();
         let t = Tether::new(&grid, &map, &solid, 3.0, 0.5);
         // Inside the solid (s = 1 at both cells of the face) f = -kappa d, drag = kappa dt.
         assert!((t.force_u[[8, 8]] + 0.03).abs() < 1e-15);

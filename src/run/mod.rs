@@ -9,10 +9,11 @@ use crate::outputs::{
     self, read_checkpoint, write_checkpoint, write_history, SoftSummary, Summary, SUMMARY_VERSION,
 };
 use crate::petsc::{self, Session, SolverSetup};
+use crate::physics::refmap;
 use crate::physics::solid::BField;
 use crate::physics::stokes::Flow;
-use crate::scene::SolidModel;
 use crate::scene::{self, LoadedScene, OptionsSource};
+use crate::scene::{BandTreatment, MapSharing, SolidModel};
 use crate::steady::{self, SteadySolution, Timings};
 use crate::stepper::{self, HistoryRow, SoftSolution, State};
 use ndarray::Array2;
@@ -139,6 +140,21 @@ fn announce(loaded: &LoadedScene, shown: &str) {
             "MPI: {ranks} ranks, each owning a slab of about {} cell rows",
             s.domain.cells_y / ranks
         );
+    }
+    let soft = s.solid.constitutive().is_some();
+    if soft && s.solid.band == BandTreatment::ReferenceMap {
+        let grid = s.grid();
+        let (cylinders, layers) = (&s.cylinders, &s.layers);
+        let core = s.solid.core_radius_fraction;
+        let bodies = refmap::Bodies::new(&grid, cylinders, layers, core, s.solid.maps);
+        let count = cylinders.len() + layers.len();
+        match s.solid.maps {
+            MapSharing::PerBody => eprintln!(
+                "reference map: one per body, {count} bodies on {} sheet(s) of the grid",
+                bodies.sheets()
+            ),
+            MapSharing::Shared => eprintln!("reference map: one, shared by {count} bodies"),
+        }
     }
     if let Some(bed) = &loaded.bed {
         eprintln!(

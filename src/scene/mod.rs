@@ -7,6 +7,7 @@ pub use overrides::apply_override;
 
 use crate::geometry::{Cylinder, Layer};
 use crate::grid::{MacGrid, YBoundary};
+pub use crate::physics::refmap::MapSharing;
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -126,6 +127,10 @@ pub struct Solid {
     /// displacement from the rest shape is transported instead, and phi and B are derived from it
     /// (src/physics/refmap.rs).
     pub band: BandTreatment,
+    /// With band = "reference-map": "per-body", each body's map its own (bodies near each other
+    /// on different sheets, src/physics/refmap.rs `sheets_of`), or "shared", one map for all,
+    /// extrapolated from both bodies where their bands meet.
+    pub maps: MapSharing,
     /// The velocity that carries phi: "solid" (default), the mixture velocity with the interface
     /// band moving with the solid it bounds (src/physics/interface.rs); "mixture", the mixture
     /// velocity itself, with which the fluid sliding past the band drags solid along the surface
@@ -424,6 +429,7 @@ impl Default for Solid {
             tether_stiffness: Stiffness::Absolute(0.0),
             b_reset_below: 0.1,
             band: BandTreatment::Extrapolate,
+            maps: MapSharing::PerBody,
             interface_velocity: InterfaceVelocity::Solid,
             stress_step: StressStep::Stabilised,
         }
@@ -1410,6 +1416,7 @@ mod tests {
                 "linearised",
             ),
             ("solid.band=\"foo\"", "solid.band", "reference-map"),
+            ("solid.maps=\"foo\"", "solid.maps", "per-body"),
             ("time.cfl=\"foo\"", "time.cfl", "expected a number"),
             ("solid.bogus=1", "solid.bogus", "unknown field"),
             (

@@ -144,17 +144,21 @@ impl EnergyBudget {
     }
 }
 
-/// The tethers' energy, 1/2 kappa times the integral of s |d|^2 (the force is -kappa s d).
+/// The tethers' energy, 1/2 kappa times the integral of s |d|^2 over the bodies (the force is
+/// -kappa s d).
 pub(super) fn tether_energy(grid: &MacGrid, state: &State, kappa: f64) -> f64 {
     let Some(map) = state.map.as_ref().filter(|_| kappa > 0.0) else {
         return 0.0;
     };
     let area = grid.dx * grid.dy;
+    let solid = state.phi.mapv(|p| 1.0 - p);
     let mut sum = 0.0;
-    for ((i, j), &dx) in map.dx.indexed_iter() {
-        let dy = map.dy[[i, j]];
-        if dx.is_finite() && dy.is_finite() {
-            sum += (1.0 - state.phi[[i, j]]) * (dx * dx + dy * dy);
+    for (sheet, s) in map.weighted(&solid) {
+        for ((i, j), &dx) in sheet.dx.indexed_iter() {
+            let dy = sheet.dy[[i, j]];
+            if dx.is_finite() && dy.is_finite() {
+                sum += s[[i, j]] * (dx * dx + dy * dy);
+            }
         }
     }
     0.5 * kappa * sum * area

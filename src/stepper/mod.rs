@@ -236,6 +236,7 @@ pub fn run(
         &scene.cylinders,
         &scene.layers,
         scene.solid.core_radius_fraction,
+        scene.solid.maps,
     );
     let first_dt = match scene.time.dt {
         TimeStep::Auto => 0.1 * mu / g_mod,

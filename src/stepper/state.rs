@@ -143,7 +143,7 @@ pub(super) fn initial_state(
         // A state without a history (`softbed run --start-from`) starts as a run from rest
         // does, with the automatic first step.
         Some((s, h)) => {
-            let mut s = resumed(scene, grid, s)?;
+            let mut s = resumed(scene, grid, rest, s)?;
             if h.is_empty() {
                 s.dt = first_dt;
             }
@@ -170,7 +170,7 @@ fn at_rest(scene: &Scene, grid: &MacGrid, rest: &refmap::Bodies, dt: f64) -> Sta
         .then(|| ReferenceMap::at_rest(grid, rest));
     let (phi, b) = match &map {
         Some(m) => (
-            m.solid_fraction(grid, rest).mapv(|s| 1.0 - s),
+            m.solid_fraction().mapv(|s| 1.0 - s),
             BField::identity_centred(grid),
         ),
         None => (
@@ -193,8 +193,9 @@ fn at_rest(scene: &Scene, grid: &MacGrid, rest: &refmap::Bodies, dt: f64) -> Sta
     }
 }
 
-/// A checkpoint's state, refused if its grid or its carrier is not the scene's.
-fn resumed(scene: &Scene, grid: &MacGrid, s: State) -> Result<State> {
+/// A checkpoint's state, refused if its grid or its carrier is not the scene's; the map's solid
+/// fractions derived from it.
+fn resumed(scene: &Scene, grid: &MacGrid, rest: &refmap::Bodies, mut s: State) -> Result<State> {
     if (s.phi.dim(), s.b.xx.dim()) != ((grid.nx, grid.ny), (grid.nx, grid.ny)) {
         return Err(Error::Usage(format!(
             "the checkpoint's grid {:?} is not the scene's {} x {}",
@@ -207,6 +208,19 @@ fn resumed(scene: &Scene, grid: &MacGrid, s: State) -> Result<State> {
         return Err(Error::Usage(
             "the checkpoint's solid.band does not match the scene's (the reference map is either in both or in neither)".into(),
         ));
+    }
+    if let Some(map) = &mut s.map {
+        if map.sheets.len() != rest.sheets() {
+            return Err(Error::Usage(format!(
+                "the checkpoint holds the bodies' maps on {} sheet(s), the scene on {} (solid.maps \
+                 = {}; a checkpoint written before the maps were per body holds one: restart it \
+                 with solid.maps = \"shared\")",
+                map.sheets.len(),
+                rest.sheets(),
+                serde_json::to_string(&scene.solid.maps).unwrap_or_default()
+            )));
+        }
+        map.refresh(grid, rest);
     }
     Ok(s)
 }

@@ -419,9 +419,9 @@ fn carry_solids(ctx: &StepContext, state: &State, flow: &Flow, dt: f64) -> Resul
     if let Some(map) = &state.map {
         let mut map = map.clone();
         map.advance(grid, flow, rest, dt);
-        let solid = map.solid_fraction(grid, rest);
+        let solid = map.solid_fraction();
         let b = map
-            .left_cauchy_green(grid, &solid)
+            .left_cauchy_green(grid)
             .map_err(|m| Error::numerical(Failure::MapInverted, m))?;
         return Ok(Carried {
             phi: solid.mapv(|s| 1.0 - s),
