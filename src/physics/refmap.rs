@@ -48,8 +48,11 @@ pub struct Sheet {
     /// Cells whose centre is in the solid. It grows only next to itself (the interface moves less
     /// than a cell per step), so extrapolated d far out in the fluid cannot make phantom solid.
     pub solid: Array2<bool>,
-    /// The solid fraction of the sheet's bodies in every cell (`Sheet::fraction_of`).
+    /// The solid fraction of the sheet's bodies in every cell (`Sheet::derive_surface`).
     pub fraction: Array2<f64>,
+    /// The distance from the sheet's surfaces, psi / |grad psi| (negative inside, NaN where d is
+    /// undefined): what contact with another body measures (src/physics/contact.rs).
+    pub distance: Array2<f64>,
 }
 
 /// Whether each body has a map of its own (`solid.maps`).
@@ -402,7 +405,7 @@ impl ReferenceMap {
     /// The sheets' solid fractions from their maps (a map read back from a checkpoint).
     pub fn refresh(&mut self, grid: &MacGrid, bodies: &Bodies) {
         for (g, sheet) in self.sheets.iter_mut().enumerate() {
-            sheet.fraction = sheet.fraction_of(grid, bodies, g);
+            sheet.derive_surface(grid, bodies, g);
         }
     }
 
@@ -455,10 +458,11 @@ impl Sheet {
             dy: grid.zeros(),
             solid: Array2::from_elem((grid.nx, grid.ny), false),
             fraction: grid.zeros(),
+            distance: grid.zeros(),
         };
         m.solid = m.level_set(grid, bodies, g).mapv(|p| p <= 0.0);
         m.keep_near_solid(grid);
-        m.fraction = m.fraction_of(grid, bodies, g);
+        m.derive_surface(grid, bodies, g);
         m
     }
 
@@ -530,22 +534,28 @@ impl Sheet {
         (gx, gy)
     }
 
-    /// The solid fraction of sheet `g`'s bodies in every cell.
-    fn fraction_of(&self, grid: &MacGrid, bodies: &Bodies, g: usize) -> Array2<f64> {
+    /// The solid fraction of sheet `g`'s bodies in every cell, and the distance from their
+    /// surfaces, psi / |grad psi|.
+    fn derive_surface(&mut self, grid: &MacGrid, bodies: &Bodies, g: usize) {
         let psi = self.level_set(grid, bodies, g);
         let mut s = grid.zeros();
+        let mut distance = grid.filled(f64::NAN);
         for ((i, j), out) in s.indexed_iter_mut() {
             let p = psi[[i, j]];
-            let near = self.solid[[i, j]] || neighbours(grid, i, j).any(|a| self.solid[a]);
-            if !p.is_finite() || !near {
+            if !p.is_finite() {
                 continue;
             }
             let (gx, gy) = Self::gradient(grid, &psi, (i, j), Wall::Open, None);
             let norm = gx.hypot(gy).max(1e-3);
-            let w = (gx.abs() * grid.dx + gy.abs() * grid.dy) / norm;
-            *out = (0.5 - p / (norm * w)).clamp(0.0, 1.0);
+            distance[[i, j]] = p / norm;
+            let near = self.solid[[i, j]] || neighbours(grid, i, j).any(|a| self.solid[a]);
+            if near {
+                let w = (gx.abs() * grid.dx + gy.abs() * grid.dy) / norm;
+                *out = (0.5 - p / (norm * w)).clamp(0.0, 1.0);
+            }
         }
-        s
+        self.fraction = s;
+        self.distance = distance;
     }
 
     /// B = F F^T from F^-1 = I - grad d, scaled to det B = 1, where the sheet's solid fraction is
@@ -717,7 +727,7 @@ impl Sheet {
             };
         }
         self.keep_near_solid(grid);
-        self.fraction = self.fraction_of(grid, bodies, g);
+        self.derive_surface(grid, bodies, g);
     }
 
     fn add(&mut self, k: &(Array2<f64>, Array2<f64>), dt: f64) {

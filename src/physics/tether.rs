@@ -32,6 +32,18 @@ pub struct Tether {
 }
 
 impl Tether {
+    /// No tether: terms that only contact fills (src/physics/contact.rs).
+    pub fn zero(grid: &MacGrid) -> Self {
+        Tether {
+            drag_u: grid.zeros(),
+            drag_v: grid.zeros(),
+            force_u: grid.zeros(),
+            force_v: grid.zeros(),
+            band_u: grid.zeros(),
+            band_v: grid.zeros(),
+        }
+    }
+
     /// The terms of stiffness `kappa` over a step of `dt`, from the map and the solid fraction at
     /// the step's start: the drag on the mixture's solid, the force the sum over the bodies of
     /// each one's -kappa s_k d_k.
@@ -42,14 +54,7 @@ impl Tether {
         kappa: f64,
         dt: f64,
     ) -> Self {
-        let mut t = Tether {
-            drag_u: grid.zeros(),
-            drag_v: grid.zeros(),
-            force_u: grid.zeros(),
-            force_v: grid.zeros(),
-            band_u: grid.zeros(),
-            band_v: grid.zeros(),
-        };
+        let mut t = Tether::zero(grid);
         let band = |s: f64| s < crate::physics::transport::INTERIOR;
         for j in 0..grid.ny {
             for i in 0..grid.nx {

@@ -131,6 +131,10 @@ pub struct Solid {
     /// on different sheets, src/physics/refmap.rs `sheets_of`), or "shared", one map for all,
     /// extrapolated from both bodies where their bands meet.
     pub maps: MapSharing,
+    /// k_c of the contact between bodies on their own maps: within 2 cells of another body's
+    /// surface a body's solid is pushed away by a force density up to k_c G / h
+    /// (src/physics/contact.rs); 0: none.
+    pub contact_stiffness: f64,
     /// The velocity that carries phi: "solid" (default), the mixture velocity with the interface
     /// band moving with the solid it bounds (src/physics/interface.rs); "mixture", the mixture
     /// velocity itself, with which the fluid sliding past the band drags solid along the surface
@@ -430,6 +434,7 @@ impl Default for Solid {
             b_reset_below: 0.1,
             band: BandTreatment::Extrapolate,
             maps: MapSharing::PerBody,
+            contact_stiffness: 1.0,
             interface_velocity: InterfaceVelocity::Solid,
             stress_step: StressStep::Stabilised,
         }
@@ -860,6 +865,13 @@ fn validate_soft(s: &Scene) -> Result<(), (String, String)> {
                 "= {r}: must be in [0, 0.66] (B goes to I between half and one and a half \
                  times it, below the solid interior's 0.99)"
             ),
+        ));
+    }
+    let k = s.solid.contact_stiffness;
+    if !(k.is_finite() && (0.0..=100.0).contains(&k)) {
+        return Err((
+            "solid.contact_stiffness".into(),
+            format!("= {k}: must be in [0, 100] (the contact's force density in G / h; 0: none)"),
         ));
     }
     if s.cylinders.is_empty() && s.layers.is_empty() {

@@ -35,6 +35,7 @@ use crate::petsc::{
     Partition, Reduce, SaddlePointSolver, SaddlePointSystem, Session, SolveReport, SolverSetup,
     SparseRows,
 };
+use crate::physics::contact::Contact;
 use crate::physics::interface::{self, Streamfunction};
 use crate::physics::refmap::{self, ReferenceMap};
 use crate::physics::rigid::RigidBodies;

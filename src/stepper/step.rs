@@ -203,10 +203,15 @@ fn assemble<'a>(
     } else {
         0.0
     };
-    let tether = match (&state.map, scene.tether_kappa()) {
+    let mut tether = match (&state.map, scene.tether_kappa()) {
         (Some(map), kappa) if kappa > 0.0 => Some(Tether::new(op.grid, map, &solid, kappa, dt)),
         _ => None,
     };
+    let k_c = scene.solid.contact_stiffness;
+    let g_mod = ctx.model.shear_modulus();
+    if let Some(c) = (state.map.as_ref()).and_then(|m| Contact::new(op.grid, m, g_mod, k_c, dt)) {
+        c.add_to(tether.get_or_insert_with(|| Tether::zero(op.grid)));
+    }
     drop(solid);
     let coef = Coefficients {
         viscosity: &viscosity,
