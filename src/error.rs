@@ -39,8 +39,6 @@ pub enum Failure {
     EnergyJump,
     /// The elastic energy rose since the march began by more than all the drive's work since.
     EnergyBudget,
-    /// The reference map's gradient singular or inverted inside a body.
-    MapInverted,
     /// The transport needed more sub-steps than `time.transport_substeps` allows.
     TransportOutran,
     /// A solve that did not converge, or whose answer failed the residual check.

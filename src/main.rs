@@ -508,6 +508,12 @@ fn cmd_run(
                 softbed::analysis::surface::CREASE_STRETCH
             );
         }
+        if soft.map_folds > 0 {
+            println!(
+                "map               {} folded material cells and nodes over the steps, given their neighbours' B",
+                soft.map_folds
+            );
+        }
     }
     match &s.soft {
         Some(soft) => {

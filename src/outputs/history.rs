@@ -13,7 +13,7 @@ pub fn write_history(out: &Path, rows: &[HistoryRow]) -> Result<()> {
 
 /// The columns of history.csv: HistoryRow's fields, in order.
 pub const HISTORY_COLUMNS: &str =
-    "step,t,dt,darcy_flux,max_solid_speed,min_eig_b,det_b_min,det_b_max,elastic_energy,ksp_iterations,transport_substeps,wall_seconds,interior_changes,min_surface_stretch";
+    "step,t,dt,darcy_flux,max_solid_speed,min_eig_b,det_b_min,det_b_max,elastic_energy,ksp_iterations,transport_substeps,wall_seconds,interior_changes,min_surface_stretch,map_folds";
 
 /// A run folder's history.csv, refused naming the file and the line if a row does not read.
 pub fn read_history(path: &Path) -> Result<Vec<HistoryRow>> {
@@ -43,6 +43,7 @@ mod tests {
             wall_seconds: 2.5,
             interior_changes: 2,
             min_surface_stretch: Some(0.9),
+            map_folds: 0,
         };
         let mut w = csv::Writer::from_writer(Vec::new());
         w.serialize(&row).unwrap();

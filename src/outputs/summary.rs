@@ -122,6 +122,10 @@ pub struct SoftSummary {
     /// Steps taken again with a shorter dt because their own flow outran the bound their dt was
     /// read from (src/stepper/dt.rs, `RETAKE`).
     pub steps_retaken: usize,
+    /// Material cells and nodes whose grad xi was folded, given their neighbours' B, summed over
+    /// the steps (src/physics/refmap.rs; 0 in summaries written before it existed).
+    #[serde(default)]
+    pub map_folds: usize,
     /// Wall seconds of the whole run, over restarts: this process's, plus the time stepping of
     /// the runs it continued (a sweep's `wall_seconds`).
     #[serde(deserialize_with = "null_is_nan")]

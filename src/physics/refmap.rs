@@ -10,9 +10,13 @@
 //!   neighbour and one not, the difference is one-sided toward the material one: the other holds
 //!   d extrapolated into the fluid, which at a strongly compressed surface folds over itself
 //!   (on the anchored cylinder at beta = 5 grad xi inverted there at G t / mu = 6.7, three cells
-//!   from the surface). Where a gradient outside the bodies still inverts (a cell, or a node
-//!   with some non-material cells) the mean B of the material neighbours (the centres' mean B_xy
-//!   at a node) stands in; an inversion among material cells stops the step.
+//!   from the surface). Where a gradient still inverts (a fold: a surface compressed past the
+//!   creasing stretch folds at the grid's scale, which one displacement per cell cannot hold)
+//!   the mean B of the material neighbours (the centres' mean B_xy at a node) stands in; the
+//!   folded material cells and nodes are counted, and the step retried shorter if that avoids
+//!   them (src/stepper/retry.rs; history.csv's `map_folds`);
+//! - the bodies: each has a map of its own, bodies near each other on different sheets of the
+//!   grid (`ReferenceMap`, `sheets_of`); contact between them is src/physics/contact.rs.
 //!
 //! Unlike B, d is smooth through the solid (it is continuous at the rigid core, where B jumps), so
 //! its advection error cannot balance the stretching and let the solid creep; and the interface
@@ -345,16 +349,17 @@ impl ReferenceMap {
 
     /// B of every cell and node: a body's own where it alone holds solid, and where two bodies'
     /// solid meets their mean weighted by the solid fractions (so that the neo-Hookean stress
-    /// s G (B - I) there is the sum of the two bodies'). Err names the cell or node where a
-    /// body's grad xi is singular or inverted.
-    pub fn left_cauchy_green(&self, grid: &MacGrid) -> Result<BField, String> {
-        let mut parts = self
-            .sheets
-            .iter()
-            .map(|s| s.left_cauchy_green(grid))
-            .collect::<Result<Vec<_>, _>>()?;
+    /// s G (B - I) there is the sum of the two bodies'). Also the number of folded material cells
+    /// and nodes (`Sheet::left_cauchy_green`).
+    pub fn left_cauchy_green(&self, grid: &MacGrid) -> (BField, usize) {
+        let (mut parts, mut folds) = (Vec::new(), 0);
+        for sheet in &self.sheets {
+            let (b, f) = sheet.left_cauchy_green(grid);
+            parts.push(b);
+            folds += f;
+        }
         if parts.len() == 1 {
-            return Ok(parts.remove(0));
+            return (parts.remove(0), folds);
         }
         let mut b = BField::identity_centred(grid);
         for j in 0..grid.ny {
@@ -384,7 +389,7 @@ impl ReferenceMap {
         }
         grid.repeat_first_node_row(&mut node);
         b.node_xy = Some(node);
-        Ok(b)
+        (b, folds)
     }
 
     /// One step of D d / Dt = u on every sheet (`Sheet::advance`).
@@ -559,11 +564,12 @@ impl Sheet {
     }
 
     /// B = F F^T from F^-1 = I - grad d, scaled to det B = 1, where the sheet's solid fraction is
-    /// positive; I elsewhere. Err names the cell where grad xi is singular or inverted.
-    fn left_cauchy_green(&self, grid: &MacGrid) -> Result<BField, String> {
+    /// positive; I elsewhere. Where grad xi is singular or inverted (a cell outside the bodies,
+    /// d extrapolated across a fold, or a folded material cell), the mean B of the cell's
+    /// material neighbours. Also the number of material cells and nodes found folded.
+    fn left_cauchy_green(&self, grid: &MacGrid) -> (BField, usize) {
         let solid = &self.fraction;
         let mut b = BField::identity_centred(grid);
-        // Cells outside the bodies (a sliver of solid, d extrapolated) whose gradient inverts.
         let mut inverted = Vec::new();
         for ((i, j), &s) in solid.indexed_iter() {
             if s <= 0.0 || !self.defined(i, j) {
@@ -577,14 +583,11 @@ impl Sheet {
             let det = a * d - bb * c;
             if det.is_finite() && det > 0.0 {
                 b.set(i, j, strain(a, bb, c, d));
-            } else if self.solid[[i, j]] {
-                return Err(format!(
-                    "the reference map is inverted in cell ({i}, {j}): det grad xi = {det:.3e}"
-                ));
             } else {
                 inverted.push((i, j));
             }
         }
+        let mut folds = inverted.iter().filter(|&&c| self.solid[c]).count();
         // There the mean B of the neighbours inside a body (I without any).
         for (i, j) in inverted {
             let inside: Vec<Sym2> = neighbours(grid, i, j)
@@ -613,31 +616,29 @@ impl Sheet {
                 b.set(i, j, mean.isochoric());
             }
         }
-        b.node_xy = Some(self.node_shear(grid, solid, &b)?);
-        Ok(b)
+        let (node_xy, folded_nodes) = self.node_shear(grid, solid, &b);
+        b.node_xy = Some(node_xy);
+        folds += folded_nodes;
+        (b, folds)
     }
 
     /// B_xy at every node from the gradient of d across the node's four cells, the compact
     /// stencil of the shear stress's divergence onto the faces (the centres' central differences
     /// skip every other cell: a displacement alternating from cell to cell would carry no shear
     /// stress, and the solid could creep in that mode). On a wall d = 0 (`Wall::Zero`): the
-    /// cells beyond it mirror the ones inside. Where a node's cells are not all defined, the mean
-    /// of the centres' B_xy; 0 where the node has no solid.
-    fn node_shear(
-        &self,
-        grid: &MacGrid,
-        solid: &Array2<f64>,
-        b: &BField,
-    ) -> Result<Array2<f64>, String> {
+    /// cells beyond it mirror the ones inside. Where a node's cells are not all defined, or
+    /// their gradient inverts, the mean of the centres' B_xy; 0 where the node has no solid.
+    /// Also the number of nodes among four material cells whose gradient inverted (folds).
+    fn node_shear(&self, grid: &MacGrid, solid: &Array2<f64>, b: &BField) -> (Array2<f64>, usize) {
         let mut out = Array2::zeros((grid.nx, grid.ny + 1));
+        let mut folds = 0;
         for j in 0..grid.node_rows() {
             for i in 0..grid.nx {
                 if grid.node_mean(solid, i, j) <= 0.0 {
                     continue;
                 }
-                // The node's cells that are material (centre inside a body): with all four the
-                // compact gradient must be invertible; with some, it mixes in d extrapolated
-                // into the fluid, and where that inverts the centres' mean stands in.
+                // The node's cells that are material (centre inside a body): with some, the
+                // compact gradient mixes in d extrapolated into the fluid.
                 let material = grid.node_cells(i, j).filter(|&c| self.solid[c]).count();
                 let all = material == grid.node_cells(i, j).count();
                 let compact = match (material > 0)
@@ -648,11 +649,7 @@ impl Sheet {
                         let (a, bb, c, d) = (1.0 - gxx, -gxy, -gyx, 1.0 - gyy);
                         let det = a * d - bb * c;
                         let valid = det.is_finite() && det > 0.0;
-                        if all && !valid {
-                            return Err(format!(
-                                "the reference map is inverted at node ({i}, {j}): det grad xi = {det:.3e}"
-                            ));
-                        }
+                        folds += usize::from(all && !valid);
                         valid.then(|| strain(a, bb, c, d).xy)
                     }
                     None => None,
@@ -661,7 +658,7 @@ impl Sheet {
             }
         }
         grid.repeat_first_node_row(&mut out);
-        Ok(out)
+        (out, folds)
     }
 
     /// grad d at node (i, j) as [d(dx)/dx, d(dx)/dy, d(dy)/dx, d(dy)/dy], from the four cells
@@ -1029,6 +1026,34 @@ mod tests {
     }
 
     #[test]
+    fn a_fold_in_the_material_takes_its_neighbours_strain_and_is_counted() {
+        // A cylinder at rest with one interior cell's d pulled three cells along x: the central
+        // difference of the cell west of it spans the pull, grad xi there inverts.
+        let grid = MacGrid::new(40, 40, 1.0, 1.0, YBoundary::Walls);
+        let cylinders = [Cylinder {
+            x: 0.5,
+            y: 0.5,
+            radius: 0.3,
+        }];
+        let bodies = Bodies::new(&grid, &cylinders, &[], 0.0, MapSharing::PerBody);
+        let mut map = ReferenceMap::at_rest(&grid, &bodies);
+        map.sheets[0].dx[[20, 20]] = 3.0 * grid.dx;
+        let (b, folds) = map.left_cauchy_green(&grid);
+        // The cell (19, 20) and the two nodes west of the pulled cell whose compact gradient
+        // spans it.
+        assert!(folds >= 1, "{folds}");
+        for ((i, j), &s) in map.sheets[0].fraction.indexed_iter() {
+            if s > 0.0 {
+                let (lo, _) = b.at(i, j).eigenvalues();
+                assert!(lo > 0.0, "B not positive definite at ({i}, {j})");
+            }
+        }
+        // The folded cell's B is its material neighbours' mean, B of a cell at rest far away I.
+        assert!((b.at(19, 20).det() - 1.0).abs() < 1e-12);
+        assert_eq!(b.at(10, 20), Sym2::IDENTITY);
+    }
+
+    #[test]
     fn two_bodies_on_their_own_sheets_add_their_solid_and_weigh_their_strain() {
         // Two cylinders a quarter of a cell into each other: two sheets, each at rest holding
         // its own body; the solid fractions add, and B where both hold solid is their weighted
@@ -1070,7 +1095,7 @@ mod tests {
                 *d = 0.1 * grid.y_centre(j);
             }
         }
-        let b = map.left_cauchy_green(&grid).unwrap();
+        let (b, _) = map.left_cauchy_green(&grid);
         let j = 16;
         let only = |g: usize, i: usize| {
             map.sheets[g].fraction[[i, j]] > 0.0 && map.sheets[1 - g].fraction[[i, j]] == 0.0

@@ -597,6 +597,7 @@ fn soft_summary(s: &scene::Scene, grid: &MacGrid, r: &SoftSolution, wall: f64) -
         surface_cells_past_crease: r.surface.past_crease,
         step_retries: r.retries,
         steps_retaken: r.steps_retaken,
+        map_folds: r.history.iter().map(|h| h.map_folds).sum(),
         run_wall_seconds,
         seconds_per_step: run_wall_seconds / r.state.step.max(1) as f64,
         total_ksp_iterations: r.total_ksp_iterations,

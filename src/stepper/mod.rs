@@ -540,6 +540,7 @@ fn record(
         wall_seconds: counts.earlier_wall + start.elapsed().as_secs_f64(),
         interior_changes: taken.interior_changes,
         min_surface_stretch: taken.surface.min,
+        map_folds: taken.map_folds,
     };
     let largest = limits.dt_max.max(limits.dt_settled);
     progress.ceiling = dt::ceiling_after(progress.ceiling, &row, taken.retried, largest);

@@ -3,7 +3,9 @@
 //! drive's work is taken again from the same state with dt / 4, at most four times and never
 //! below `MIN_DT_FRACTION` of the largest step; then the run stops, keeping a checkpoint of the
 //! last good state. A step whose own flow outran the bound its dt was read from by more than
-//! `RETAKE` is taken again with its own flow's bound, at most `MAX_RETAKES` times.
+//! `RETAKE` is taken again with its own flow's bound, at most `MAX_RETAKES` times. A step whose
+//! reference map folded (grad xi inverted in material cells or nodes) is retried with dt / 4 the
+//! same way, but once the retries are spent it is taken, folds and all.
 
 use super::*;
 
@@ -12,6 +14,7 @@ pub(super) struct Taken {
     pub(super) report: SolveReport,
     pub(super) substeps: usize,
     pub(super) interior_changes: usize,
+    pub(super) map_folds: usize,
     pub(super) measures: FlowMeasures,
     pub(super) diagnostics: BDiagnostics,
     /// The solid interior's fastest face.
@@ -64,6 +67,23 @@ pub(super) fn take_step<'a>(
                     state.dt = bound;
                     continue;
                 }
+                // A fold of the map that a shorter step avoids is retried like a failure; one
+                // that no step down to FOLD_DT_FRACTION of the largest avoids (the surface
+                // creasing at the grid's scale) is taken, its cells and nodes with their
+                // neighbours' B.
+                let folds = e.stepped.map_folds;
+                if folds > 0 && attempt < 4 && dt / 4.0 >= FOLD_DT_FRACTION * limits.dt_max {
+                    progress.count(&e.stepped);
+                    attempt += 1;
+                    progress.counts.retries += 1;
+                    warn_retry(
+                        state,
+                        dt,
+                        &format!("the reference map folded in {folds} material cells or nodes"),
+                    );
+                    state.dt = dt / 4.0;
+                    continue;
+                }
                 return accept(
                     ctx,
                     state,
@@ -78,14 +98,7 @@ pub(super) fn take_step<'a>(
             Err(e) if attempt < 4 && dt / 4.0 >= MIN_DT_FRACTION * limits.dt_max => {
                 attempt += 1;
                 progress.counts.retries += 1;
-                if crate::petsc::rank() == 0 {
-                    eprintln!(
-                        "warning: step {} (t = {:.4e}, dt = {:.3e}) failed: {e}; retrying with dt / 4",
-                        state.step + 1,
-                        state.t,
-                        dt
-                    );
-                }
+                warn_retry(state, dt, &e.to_string());
                 state.dt = dt / 4.0;
             }
             Err(e) => {
@@ -93,6 +106,23 @@ pub(super) fn take_step<'a>(
                 return Err(stopped(ctx, observer, state, attempt, dt, e)?);
             }
         }
+    }
+}
+
+/// The shortest step, as a fraction of the largest, to which a step whose map folds is retried:
+/// below it the fold is taken. (Retried down to `MIN_DT_FRACTION`, the cored cylinder at beta =
+/// 10 crept on at dt of 4e-6 mu/G, 7600 steps to G t / mu = 3.1.)
+const FOLD_DT_FRACTION: f64 = 1e-3;
+
+/// Says on rank 0 that the step from `state` at `dt` failed for `why` and is retried shorter.
+fn warn_retry(state: &State, dt: f64, why: &str) {
+    if crate::petsc::rank() == 0 {
+        eprintln!(
+            "warning: step {} (t = {:.4e}, dt = {:.3e}) failed: {why}; retrying with dt / 4",
+            state.step + 1,
+            state.t,
+            dt
+        );
     }
 }
 
@@ -184,6 +214,7 @@ fn accept<'a>(
         report,
         substeps,
         interior_changes,
+        map_folds,
         ..
     } = e.stepped;
     let before = std::mem::replace(&mut state.flow, fields.flow);
@@ -197,6 +228,7 @@ fn accept<'a>(
         report,
         substeps,
         interior_changes,
+        map_folds,
         measures: e.measures,
         diagnostics: e.diagnostics,
         body_speed,

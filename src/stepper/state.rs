@@ -31,6 +31,10 @@ pub struct HistoryRow {
     /// empty without a surface and in older checkpoints).
     #[serde(default)]
     pub min_surface_stretch: Option<f64>,
+    /// Material cells and nodes of the step's new map whose grad xi was folded (inverted), given
+    /// their neighbours' B (src/physics/refmap.rs; 0 without the map and in older checkpoints).
+    #[serde(default)]
+    pub map_folds: usize,
 }
 
 pub(super) fn one() -> usize {

@@ -39,6 +39,8 @@ pub(super) struct Stepped {
     pub(super) substeps: usize,
     /// Cells and nodes that joined or left the solid interior.
     pub(super) interior_changes: usize,
+    /// Material cells and nodes whose grad xi was folded.
+    pub(super) map_folds: usize,
 }
 
 /// A step's new fields, before the caller's checks take them into the state.
@@ -87,6 +89,7 @@ pub(super) fn advance<'a>(
         b,
         map,
         substeps,
+        map_folds,
         ..
     } = carried;
     Ok(Stepped {
@@ -95,6 +98,7 @@ pub(super) fn advance<'a>(
         times,
         substeps,
         interior_changes,
+        map_folds,
     })
 }
 
@@ -414,6 +418,8 @@ struct Carried {
     map: Option<ReferenceMap>,
     /// Transport sub-steps taken.
     substeps: usize,
+    /// Material cells and nodes whose grad xi was folded.
+    map_folds: usize,
 }
 
 /// Carries the solids over the step with u^{n+1}: the reference map, D d / Dt = u, with phi and
@@ -425,15 +431,14 @@ fn carry_solids(ctx: &StepContext, state: &State, flow: &Flow, dt: f64) -> Resul
         let mut map = map.clone();
         map.advance(grid, flow, rest, dt);
         let solid = map.solid_fraction();
-        let b = map
-            .left_cauchy_green(grid)
-            .map_err(|m| Error::numerical(Failure::MapInverted, m))?;
+        let (b, map_folds) = map.left_cauchy_green(grid);
         return Ok(Carried {
             phi: solid.mapv(|s| 1.0 - s),
             solid,
             b,
             map: Some(map),
             substeps: 1,
+            map_folds,
         });
     }
     let (phi, b, substeps) = carry_shared(
@@ -453,6 +458,7 @@ fn carry_solids(ctx: &StepContext, state: &State, flow: &Flow, dt: f64) -> Resul
         b,
         map: None,
         substeps,
+        map_folds: 0,
     })
 }
 

@@ -52,6 +52,7 @@ fn history_row(t: f64, q: f64, speed: f64) -> HistoryRow {
         wall_seconds: 0.0,
         interior_changes: 0,
         min_surface_stretch: None,
+        map_folds: 0,
     }
 }
 

@@ -27,7 +27,6 @@ const NAMED_CAUSES: &[&str] = &[
     "NaN",
     "not finite",
     "positive definiteness",
-    "reference map is inverted",
     "the elastic energy jumped",
     "the elastic energy has grown",
     "the transport needed more than",
