@@ -611,7 +611,7 @@ fn soft_run_writes_history_checkpoint_and_soft_summary() {
     assert_eq!(s["beta"], 1.0);
     assert_eq!(s["solid_merges"], 0);
     let history = fs::read_to_string(d.join("o/history.csv")).unwrap();
-    assert!(history.starts_with("step,t,dt,darcy_flux,max_solid_speed,min_eig_b,det_b_min,det_b_max,elastic_energy,ksp_iterations,transport_substeps,wall_seconds,interior_changes,min_surface_stretch\n"));
+    assert!(history.starts_with("step,t,dt,darcy_flux,max_solid_speed,min_eig_b,det_b_min,det_b_max,elastic_energy,ksp_iterations,transport_substeps,wall_seconds,interior_changes,min_surface_stretch,map_folds\n"));
     assert_eq!(
         history.lines().count() - 1,
         s["steps"].as_u64().unwrap() as usize

@@ -378,7 +378,7 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let head = crate::outputs::HISTORY_COLUMNS;
         let row =
-            |step: usize, wall: f64| format!("{step},0.1,0.1,1e-4,0,1,1,1,0,10,1,{wall},0,0.9\n");
+            |step: usize, wall: f64| format!("{step},0.1,0.1,1e-4,0,1,1,1,0,10,1,{wall},0,0.9,0\n");
         let text = format!("{head}\n{}{}{}", row(1, 4.0), row(2, 5.5), row(3, 7.25));
         std::fs::write(dir.join("history.csv"), text).unwrap();
         assert_eq!(later_steps(&dir), Some(3.25));
