@@ -17,6 +17,20 @@ pub struct Cylinder {
     pub radius: f64,
 }
 
+impl Cylinder {
+    /// The gap between this cylinder's surface and `other`'s, across the nearest periodic image
+    /// (x periodic over `lx`; y over `ly` too when `periodic_y`); negative where they overlap.
+    pub fn gap(&self, other: &Cylinder, lx: f64, ly: f64, periodic_y: bool) -> f64 {
+        let wrap = |d: f64, l: f64| d - l * (d / l).round();
+        let ey = if periodic_y {
+            wrap(self.y - other.y, ly)
+        } else {
+            self.y - other.y
+        };
+        wrap(self.x - other.x, lx).hypot(ey) - self.radius - other.radius
+    }
+}
+
 /// The share of a domain of `area` that `cylinders` leave open (overlaps and walls ignored).
 pub fn open_fraction(cylinders: &[Cylinder], area: f64) -> f64 {
     let covered: f64 = cylinders

@@ -181,7 +181,7 @@ pub fn read_checkpoint(path: &Path) -> Result<(String, State, Vec<HistoryRow>)> 
             solid: field_of(doc, &format!("{prefix}solid"), nx, ny)?.mapv(|s| s > 0.5),
             // Derived from the map once the bodies are known (`ReferenceMap::refresh`).
             fraction: Array2::zeros((nx, ny)),
-            distance: Array2::zeros((nx, ny)),
+            distance: Array2::from_elem((nx, ny), f64::NAN),
         })
     };
     let map = match (doc.get("map_sheets"), doc.get("map_dx")) {

@@ -55,7 +55,8 @@ pub struct Sheet {
     /// The solid fraction of the sheet's bodies in every cell (`Sheet::derive_surface`).
     pub fraction: Array2<f64>,
     /// The distance from the sheet's surfaces, psi / |grad psi| (negative inside, NaN where d is
-    /// undefined): what contact with another body measures (src/physics/contact.rs).
+    /// undefined): what contact with another body measures (src/physics/contact.rs). Only
+    /// derived with several sheets; with one, nothing reads it and it stays NaN.
     pub distance: Array2<f64>,
 }
 
@@ -202,16 +203,8 @@ impl<'a> Bodies<'a> {
 /// toward each other. The hexagonal beds take 3-4 sheets.
 fn sheets_of(grid: &MacGrid, cylinders: &[Cylinder], layers: &[Layer]) -> Vec<usize> {
     let reach = sheet_reach(grid, cylinders);
-    let wrap = |d: f64, l: f64| d - l * (d / l).round();
     let periodic_y = grid.y_boundary == YBoundary::Periodic;
-    let gap = |a: &Cylinder, b: &Cylinder| {
-        let ey = if periodic_y {
-            wrap(a.y - b.y, grid.ly)
-        } else {
-            a.y - b.y
-        };
-        wrap(a.x - b.x, grid.lx).hypot(ey) - a.radius - b.radius
-    };
+    let gap = |a: &Cylinder, b: &Cylinder| a.gap(b, grid.lx, grid.ly, periodic_y);
     let n = cylinders.len();
     let near = |a: usize, b: usize| match (a < n, b < n) {
         (true, true) => gap(&cylinders[a], &cylinders[b]) < reach,
@@ -463,7 +456,7 @@ impl Sheet {
             dy: grid.zeros(),
             solid: Array2::from_elem((grid.nx, grid.ny), false),
             fraction: grid.zeros(),
-            distance: grid.zeros(),
+            distance: grid.filled(f64::NAN),
         };
         m.solid = m.level_set(grid, bodies, g).mapv(|p| p <= 0.0);
         m.keep_near_solid(grid);
@@ -539,28 +532,32 @@ impl Sheet {
         (gx, gy)
     }
 
-    /// The solid fraction of sheet `g`'s bodies in every cell, and the distance from their
-    /// surfaces, psi / |grad psi|.
+    /// The solid fraction of sheet `g`'s bodies in every cell, and with several sheets the
+    /// distance from their surfaces, psi / |grad psi|, over the whole band.
     fn derive_surface(&mut self, grid: &MacGrid, bodies: &Bodies, g: usize) {
         let psi = self.level_set(grid, bodies, g);
         let mut s = grid.zeros();
-        let mut distance = grid.filled(f64::NAN);
+        let mut distance = (bodies.sheets() > 1).then(|| grid.filled(f64::NAN));
         for ((i, j), out) in s.indexed_iter_mut() {
             let p = psi[[i, j]];
-            if !p.is_finite() {
+            let near = self.solid[[i, j]] || neighbours(grid, i, j).any(|a| self.solid[a]);
+            if !p.is_finite() || !(near || distance.is_some()) {
                 continue;
             }
             let (gx, gy) = Self::gradient(grid, &psi, (i, j), Wall::Open, None);
             let norm = gx.hypot(gy).max(1e-3);
-            distance[[i, j]] = p / norm;
-            let near = self.solid[[i, j]] || neighbours(grid, i, j).any(|a| self.solid[a]);
+            if let Some(d) = distance.as_mut() {
+                d[[i, j]] = p / norm;
+            }
             if near {
                 let w = (gx.abs() * grid.dx + gy.abs() * grid.dy) / norm;
                 *out = (0.5 - p / (norm * w)).clamp(0.0, 1.0);
             }
         }
         self.fraction = s;
-        self.distance = distance;
+        if let Some(d) = distance {
+            self.distance = d;
+        }
     }
 
     /// B = F F^T from F^-1 = I - grad d, scaled to det B = 1, where the sheet's solid fraction is

@@ -1107,15 +1107,9 @@ fn validate_layers(s: &Scene) -> Result<(), (String, String)> {
 fn validate_overlaps(s: &Scene) -> Result<(), (String, String)> {
     let (lx, ly) = (s.domain.length, s.domain.height);
     let periodic_y = s.domain.y_boundary == YBoundary::Periodic;
-    let wrap = |d: f64, l: f64| d - l * (d / l).round();
     for (k, a) in s.cylinders.iter().enumerate() {
         for (m, b) in s.cylinders.iter().enumerate().skip(k + 1) {
-            let ey = if periodic_y {
-                wrap(a.y - b.y, ly)
-            } else {
-                a.y - b.y
-            };
-            let gap = wrap(a.x - b.x, lx).hypot(ey) - a.radius - b.radius;
+            let gap = a.gap(b, lx, ly, periodic_y);
             if gap < 0.0 {
                 return Err((
                     format!("cylinders[{m}]"),
